@@ -1,0 +1,113 @@
+"""The composed contact force: normal + adhesion + tangential for a batch of contacts.
+
+`make_contact_force(model)` builds the one function that both the two-body studies
+(`jaxbed.collision`) and the bed (`jaxbed.dem`) call, so what the collision tests verify is what
+the bed runs. The model is static: a scene without friction or adhesion never compiles them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, NamedTuple
+
+import jax.numpy as jnp
+
+from jaxbed.contact import adhesion, normal, tangential
+from jaxbed.contact.vector import cross, dot, safe_divide, safe_norm
+from jaxbed.materials import PairConstants
+
+
+@dataclasses.dataclass(frozen=True)
+class ContactModel:
+    """Static choice of sub-models (hashable; closed over at build time)."""
+
+    adhesion: str = "constant"  # "constant" | "dmt" | "none" (§4)
+    friction: bool = True  # tangential spring, Coulomb slip and torques (§5)
+    coulomb: str = "tsuji"  # normal force in the slip limit: "tsuji" | "net" | "offset" (§5)
+
+    def __post_init__(self):
+        adhesion.get(self.adhesion)
+        if self.coulomb not in tangential.COULOMB_CONVENTIONS:
+            raise ValueError(
+                f"coulomb={self.coulomb!r}: choose one of {tangential.COULOMB_CONVENTIONS}")
+
+
+class ContactGeometry(NamedTuple):
+    """Where and how fast a batch of contacts (i against j) touch (§2)."""
+
+    normal: Any  # n̂, (..., 3), from i to j
+    overlap: Any  # δ, (...), > 0 in contact
+    velocity: Any  # v_ij at the contact point, (..., 3)
+    spin_sum: Any  # ω_i + ω_j, (..., 3)
+
+
+class ContactHistory(NamedTuple):
+    """Per-contact memory: the tangential spring ξ and the normal it was last rotated to (§5)."""
+
+    spring: Any  # (..., 3)
+    normal: Any  # (..., 3)
+
+    @classmethod
+    def zeros(cls, shape=()):
+        z = jnp.zeros(tuple(shape) + (3,))
+        return cls(z, z)
+
+
+class ContactForces(NamedTuple):
+    force: Any  # total force on i, (..., 3); j receives its negative
+    tangential: Any  # f_t on i, (..., 3)
+    normal_force: Any  # Tsuji repulsion f_n, (...)
+    adhesion: Any  # adhesive magnitude F_adh, (...)
+    touching: Any  # δ > 0
+    slipping: Any  # Coulomb limit reached
+    history: ContactHistory
+
+
+def pair_geometry(separation, velocity_i, velocity_j, spin_i, spin_j, radius_i, radius_j, valid=True):
+    """Geometry of spheres i, j with `separation` = x_j − x_i (minimum image). Invalid slots
+    (padding) get a negative overlap, so they never touch."""
+    distance = safe_norm(separation)
+    n = separation * safe_divide(1.0, distance)[..., None]
+    overlap = jnp.where(valid, radius_i + radius_j - distance, -1.0)
+    lever = radius_i[..., None] * spin_i + radius_j[..., None] * spin_j
+    v = velocity_i - velocity_j + cross(lever, n)
+    return ContactGeometry(n, overlap, v, spin_i + spin_j)
+
+
+def plane_geometry(position, velocity, spin, radius, point, inward_normal):
+    """Geometry of spheres against the plane through `point` with `inward_normal` (§2, §6):
+    the wall is a body at rest of infinite mass; n̂ points from the sphere into the wall."""
+    n = -jnp.broadcast_to(inward_normal, position.shape)
+    overlap = radius - dot(position - point, inward_normal)
+    v = velocity + cross(radius[..., None] * spin, n)
+    return ContactGeometry(n, overlap, v, spin)
+
+
+def torques(forces: ContactForces, geometry: ContactGeometry, radius_i, radius_j=None):
+    """Contact torques T_i = r_i n̂ × f_t and T_j = r_j n̂ × f_t (§5)."""
+    arm = cross(geometry.normal, forces.tangential)
+    t_i = radius_i[..., None] * arm
+    return t_i if radius_j is None else (t_i, radius_j[..., None] * arm)
+
+
+def make_contact_force(model: ContactModel):
+    """Build contact_force(constants, geometry, history, dt) -> ContactForces (§3–§5)."""
+    adhesion_force = adhesion.get(model.adhesion)
+
+    def contact_force(c: PairConstants, g: ContactGeometry, history: ContactHistory, dt):
+        approach = dot(g.velocity, g.normal)
+        f_n = normal.hertz_tsuji(g.overlap, approach, c)
+        f_adh = adhesion_force(g.overlap, c)
+        force = -(f_n - f_adh)[..., None] * g.normal
+        touching = g.overlap > 0
+        if not model.friction:
+            zero = jnp.zeros_like(force)
+            return ContactForces(force, zero, f_n, f_adh, touching, jnp.zeros_like(touching), history)
+        v_t = g.velocity - approach[..., None] * g.normal
+        spring = tangential.rotate_spring(history.spring, history.normal, g.normal, g.spin_sum, dt)
+        limit = tangential.coulomb_normal(model.coulomb, f_n, f_adh)
+        f_t, spring, slipping = tangential.spring_force(spring, v_t, g.overlap, limit, c, dt)
+        history = ContactHistory(spring, jnp.where(touching[..., None], g.normal, history.normal))
+        return ContactForces(force + f_t, f_t, f_n, f_adh, touching, slipping, history)
+
+    return contact_force

@@ -1,0 +1,105 @@
+"""Adhesion models: constant (default), DMT (tabulated), none (PHYSICS.md §4).
+
+Each returns the attractive magnitude F_adh (N) that opposes the repulsive normal force.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import pathlib
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxbed.materials import PairConstants
+
+MODELS = ("constant", "dmt", "none")
+DMT_RANGE = 50.0  # DMT attraction is cut where the gap exceeds DMT_RANGE ε₀ (Φ < 6e-4 there)
+DMT_TABLE_PATH = pathlib.Path(__file__).parents[1] / "data" / "dmt_adhesion.npz"
+_DMT_MAX = 2e5  # δ/ε₀ beyond which Φ is held constant (δ > 0.1 mm for ε₀ = 0.5 nm)
+
+
+def constant(overlap, c: PairConstants):
+    """F_a = 2π r* Δγ while δ > 0 (paper eq. 7)."""
+    return jnp.where(overlap > 0, 2.0 * math.pi * c.r_eff * c.work_of_adhesion, 0.0)
+
+
+def none(overlap, c: PairConstants):
+    return jnp.zeros_like(overlap)
+
+
+def _hertz_gap_shape(rho):
+    """Hertz gap outside the contact circle in units of δ/π, g(ρ) with ρ = r/a (§4).
+
+    g = √(ρ²−1) + (ρ²−2) arccos(1/ρ); a series for ρ → 1, where the two terms cancel.
+    """
+    q = np.sqrt(rho**2 - 1.0)
+    exact = q + (rho**2 - 2.0) * np.arctan(q)
+    series = (4.0 / 3.0) * q**3 - (8.0 / 15.0) * q**5 + (12.0 / 35.0) * q**7
+    return np.where(q < 1e-2, series, exact)
+
+
+def dmt_profile(d):
+    """Φ(δ/ε₀) = F_adh/(2π r* Δγ) of the DMT model by quadrature (host, float64; §4)."""
+    d = np.atleast_1d(np.asarray(d, dtype=float))
+
+    def stress(y):  # σ/(8Δγ/3ε₀) at a gap of y ε₀
+        return y**-3 - y**-9
+
+    out = np.empty_like(d)
+    rigid = d <= 0
+    y0 = 1.0 - d[rigid]
+    out[rigid] = (8.0 / 3.0) * (0.5 / y0**2 - 0.125 / y0**8)
+    w = np.logspace(-12, 7, 40000)
+    rho = 1.0 + w
+    g = _hertz_gap_shape(rho)
+    for k in np.flatnonzero(~rigid):
+        integrand = stress(1.0 + d[k] / math.pi * g) * rho * w  # d(ln w) measure
+        out[k] = (8.0 / 3.0) * d[k] * np.trapezoid(integrand, np.log(w))
+    return out
+
+
+def build_dmt_table(path: pathlib.Path = DMT_TABLE_PATH, n: int = 8000) -> None:
+    """Tabulate Φ on a uniform grid of asinh(δ/ε₀) (maintainers run this once; the file ships)."""
+    u = np.linspace(math.asinh(-DMT_RANGE), math.asinh(_DMT_MAX), n)
+    np.savez(path, asinh_overlap=u, phi=dmt_profile(np.sinh(u)))
+
+
+@functools.lru_cache(maxsize=1)
+def _dmt_table():
+    data = np.load(DMT_TABLE_PATH)
+    return np.asarray(data["asinh_overlap"]), np.asarray(data["phi"])
+
+
+def dmt_phi(scaled_overlap):
+    """Interpolated Φ(δ/ε₀) (jit and grad safe); zero below -DMT_RANGE, constant above the table."""
+    u_grid, phi = _dmt_table()
+    u = jnp.arcsinh(scaled_overlap)
+    pos = (u - u_grid[0]) / (u_grid[1] - u_grid[0])
+    i = jnp.clip(jnp.floor(pos), 0, len(u_grid) - 2).astype(jnp.int32)
+    frac = jnp.clip(pos - i, 0.0, 1.0)
+    phi = jnp.asarray(phi)
+    value = phi[i] * (1.0 - frac) + phi[i + 1] * frac
+    return jnp.where(scaled_overlap > -DMT_RANGE, value, 0.0)
+
+
+def dmt(overlap, c: PairConstants):
+    """DMT (Muller–Derjaguin–Toporov) force 2π r* Δγ Φ(δ/ε₀), attracting before contact too."""
+    return 2.0 * math.pi * c.r_eff * c.work_of_adhesion * dmt_phi(overlap / c.equilibrium_distance)
+
+
+def interaction_start(model: str, c: PairConstants):
+    """Overlap (m, <= 0) from which `model` acts: -DMT_RANGE ε₀ for dmt, 0 otherwise."""
+    return -DMT_RANGE * c.equilibrium_distance if model == "dmt" else 0.0
+
+
+def get(model: str):
+    if model not in MODELS:
+        raise ValueError(f"adhesion model {model!r}: choose one of {MODELS}")
+    return {"constant": constant, "dmt": dmt, "none": none}[model]
+
+
+if __name__ == "__main__":
+    build_dmt_table()
+    print(f"wrote {DMT_TABLE_PATH}")

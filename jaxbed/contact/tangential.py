@@ -1,0 +1,59 @@
+"""Tangential spring with rotation remap and Coulomb slip (PHYSICS.md §5)."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from jaxbed.contact.vector import cross, dot, safe_divide, safe_norm
+from jaxbed.materials import PairConstants
+
+# Normal force entering the Coulomb limit μ_f |·|: the paper's Tsuji part only (default), or the
+# conventions of other codes, net of adhesion or offset by twice the pull-off force.
+COULOMB_CONVENTIONS = ("tsuji", "net", "offset")
+
+
+def rotate_spring(spring, old_normal, normal, spin_sum, dt):
+    """Carry ξ with a rotating contact (§5 step 1, paper eqs. 11–14), keeping its length."""
+    length = safe_norm(spring)
+    turned = spring + cross(cross(old_normal, normal), spring)
+    twist = 0.5 * dot(spin_sum, normal)[..., None] * normal
+    turned = turned + dt * cross(twist, turned)
+    turned = turned - dot(turned, normal)[..., None] * normal
+    return turned * safe_divide(length, safe_norm(turned))[..., None]
+
+
+def coulomb_normal(convention: str, f_n, f_adh):
+    """The normal force that sets the slip limit (§5 step 3)."""
+    if convention == "tsuji":
+        return jnp.abs(f_n)
+    if convention == "net":
+        return jnp.abs(f_n - f_adh)
+    if convention == "offset":
+        return jnp.abs(f_n + 2.0 * f_adh)
+    raise ValueError(f"Coulomb convention {convention!r}: choose one of {COULOMB_CONVENTIONS}")
+
+
+def mindlin_stiffness(overlap, c: PairConstants):
+    """k_t = 8 G* √(r* δ) (N/m); zero out of contact."""
+    touching = overlap > 0
+    return jnp.where(touching, 8.0 * c.g_eff * jnp.sqrt(c.r_eff * jnp.where(touching, overlap, 1.0)), 0.0)
+
+
+def spring_force(spring, tangential_velocity, overlap, limit_force, c: PairConstants, dt):
+    """Advance ξ by v_t Δt, form f_t = −k_t ξ − η_t v_t and cap it at μ_f·limit (§5 steps 2–3).
+
+    Returns (f_t on particle i, new ξ, slipping flag). Outside contact both are zero.
+    """
+    touching = overlap > 0
+    k_t = mindlin_stiffness(overlap, c)
+    eta_t = c.alpha * jnp.sqrt(c.m_eff * k_t)
+    spring = spring + tangential_velocity * dt
+    trial = -k_t[..., None] * spring - eta_t[..., None] * tangential_velocity
+    magnitude = safe_norm(trial)
+    cap = c.friction * limit_force
+    slipping = touching & (magnitude > cap)
+    capped = trial * safe_divide(cap, magnitude)[..., None]
+    force = jnp.where(slipping[..., None], capped, trial)
+    spring = jnp.where(slipping[..., None], -capped * safe_divide(1.0, k_t)[..., None], spring)
+    mask = touching[..., None]
+    return jnp.where(mask, force, 0.0), jnp.where(mask, spring, 0.0), slipping
