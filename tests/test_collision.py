@@ -1,0 +1,380 @@
+"""Two-body collisions through the library's contact force and integrator (PHYSICS.md §2–§7):
+restitution, conservation laws, the sticking velocity and its scaling, gradients, vmap.
+
+Compiled functions are built once at module level and shared; each study batches its speeds,
+angles and materials into one array call.
+"""
+
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.special import beta
+
+from jaxbed import ContactModel, Material, collision, damping, materials, timestep
+from jaxbed.integrate import inertia, kinetic_energy
+
+TABLE1 = Material()
+NO_ADHESION = ContactModel(adhesion="none")
+
+
+# --- restitution without adhesion (§3) ---------------------------------------------------------
+
+FINE_STEPS = 40000  # N_c for the restitution tests: see test_restitution_is_e_at_every_scale
+FINE_PERIODS = 0.6  # the contact lasts < 0.48 equivalent periods for e >= 0.85
+
+_fine_pair = jax.jit(jax.vmap(lambda e_mod, e, d1, d2, v: collision.head_on(
+    Material(youngs_modulus=e_mod, restitution=e), d1, d2, v, model=NO_ADHESION,
+    steps_per_period=FINE_STEPS, periods=FINE_PERIODS)))
+_fine_wall = jax.jit(jax.vmap(lambda e_mod, e, d1, v: collision.head_on(
+    Material(youngs_modulus=e_mod, restitution=e), d1, None, v, model=NO_ADHESION,
+    steps_per_period=FINE_STEPS, periods=FINE_PERIODS)))
+
+
+def _scales(seed):
+    """Speeds 1e-3..1 m/s, moduli 3e6..3e8 Pa, diameters 47.6..72.4 µm: the two extreme corners,
+    then two log-uniform random draws (for each of the two restitutions)."""
+    rng = np.random.default_rng(seed)
+    corners = np.array([[3e6, 47.6e-6, 72.4e-6, 1e-3], [3e8, 72.4e-6, 47.6e-6, 1.0]])
+    draws = np.stack([10 ** rng.uniform(np.log10(3e6), np.log10(3e8), 2),
+                      rng.uniform(47.6e-6, 72.4e-6, 2), rng.uniform(47.6e-6, 72.4e-6, 2),
+                      10 ** rng.uniform(-3, 0, 2)], axis=1)
+    return tuple(np.tile(np.concatenate([corners, draws]), (2, 1)).T)
+
+
+@pytest.fixture(scope="module")
+def fine_runs():
+    """Head-on runs at N_c = FINE_STEPS, e = 0.85 and e = 1 (α = α(1) = 0), pairs and walls."""
+    e_mod, d1, d2, v = _scales(7)
+    e = np.repeat([0.85, 1.0], len(v) // 2)
+    return dict(e=e, e_mod=e_mod, d1=d1, d2=d2, v=v, pair=_fine_pair(e_mod, e, d1, d2, v),
+                wall=_fine_wall(e_mod, e, d1, v))
+
+
+def test_restitution_is_e_at_every_scale(fine_runs):
+    """Without adhesion rebound/speed = e at every speed, modulus and size (§3), pairs (unequal)
+    and sphere–wall.
+
+    Scaling δ by (m* v²/K_n)^{2/5} and time by (m*²/(K_n² v))^{1/5} maps every such impact, and
+    the §7 timestep with it, onto one dimensionless discrete problem, so the ratio is the same
+    for all samples to rounding (checked to 1e-9). Its distance from e comes from contact exit
+    falling inside a step, where the force ∝ δ^{1/4}: the error is irregular in N_c, within an
+    envelope measured as 0.4–0.5 N_c^{-1.25} for e = 0.85 (max over N_c in 8000–16000: 5.9e-6;
+    16000–32000: 1.6e-6; 32000–64000: 6.2e-7; 3.4e-7 at 40000), so N_c = 40000 meets §3's 1e-6
+    wherever the exit lands; α = 0 (e = 1) converges much faster (~2e-11 here).
+    """
+    for runs in (fine_runs["pair"], fine_runs["wall"]):
+        ratio = np.asarray(runs.rebound) / fine_runs["v"]
+        assert not np.any(np.asarray(runs.stuck))
+        for e in (0.85, 1.0):
+            r = ratio[fine_runs["e"] == e]
+            np.testing.assert_allclose(r, e, rtol=0, atol=1e-6)
+            assert np.ptp(r) < 1e-9
+
+
+def _hertz_duration():
+    """Dimensionless α = 0 contact duration of x'' = −x^{3/2}, x(0) = 0, x'(0) = 1: in closed
+    form 2 x_m ∫₀¹ du/√(1−u^{5/2}) = (4/5) x_m B(2/5, 1/2), x_m = (5/4)^{2/5}, and by DOP853."""
+    closed = 0.8 * 1.25**0.4 * beta(0.4, 0.5)
+    exit_ = lambda _, y: y[0]
+    exit_.terminal, exit_.direction = True, -1
+    sol = solve_ivp(lambda _, y: [y[1], -max(y[0], 0.0) ** 1.5], (0, 10), [0.0, 1.0],
+                    method="DOP853", rtol=1e-12, atol=1e-12, events=exit_)
+    return closed, float(sol.t_events[0][0])
+
+
+def test_hertz_collision_regression(fine_runs):
+    """CPU-miscompilation guard (NOTES.md: jax 0.10.2): α = 0 head-on impacts against the DOP853
+    reference (restitution 1), the Hertz contact time t_c = 3.2180654597 (m*²/(K_n² v))^{1/5}
+    (to one step: contact starts on a step and ends inside one) and the largest overlap
+    δ_max = (15 m* v²/(16 E* √r*))^{2/5} (§7; sampled on steps, so to O(Δt²))."""
+    closed, numeric = _hertz_duration()
+    assert closed == pytest.approx(3.2180654597, abs=1e-10)
+    assert numeric == pytest.approx(closed, rel=1e-10)
+    hertz = fine_runs["e"] == 1.0
+    assert damping.restitution_reference(0.0) == pytest.approx(1.0, abs=1e-10)
+    for runs, d2 in ((fine_runs["pair"], fine_runs["d2"]), (fine_runs["wall"], None)):
+        e_mod, d1, v = fine_runs["e_mod"][hertz], fine_runs["d1"][hertz], fine_runs["v"][hertz]
+        mat = Material(youngs_modulus=e_mod)
+        c = (materials.wall_constants(mat, d1 / 2) if d2 is None
+             else materials.pair_constants(mat, d1 / 2, d2[hertz] / 2))
+        k_n = 4 / 3 * np.asarray(c.e_eff) * np.sqrt(c.r_eff)
+        t_c = closed * (np.asarray(c.m_eff) ** 2 / (k_n**2 * v)) ** 0.2
+        d_max = (15 * c.m_eff * v**2 / (16 * c.e_eff * np.sqrt(c.r_eff))) ** 0.4
+        dt = np.asarray(runs.dt)[hertz]
+        np.testing.assert_allclose(np.asarray(runs.rebound)[hertz] / v,
+                                   damping.restitution_reference(0.0), rtol=1e-8)
+        assert np.all(np.abs(np.asarray(runs.contact_time)[hertz] - t_c) <= dt * (1 + 1e-9))
+        np.testing.assert_allclose(np.asarray(runs.max_overlap)[hertz], d_max, rtol=1e-7)
+
+
+# --- energy without damping or friction (§3, §6) -----------------------------------------------
+
+def test_energy_conserved_without_damping_converges():
+    """α = 0, μ = 0, no adhesion: kinetic energy after = before, head-on and oblique, the
+    error shrinking at second order (Verlet; measured ~N_c^{-2}, irregular: 4e-4 of the
+    normal energy at N_c = 50, 1e-6..4e-6 at N_c = 400). One compiled function: Δt is passed
+    as T(δ_max)/N_c and the number of steps covers the finest run."""
+    mat = Material(alpha=0.0, friction=0.0)
+    d1, d2 = 55e-6, 68e-6
+    speed = np.array([0.05, 0.5, 0.05, 0.5])
+    angle = np.array([0.0, 0.0, 0.7, 1.2])
+    c = materials.pair_constants(mat, d1 / 2, d2 / 2)
+    period = np.asarray(timestep.collision_timestep(speed, c, 0.0, 1))
+    refinements = np.array([50, 100, 200, 400])
+    run = jax.jit(jax.vmap(jax.vmap(
+        lambda v, th, dt: collision.oblique(mat, d1, d2, v, th, model=NO_ADHESION, dt=dt,
+                                            n_steps=int(0.7 * refinements[-1])),
+        (0, 0, 0)), (None, None, 0)))
+    out = run(speed, angle, period[None, :] / refinements[:, None])
+    m1, m2 = (float(materials.sphere_mass(mat, d / 2)) for d in (d1, d2))
+    m_eff = m1 * m2 / (m1 + m2)
+    # relative velocity speed·(tan θ, 0, −1), plus whatever the centre of mass carries
+    momentum = np.sum(np.asarray(out.final.mass)[..., None] * np.asarray(out.final.velocity), -2)
+    before = (0.5 * m_eff * speed**2 * (1 + np.tan(angle) ** 2)
+              + np.sum(momentum**2, -1) / (2 * (m1 + m2)))
+    after = np.asarray(jax.vmap(jax.vmap(kinetic_energy))(out.final))
+    assert not np.any(np.asarray(out.stuck))
+    error = np.abs(after - before) / (0.5 * m_eff * speed**2)
+    assert np.all(np.diff(np.log(error), axis=0) < 0)  # shrinks at every refinement
+    assert np.all(error[-1] < error[0] / 30)  # 8× finer: 64× for order 2, 8× for order 1
+    assert np.all(error[-1] < 1e-5)
+
+
+# --- momentum, angular momentum, third law in oblique impacts (§5, §6) --------------------------
+
+D1, D2, SPEED = 50e-6, 70e-6, 0.05
+ANGLES = jnp.array([0.3, 0.9])  # rad; away from the stick/slip angles §5 warns about
+
+
+def _oblique_history(mat):
+    return collision.oblique(mat, D1, D2, SPEED, ANGLES, history=True)
+
+
+@pytest.fixture(scope="module")
+def oblique_runs():
+    return _oblique_history(TABLE1)
+
+
+def test_linear_momentum_and_spin_impulse(oblique_runs):
+    """Total momentum stays zero (it starts so); the equal and opposite contact torques per
+    unit radius (T_i/r_i = T_j/r_j = n̂ × f_t) give I₁Δω₁/r₁ = I₂Δω₂/r₂, equal to the discrete
+    impulse Δt Σ n̂ × f_t (Verlet sums each force at the trapezoid weights, which for a contact
+    that starts and ends at zero is every step at weight Δt)."""
+    b = oblique_runs.final
+    momentum = np.sum(np.asarray(b.mass)[..., None] * np.asarray(b.velocity), axis=1)
+    m1, m2 = np.asarray(b.mass[0])
+    scale = m1 * m2 / (m1 + m2) * SPEED / np.cos(np.asarray(ANGLES))
+    assert np.all(np.abs(momentum) < 1e-13 * scale[:, None])
+    spin_impulse = np.asarray(inertia(b))[..., None] * np.asarray(b.spin) / np.asarray(b.radius)[..., None]
+    np.testing.assert_allclose(spin_impulse[:, 0], spin_impulse[:, 1], rtol=1e-12, atol=0)
+    time, overlap, f_n, f_t = (np.asarray(x) for x in oblique_runs.history)
+    lever = _normal_cross_tangential(f_t)
+    dt = np.asarray(oblique_runs.dt)
+    np.testing.assert_allclose(spin_impulse[:, 0, 1], dt * lever.sum(-1), rtol=1e-12)
+    assert np.all(np.abs(spin_impulse[:, :, 1]) > 0)
+    np.testing.assert_array_equal(spin_impulse[:, :, [0, 2]], 0.0)
+
+
+def _normal_cross_tangential(f_t):
+    """(n̂ × f_t)·ŷ per step: the motion stays in the x–z plane and f_t ⟂ n̂, so n̂ × f_t =
+    ±|f_t| ŷ, with n̂ ≈ −ẑ (target below) giving the sign −sign(f_t·x̂)."""
+    return -np.sign(f_t[..., 0]) * np.linalg.norm(f_t, axis=-1)
+
+
+def test_angular_momentum_balance(oblique_runs):
+    """About a fixed point the contact exerts Σ x×F + T = (x₁ − x₂)×F + (r₁ + r₂) n̂×f_t =
+    δ n̂ × f_t, since x₂ − x₁ = (r₁ + r₂ − δ) n̂ and the torque lever arms are r_i (§5), not
+    r_i − δ/2. So L changes by Δt Σ δ n̂ × f_t over the steps (exactly, for Verlet), which is
+    not zero, and a lever arm r_i − δ/2 would conserve L instead."""
+    b = oblique_runs.final
+    mass, radius = np.asarray(b.mass), np.asarray(b.radius)
+    x, v, w = np.asarray(b.position), np.asarray(b.velocity), np.asarray(b.spin)
+    final = np.sum(mass[..., None] * np.cross(x, v) + np.asarray(inertia(b))[..., None] * w, axis=1)
+    # start: 1 at the origin, 2 touching below it, zero total momentum: L = m*(x₁ − x₂)×v_rel
+    m_eff = mass[:, 0] * mass[:, 1] / mass.sum(1)
+    initial_y = m_eff * (radius[:, 0] + radius[:, 1]) * SPEED * np.tan(np.asarray(ANGLES))
+    time, overlap, f_n, f_t = (np.asarray(x) for x in oblique_runs.history)
+    dt = np.asarray(oblique_runs.dt)
+    np.testing.assert_allclose(time[:, 0], dt)
+    contact = radius[:, 0] + radius[:, 1]  # it did start touching: after one free drift,
+    drifted = np.hypot(contact - SPEED * dt, SPEED * np.tan(np.asarray(ANGLES)) * dt)
+    np.testing.assert_allclose(overlap[:, 0], contact - drifted, rtol=1e-6)
+    predicted = dt * np.sum(np.where(overlap > 0, overlap, 0.0) * _normal_cross_tangential(f_t), -1)
+    change = final[:, 1] - initial_y
+    np.testing.assert_allclose(change, predicted, rtol=1e-9)  # measured 3e-11
+    assert np.all(np.abs(predicted) > 1e-5 * np.abs(initial_y))  # 3.5e-5, 5e-4: far above rounding
+    assert np.all(np.abs(final[:, [0, 2]]) <= 1e-12 * np.abs(initial_y)[:, None])
+
+
+def test_vmap_over_material_equals_loop():
+    """vmap over youngs_modulus gives what separate calls give, every output of the run."""
+    moduli = np.array([3.3e6, 3.1e7, 2.9e8])
+    batched = jax.vmap(lambda e: _oblique_history(TABLE1.replace(youngs_modulus=e)))(moduli)
+    for k, e in enumerate(moduli):
+        single = _oblique_history(TABLE1.replace(youngs_modulus=float(e)))
+        for a, b in zip(jax.tree_util.tree_leaves(single), jax.tree_util.tree_leaves(batched)):
+            a, b = np.asarray(a), np.asarray(b)[k]
+            np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12 * np.abs(a).max())
+
+
+# --- sticking velocity v_c (§4, §10) -----------------------------------------------------------
+
+VC_STEPS = (25, 50, 100, 200)
+VC_D1, VC_D2 = 56e-6, 64e-6
+# rows: Table 1; E × 8; Δγ × 10; ρ × 4; both diameters × 1.2
+VC_E = np.array([1, 8, 1, 1, 1]) * 3.162e7
+VC_DGAMMA = np.array([1, 1, 10, 1, 1]) * 5e-5
+VC_RHO = np.array([1, 1, 1, 4, 1]) * 2200.0
+VC_SIZE = np.array([1, 1, 1, 1, 1.2])
+VC_PREDICTED = np.array([1, 8 ** (-1 / 3), 10 ** (5 / 6), 4 ** (-1 / 2), 1.2 ** (-5 / 6)])
+
+
+def _critical(model, steps):
+    return jax.jit(jax.vmap(lambda e, g, rho, s: collision.critical_velocity(
+        Material(youngs_modulus=e, work_of_adhesion=g, density=rho), s * VC_D1, s * VC_D2,
+        model=model, steps_per_period=steps)))
+
+
+@pytest.fixture(scope="module")
+def critical():
+    """critical_velocity of the five materials/sizes at each N_c, one compiled batch per N_c."""
+    return {n: _critical(ContactModel(), n)(VC_E, VC_DGAMMA, VC_RHO, VC_SIZE) for n in VC_STEPS}
+
+
+def _dimensionless_critical_velocity(alpha):
+    """V_c of x'' = −x^{3/2} − α x^{1/4} x' + 1 (in contact; no force once x < 0), x(0) = 0,
+    x'(0) = V (see test_critical_velocity_scaling), by bisection on DOP853 solutions. The energy
+    ½x'² + (2/5)x^{5/2} − x only falls (damping), and is 0 − U(0) = 0 at exit, so a run
+    separates if it returns to x = 0 before its energy drops below 0, and sticks otherwise."""
+    def separates(v):
+        def rhs(_, y):
+            x = max(y[0], 0.0)
+            return [y[1], -x**1.5 - alpha * x**0.25 * y[1] + 1.0]
+
+        def exit_(_, y):
+            return y[0]
+
+        def bound(_, y):
+            x = max(y[0], 0.0)
+            return 0.5 * y[1] ** 2 + 0.4 * x**2.5 - x
+
+        exit_.terminal, exit_.direction, bound.terminal, bound.direction = True, -1, True, -1
+        sol = solve_ivp(rhs, (0, 1e3), [0.0, v], method="DOP853", rtol=1e-12, atol=1e-12,
+                        events=[exit_, bound])
+        assert sol.t_events[0].size + sol.t_events[1].size == 1
+        return sol.t_events[0].size == 1
+
+    lo, hi = 0.1, 10.0
+    assert separates(hi) and not separates(lo)
+    while hi - lo > 1e-10:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if separates(mid) else (mid, hi)
+    return 0.5 * (lo + hi)
+
+
+def test_critical_velocity_converges(critical):
+    """Under Δt refinement v_c converges to the continuous problem's V_c(α) × velocity_scale
+    (V_c by DOP853, independent of the library's integrator), at first order, since the
+    constant adhesion switches on and off as a step in δ: the error halves with each halving
+    of Δt (measured ratios 1.94, 1.95 and 2.02 from N_c = 25 to 200, 1.6 % left at N_c = 200;
+    V_c(α(0.85)) = 0.9452248, v_c = 0.2163 mm/s for the Table 1 pair)."""
+    for r in critical.values():
+        assert np.all(np.asarray(r.bracketed))
+        assert np.all(np.asarray(r.upper / r.lower) < 1 + 1e-6)  # bisection resolution
+    limit = _dimensionless_critical_velocity(float(TABLE1.damping_constant()))
+    scale = np.asarray(jax.vmap(lambda e, g, rho, s: collision.velocity_scale(
+        Material(youngs_modulus=e, work_of_adhesion=g, density=rho), s * VC_D1, s * VC_D2))(
+        VC_E, VC_DGAMMA, VC_RHO, VC_SIZE))
+    v = np.array([np.asarray(critical[n].velocity) for n in VC_STEPS]) / scale  # (N_c, rows)
+    error = v - limit
+    assert np.all(error > 0)  # the discrete pair sticks a little more
+    ratio = error[:-1] / error[1:]
+    assert np.all((ratio > 1.7) & (ratio < 2.3))
+    assert np.all(error[-1] < 0.02 * limit)
+    richardson = 2 * v[-1] - v[-2]  # removes the first-order term
+    np.testing.assert_allclose(richardson, limit, rtol=1e-3)
+
+
+def test_critical_velocity_scaling(critical):
+    """v_c ∝ E*^{-1/3} Δγ^{5/6} r*^{2/3} m*^{-1/2} at every N_c (§4).
+
+    Head-on, in contact: m* δ'' = −K_n δ^{3/2} − α √(m* K_n) δ^{1/4} δ' + F_a. With δ = L x,
+    L = (F_a/K_n)^{2/3}, and t = τ s, τ = √(m*/K_n) L^{-1/4}, every term divides by K_n L^{3/2}
+    = F_a: x'' = −x^{3/2} − α x^{1/4} x' + 1, x'(0) = V = v τ/L = v √(m*/K_n) (K_n/F_a)^{5/6}.
+    So sticking depends on α and V only, and v_c = V_c(α) √(K_n/m*) (F_a/K_n)^{5/6}
+    ∝ K_n^{-1/3} F_a^{5/6} m*^{-1/2}, with K_n ∝ E* √r*, F_a ∝ r* Δγ. The §7 timestep is
+    T(δ_max)/N_c, δ_max from (2/5) K_n δ^{5/2} − F_a δ = ½ m* v², which in these units reads
+    (2/5) x^{5/2} − x = V²/2 and T ∝ τ: the discrete map scales too, so the ratios hold at any
+    N_c, to the bisection resolution (5.5e-7). Rows: E × 8 → 1/2; Δγ × 10 → 10^{5/6};
+    ρ × 4 → 1/2; d × 1.2 → 1.2^{-5/6}."""
+    for n in VC_STEPS:
+        v = np.asarray(critical[n].velocity)
+        np.testing.assert_allclose(v / v[0], VC_PREDICTED, rtol=2e-6)
+    scale = np.asarray(jax.vmap(lambda e, g, rho, s: collision.velocity_scale(
+        Material(youngs_modulus=e, work_of_adhesion=g, density=rho), s * VC_D1, s * VC_D2))(
+        VC_E, VC_DGAMMA, VC_RHO, VC_SIZE))
+    np.testing.assert_allclose(scale / scale[0], VC_PREDICTED, rtol=1e-13)
+
+
+def test_dmt_sticks_more_than_constant(critical):
+    """DMT adhesion attracts before contact and grows with overlap (Φ >= 1), so a DMT pair
+    sticks at speeds where the constant model's separates: v_c(dmt) > v_c(constant) > 0
+    (measured 0.78 vs 0.23 mm/s at N_c = 50)."""
+    r = _critical(ContactModel(adhesion="dmt"), 50)(VC_E[:1], VC_DGAMMA[:1], VC_RHO[:1], VC_SIZE[:1])
+    assert bool(r.bracketed[0])
+    assert float(r.velocity[0]) > 1.5 * float(critical[50].velocity[0]) > 0
+
+
+# --- gradients against finite differences of the same discrete map (§3–§5) -------------------
+
+GRAD_SPEED = 1e-3  # m/s, ~4 v_c: adhesion changes the rebound by a few %
+GRAD_ANGLES = (0.0, 0.4)  # head-on and oblique
+
+
+def _grad_problem():
+    """rebound and tangential velocity as functions of relative changes of (α, E, Δγ), at fixed
+    Δt and step count so that AD and FD see the same discrete map."""
+    a0, e0, g0 = float(TABLE1.damping_constant()), TABLE1.youngs_modulus, TABLE1.work_of_adhesion
+    c = materials.pair_constants(TABLE1, D1 / 2, D2 / 2)
+    dt = float(timestep.collision_timestep(GRAD_SPEED, c, materials.pull_off_force(c)))
+
+    def out(p, angle):
+        mat = Material(alpha=a0 * p[0], youngs_modulus=e0 * p[1], work_of_adhesion=g0 * p[2])
+        r = collision.oblique(mat, D1, D2, GRAD_SPEED, angle, dt=dt, n_steps=150)
+        return jnp.stack([r.rebound, r.tangential])
+
+    return out
+
+
+def test_gradients_match_finite_differences():
+    """d(rebound, tangential)/d(α, E, Δγ) by forward AD against central differences, head-on
+    and oblique, with adhesion (Δγ = Table 1) and without (Δγ = 0, where the Δγ derivative is
+    that of switching adhesion on). h: FD truncation error ∝ h² was 5e-4 relative at h = 1e-3,
+    and the map's rounding noise (~1e-12 relative) reaches 1e-5 at h = 1e-6; at h = 1e-4 and
+    h/2 the differences agree with each other and with AD to < 3e-7 of the largest derivative
+    of each output, so both are compared at 2e-6. One compiled program: jvp, whose primal part
+    also gives the FD values."""
+    out = _grad_problem()
+    base = np.array([[1.0, 1.0, 1.0], [1.0, 1.0, 0.0]])
+    h = np.array([1e-4, 5e-5])
+    steps = np.concatenate([np.eye(3) * hk for hk in h])  # (6, 3): (h, axis)
+    # per (base, angle): 3 tangents at the base point, then primal values at base ± steps
+    points = np.concatenate([np.repeat(base[:, None], 3, 1), base[:, None] + steps, base[:, None] - steps], 1)
+    tangents = np.concatenate([np.broadcast_to(np.eye(3), (2, 3, 3)), np.zeros((2, 12, 3))], 1)
+    grid = lambda x: np.broadcast_to(x[:, None], (2, len(GRAD_ANGLES)) + x.shape[1:])
+    angles = np.broadcast_to(np.array(GRAD_ANGLES)[None, :, None], (2, len(GRAD_ANGLES), 15))
+    jvp = jax.jit(jax.vmap(lambda p, t, a: jax.jvp(lambda q: out(q, a), (p,), (t,))))
+    value, deriv = jvp(grid(points).reshape(-1, 3), grid(tangents).reshape(-1, 3), angles.reshape(-1))
+    value, deriv = (np.asarray(x).reshape(2, len(GRAD_ANGLES), 15, 2) for x in (value, deriv))
+    jac = np.moveaxis(deriv[:, :, :3], -1, -2)  # (base, angle, output, axis)
+    fd = (value[:, :, 3:9] - value[:, :, 9:]) / (2 * np.repeat(h, 3)[:, None])
+    fd = np.moveaxis(fd.reshape(2, len(GRAD_ANGLES), 2, 3, 2), -1, -2)  # (base, angle, h, output, axis)
+    scale = np.abs(jac).max(axis=-1, keepdims=True) + 1e-300  # per output
+    assert np.all(np.abs(fd[:, :, 0] - fd[:, :, 1]) <= 2e-6 * scale)
+    assert np.all(np.abs(fd[:, :, 0] - jac) <= 2e-6 * scale)
+    assert np.all(np.isfinite(jac))
+    assert np.all(np.abs(jac[:, :, 0]) > 0)  # the rebound depends on every parameter
+    assert np.all(jac[:, 0, 1] == 0)  # head-on: no tangential velocity at all
