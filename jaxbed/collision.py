@@ -26,6 +26,10 @@ from jaxbed.integrate import Bodies, make_velocity_verlet
 from jaxbed.materials import Material
 
 DEFAULT_PERIODS = 3.0
+# N_c of the two-body studies: the cheapest of benchmarks/collision_accuracy.py's grid that keeps
+# v_c within 0.5 % of its converged value (v_c error ≈ +3.25/N_c at e = 0.85, first order: the
+# constant adhesion switches on and off within a step). The bed keeps §7's N_c ≈ 50.
+DEFAULT_STEPS_PER_PERIOD = 800
 
 
 class Collision(NamedTuple):
@@ -143,7 +147,7 @@ def _broadcast_call(fn, *args):
 
 def oblique(material: Material, d1, d2, speed, angle, *, model: ContactModel = ContactModel(),
             wall_material: Material | None = None,
-            steps_per_period: int = timestep.DEFAULT_STEPS_PER_PERIOD,
+            steps_per_period: int = DEFAULT_STEPS_PER_PERIOD,
             periods: float = DEFAULT_PERIODS, dt=None, n_steps: int | None = None,
             history: bool = False) -> Collision:
     """Impact at normal approach `speed` (m/s) and `angle` from the normal (rad); d2=None: a wall."""

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 
 from jaxbed.materials import PairConstants
 
-DEFAULT_STEPS_PER_PERIOD = 50  # N_c; benchmarks/collision_accuracy.py measures this choice
+DEFAULT_STEPS_PER_PERIOD = 50  # N_c of the bed (§7, the paper); two-body studies use more
 
 
 def contact_period(overlap, c: PairConstants):
