@@ -1,0 +1,70 @@
+"""Gas–particle drag laws (PHYSICS.md §8).
+
+The drag on a particle of volume V_p is F_d = β V_p/(1 − ε) (u − v_p). Every law here returns
+the per-particle-volume coefficient k = β/(1 − ε) (kg m⁻³ s⁻¹), finite as ε → 1 (a lone sphere),
+so F_d = k V_p (u − v_p). Arguments: gas fraction ε, slip speed |u − v_p| (m/s), particle
+diameter d (m), gas density ρ_f (kg/m³) and viscosity μ_g (Pa s); all broadcast. Gradients are
+finite at zero slip.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+LAWS = ("wen_yu", "gidaspow", "beetstra")
+WEN_YU_SWITCH = 1000.0  # ε Re where C_d becomes 0.44 (§8)
+GIDASPOW_SWITCH = 0.8  # ε below which Gidaspow uses Ergun
+
+
+def _power(x, p):
+    """x**p for x >= 0, zero at x = 0 with a finite gradient (double where)."""
+    positive = x > 0
+    return jnp.where(positive, jnp.where(positive, x, 1.0) ** p, 0.0)
+
+
+def reynolds(slip, diameter, density, viscosity):
+    """Particle Reynolds number Re = ρ_f d |u − v_p| / μ_g (§8)."""
+    return density * diameter * slip / viscosity
+
+
+def wen_yu(eps, slip, diameter, density, viscosity):
+    """Wen & Yu (§8): β = (3/4) C_d ε(1 − ε) ρ_f |u − v_p|/d ε^−2.65, returned as β/(1 − ε).
+
+    C_d |u − v_p| is formed without dividing by Re, so zero slip is regular."""
+    ere = eps * reynolds(slip, diameter, density, viscosity)
+    stokes = 24.0 * viscosity / (eps * density * diameter)
+    cd_slip = jnp.where(ere < WEN_YU_SWITCH, stokes * (1.0 + 0.15 * _power(ere, 0.687)),
+                        0.44 * slip)
+    return 0.75 * density * cd_slip / diameter * eps**-1.65
+
+
+def gidaspow(eps, slip, diameter, density, viscosity):
+    """Gidaspow (§8 option): Ergun below ε = 0.8, β = 150 (1−ε)² μ_g/(ε d²) + 1.75 (1−ε) ρ_f
+    |u − v_p|/d, Wen & Yu above; returned as β/(1 − ε)."""
+    ergun = 150.0 * (1.0 - eps) * viscosity / (eps * diameter**2) + 1.75 * density * slip / diameter
+    return jnp.where(eps < GIDASPOW_SWITCH, ergun, wen_yu(eps, slip, diameter, density, viscosity))
+
+
+def beetstra(eps, slip, diameter, density, viscosity):
+    """Beetstra, van der Hoef & Kuipers (2007) (§8 option): β = 18 μ_g ε(1 − ε) F/d² with
+    F = 10φ/ε² + ε²(1 + 1.5√φ) + 0.413 Re_s/(24 ε²) (1/ε + 3εφ + 8.4 Re_s^−0.343)
+    / (1 + 10^{3φ} Re_s^{−(1+4φ)/2}), φ = 1 − ε, Re_s = ε Re; returned as β/(1 − ε)."""
+    phi = 1.0 - eps
+    res = eps * reynolds(slip, diameter, density, viscosity)
+    q = 0.5 * (1.0 + 4.0 * phi)  # numerator and denominator multiplied by Re_s^q: regular at 0
+    numerator = _power(res, 1.0 + q) * (1.0 / eps + 3.0 * eps * phi) + 8.4 * _power(res, q + 0.657)
+    inertial = 0.413 / (24.0 * eps**2) * numerator / (_power(res, q) + 10.0 ** (3.0 * phi))
+    f = 10.0 * phi / eps**2 + eps**2 * (1.0 + 1.5 * _power(phi, 0.5)) + inertial
+    return 18.0 * viscosity * eps * f / diameter**2
+
+
+def get(law: str):
+    """The coefficient function of a law named in `LAWS`."""
+    if law not in LAWS:
+        raise ValueError(f"drag law {law!r}: choose one of {LAWS}")
+    return {"wen_yu": wen_yu, "gidaspow": gidaspow, "beetstra": beetstra}[law]
+
+
+def beta(law: str, eps, slip, diameter, density, viscosity):
+    """The interphase momentum-transfer coefficient β of §8 (kg m⁻³ s⁻¹)."""
+    return (1.0 - eps) * get(law)(eps, slip, diameter, density, viscosity)

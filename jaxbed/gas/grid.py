@@ -1,0 +1,316 @@
+"""The gas-phase grid: a MAC (staggered) grid of cubic cells, its boundary conditions and
+configuration (PHYSICS.md §1, §9).
+
+Cells are cubes of side h, `shape` = (nx, ny, nz). Pressure and the gas fraction ε live at cell
+centres, shape (nx, ny, nz). Each velocity component lives on the faces normal to it:
+u_x on x-faces (nx+1, ny, nz), u_y on y-faces (nx, ny+1, nz), u_z on z-faces (nx, ny, nz+1);
+with periodic x, u_x has nx faces (face nx is face 0). The velocity is the interstitial gas
+velocity u (the superficial velocity is ε u).
+
+Boundaries (§9): inlet z = 0 with u = (0, 0, U/ε) (uniform superficial velocity U, a central jet,
+or U(t) ramped); outlet z = Lz with P = 0 and ∂u/∂z = 0; y walls no-slip; x faces free-slip
+(u_x = 0, ∂u_y/∂x = ∂u_z/∂x = 0) or periodic. They are expressed as ghost values one cell
+beyond the boundary: "even" (ghost = the value inside: free-slip, zero gradient, Neumann),
+"odd" (ghost = −the value inside: zero on the boundary, no-slip, P = 0), "zero" or "wrap"
+(periodic).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from jaxbed.gas import drag as drag_laws
+
+KERNELS = ("cic", "tsc")
+
+
+def _require(ok: bool, name: str, rule: str, value: Any) -> None:
+    if not ok:
+        raise ValueError(f"{name} = {value!r}: {rule}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Inlet:
+    """Inlet at z = 0 (§9): superficial velocity `velocity` (m/s) everywhere, or U(t) given by
+    `ramp_times` (s) and `ramp_velocities` (m/s), linear in between and held at the ends; with
+    `jet_velocity` set, the middle `jet_width` (m) of y blows at that superficial speed and the
+    rest at U (the background). Gas enters each inlet cell at u_z = U/ε."""
+
+    velocity: float = 0.02
+    jet_velocity: float | None = None
+    jet_width: float = 0.9e-3
+    ramp_times: tuple[float, ...] = ()
+    ramp_velocities: tuple[float, ...] = ()
+
+    def __post_init__(self):
+        _require(math.isfinite(self.velocity), "Inlet.velocity", "must be finite (m/s)",
+                 self.velocity)
+        _require(self.jet_velocity is None or math.isfinite(self.jet_velocity),
+                 "Inlet.jet_velocity", "must be finite (m/s) or None", self.jet_velocity)
+        _require(self.jet_width > 0, "Inlet.jet_width", "must be > 0 m", self.jet_width)
+        _require(len(self.ramp_times) == len(self.ramp_velocities), "Inlet.ramp_velocities",
+                 "needs one velocity per ramp time", self.ramp_velocities)
+        _require(all(b > a for a, b in zip(self.ramp_times, self.ramp_times[1:])),
+                 "Inlet.ramp_times", "must increase strictly", self.ramp_times)
+        _require(all(math.isfinite(v) for v in self.ramp_velocities), "Inlet.ramp_velocities",
+                 "must be finite (m/s)", self.ramp_velocities)
+
+    def background(self, time):
+        """U(t), the superficial velocity outside the jet (m/s)."""
+        if not self.ramp_times:
+            return jnp.full(jnp.shape(time), float(self.velocity))
+        return jnp.interp(time, jnp.asarray(self.ramp_times), jnp.asarray(self.ramp_velocities))
+
+
+@dataclasses.dataclass(frozen=True)
+class GasConfig:
+    """Static description of the gas phase (hashable). Defaults: the paper's Table 1 (§1).
+
+    `drag`: "wen_yu" (§8 default) | "gidaspow" | "beetstra". `kernel`: the particle–grid kernel,
+    "cic" (trilinear cloud-in-cell) or "tsc" (quadratic B-spline over 3 cells, smoother).
+    `pressure_tol`: the continuity residual |∇·(εu) + ∂ε/∂t| the pressure solve reaches in every
+    cell (1/s). `momentum_rtol`: relative residual of the implicit momentum predictor.
+    """
+
+    shape: tuple[int, int, int] = (2, 20, 50)
+    cell_size: float = 0.18e-3  # h (m)
+    density: float = 0.7118  # ρ_f (kg/m³)
+    viscosity: float = 25.04e-6  # μ_g (Pa s)
+    dt: float = 2e-4  # Δt_f (s)
+    gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)  # m/s²
+    inlet: Inlet = Inlet()
+    periodic_x: bool = False
+    eps_min: float = 0.25
+    drag: str = "wen_yu"
+    kernel: str = "cic"
+    pressure_tol: float = 1e-6  # 1/s
+    momentum_rtol: float = 1e-12
+    max_iterations: int = 2000
+
+    def __post_init__(self):
+        _require(len(self.shape) == 3 and all(isinstance(n, int) and n >= 1 for n in self.shape),
+                 "GasConfig.shape", "must be three positive integers (nx, ny, nz)", self.shape)
+        _require(self.shape[2] >= 2, "GasConfig.shape", "needs nz >= 2", self.shape)
+        for name in ("cell_size", "density", "viscosity", "dt", "pressure_tol", "momentum_rtol"):
+            value = getattr(self, name)
+            _require(math.isfinite(value) and value > 0, f"GasConfig.{name}", "must be > 0", value)
+        _require(0 < self.eps_min < 1, "GasConfig.eps_min", "must lie in (0, 1)", self.eps_min)
+        _require(len(self.gravity) == 3, "GasConfig.gravity", "must be a 3-vector (m/s²)",
+                 self.gravity)
+        _require(self.drag in drag_laws.LAWS, "GasConfig.drag", f"choose one of {drag_laws.LAWS}",
+                 self.drag)
+        _require(self.kernel in KERNELS, "GasConfig.kernel", f"choose one of {KERNELS}",
+                 self.kernel)
+        _require(self.max_iterations >= 1, "GasConfig.max_iterations", "must be >= 1",
+                 self.max_iterations)
+        if self.inlet.jet_velocity is not None:
+            _require(self.inlet.jet_width <= self.lengths[1], "Inlet.jet_width",
+                     f"must not exceed Ly = {self.lengths[1]} m", self.inlet.jet_width)
+
+    @property
+    def lengths(self) -> tuple[float, float, float]:
+        """(Lx, Ly, Lz) in m."""
+        return tuple(n * self.cell_size for n in self.shape)
+
+    @property
+    def cell_volume(self) -> float:
+        return self.cell_size**3
+
+
+class Faces(NamedTuple):
+    """A vector field on the MAC faces: component k on the faces normal to axis k."""
+
+    x: Any
+    y: Any
+    z: Any
+
+
+class GasState(NamedTuple):
+    """The gas at one time (§9). `eps` is the gas fraction of the particles this state was
+    solved with (the next step's ε at the old time)."""
+
+    velocity: Faces  # interstitial gas velocity u on the faces (m/s)
+    pressure: Any  # P at the cell centres (Pa), 0 on the outlet face
+    eps: Any  # gas fraction ε at the cell centres
+    time: Any  # t (s)
+
+
+def face_shape(config: GasConfig, component: int) -> tuple[int, int, int]:
+    """Array shape of velocity component `component` (0, 1, 2)."""
+    shape = list(config.shape)
+    if not (component == 0 and config.periodic_x):
+        shape[component] += 1
+    return tuple(shape)
+
+
+def zeros_faces(config: GasConfig) -> Faces:
+    return Faces(*(jnp.zeros(face_shape(config, k)) for k in range(3)))
+
+
+def is_periodic(config: GasConfig, axis: int) -> bool:
+    return axis == 0 and config.periodic_x
+
+
+# --- ghost values -------------------------------------------------------------------------
+
+def scalar_ghosts(config: GasConfig, axis: int) -> tuple[str, str]:
+    """Ghost modes of a cell scalar with zero normal gradient at every boundary (ε, stresses)."""
+    return ("wrap", "wrap") if is_periodic(config, axis) else ("even", "even")
+
+
+def stress_ghosts(config: GasConfig, axis: int) -> tuple[str, str]:
+    """Normal viscous stress beyond the boundaries normal to `axis`: zero above the outlet
+    (∂u_z/∂z = 0 there), irrelevant elsewhere (those faces have set velocities)."""
+    if axis == 2:
+        return ("even", "zero")
+    return scalar_ghosts(config, axis)
+
+
+def pressure_ghosts(config: GasConfig, axis: int) -> tuple[str, str]:
+    """Pressure (§9): Neumann at the inlet, walls and x faces, P = 0 on the outlet face."""
+    if axis == 2:
+        return ("even", "odd")
+    return scalar_ghosts(config, axis)
+
+
+def velocity_ghosts(config: GasConfig, component: int, axis: int) -> tuple[str, str]:
+    """Ghost modes of velocity component `component` across the boundaries normal to `axis` (§9).
+
+    Along its own axis a component sits on the boundary faces, whose values are set (walls,
+    inlet) or free (outlet, copied outwards: ∂u/∂z = 0)."""
+    if is_periodic(config, axis):
+        return ("wrap", "wrap")
+    if component == axis:
+        return ("even", "even")
+    if axis == 0:
+        return ("even", "even")  # free-slip x faces
+    if axis == 1:
+        return ("odd", "odd")  # no-slip y walls
+    return ("odd", "even")  # inlet: tangential u = 0; outlet: zero gradient
+
+
+def fixed_faces(config: GasConfig) -> Faces:
+    """Boolean masks of the faces whose normal velocity the boundary sets (walls, x faces, inlet)."""
+    masks = []
+    for k in range(3):
+        m = np.zeros(face_shape(config, k), dtype=bool)
+        if not is_periodic(config, k):
+            index = [slice(None)] * 3
+            index[k] = 0
+            m[tuple(index)] = True
+            if k != 2:  # the outlet face z = Lz is free
+                index[k] = -1
+                m[tuple(index)] = True
+        masks.append(jnp.asarray(m))
+    return Faces(*masks)
+
+
+def _edge(a, axis: int, first: bool):
+    n = a.shape[axis]
+    return lax.slice_in_dim(a, 0 if first else n - 1, 1 if first else n, axis=axis)
+
+
+def pad(a, axis: int, modes: tuple[str, str]):
+    """`a` with one ghost layer on each side of `axis`, by the ghost modes (lo, hi)."""
+    if modes[0] == "wrap":
+        return jnp.concatenate([_edge(a, axis, False), a, _edge(a, axis, True)], axis=axis)
+    ghosts = []
+    for mode, edge in zip(modes, (_edge(a, axis, True), _edge(a, axis, False))):
+        ghosts.append({"even": edge, "odd": -edge, "zero": jnp.zeros_like(edge)}[mode])
+    return jnp.concatenate([ghosts[0], a, ghosts[1]], axis=axis)
+
+
+def _diff(a, axis: int):
+    n = a.shape[axis]
+    return lax.slice_in_dim(a, 1, n, axis=axis) - lax.slice_in_dim(a, 0, n - 1, axis=axis)
+
+
+def _mean(a, axis: int):
+    n = a.shape[axis]
+    return 0.5 * (lax.slice_in_dim(a, 1, n, axis=axis) + lax.slice_in_dim(a, 0, n - 1, axis=axis))
+
+
+def _drop_duplicate_face(a, axis: int, modes):
+    """With wrap ghosts the face list closes on itself; keep faces 0 … n−1."""
+    if modes[0] != "wrap":
+        return a
+    return lax.slice_in_dim(a, 0, a.shape[axis] - 1, axis=axis)
+
+
+def cells_to_faces_diff(a, axis: int, modes):
+    """Difference a[i] − a[i−1] of values centred along `axis`, at the faces between them."""
+    return _drop_duplicate_face(_diff(pad(a, axis, modes), axis), axis, modes)
+
+
+def cells_to_faces_mean(a, axis: int, modes):
+    """Mean of neighbouring values centred along `axis`, at the faces between them."""
+    return _drop_duplicate_face(_mean(pad(a, axis, modes), axis), axis, modes)
+
+
+def faces_to_cells_diff(f, axis: int, periodic: bool):
+    """Difference f[i+1] − f[i] of face values along `axis`, at the cell centres."""
+    if periodic:
+        return jnp.roll(f, -1, axis=axis) - f
+    return _diff(f, axis)
+
+
+def faces_to_cells_mean(f, axis: int, periodic: bool):
+    if periodic:
+        return 0.5 * (jnp.roll(f, -1, axis=axis) + f)
+    return _mean(f, axis)
+
+
+def face_values(config: GasConfig, cell_field, axis: int):
+    """A cell field (ε) averaged onto the faces normal to `axis`; boundary faces take the cell's."""
+    return cells_to_faces_mean(cell_field, axis, scalar_ghosts(config, axis))
+
+
+def divergence(config: GasConfig, flux: Faces):
+    """∇·F at the cell centres of a face flux field (1/m × units of F)."""
+    h = config.cell_size
+    return sum(faces_to_cells_diff(f, k, is_periodic(config, k)) for k, f in enumerate(flux)) / h
+
+
+def gradient(config: GasConfig, pressure) -> Faces:
+    """∇P on the faces with the pressure boundary conditions (§9): zero on the Neumann faces,
+    −2 P/h on the outlet face (P = 0 there)."""
+    h = config.cell_size
+    return Faces(*(cells_to_faces_diff(pressure, k, pressure_ghosts(config, k)) / h
+                   for k in range(3)))
+
+
+def cell_centres(config: GasConfig, axis: int):
+    """Coordinates of the cell centres along `axis` (m)."""
+    return (np.arange(config.shape[axis]) + 0.5) * config.cell_size
+
+
+def inlet_superficial_velocity(config: GasConfig, time):
+    """Superficial inlet velocity entering each bottom cell, (nx, ny) (m/s) (§9).
+
+    With a jet, each cell gets the area-weighted mean of the jet and the background over its
+    y extent, so the inlet flux is exact for any jet width."""
+    inlet = config.inlet
+    background = inlet.background(time)
+    nx, ny, _ = config.shape
+    if inlet.jet_velocity is None:
+        return jnp.full((nx, ny), 1.0) * background
+    h, ly = config.cell_size, config.lengths[1]
+    lo, hi = 0.5 * (ly - inlet.jet_width), 0.5 * (ly + inlet.jet_width)
+    y0 = np.arange(ny) * h
+    covered = np.clip(np.minimum(y0 + h, hi) - np.maximum(y0, lo), 0.0, h) / h
+    column = covered * inlet.jet_velocity + (1.0 - covered) * background
+    return jnp.broadcast_to(column, (nx, ny))
+
+
+def boundary_velocity(config: GasConfig, eps, time) -> Faces:
+    """The set normal velocities on the fixed faces (zero on walls, U/ε on the inlet), zero
+    elsewhere (§9)."""
+    u = zeros_faces(config)
+    inlet = inlet_superficial_velocity(config, time) / eps[:, :, 0]
+    return u._replace(z=jnp.concatenate([inlet[:, :, None], u.z[:, :, 1:]], axis=2))
