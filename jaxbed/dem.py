@@ -1,0 +1,341 @@
+"""The particle phase: state, contact forces on the neighbour lists, one velocity-Verlet step
+(PHYSICS.md §1–§7).
+
+`make_dem_step(config, fns)` builds `step(state, material, wall_material=None)`, two stages:
+`refresh` (rebuild the lists where the coming step will evaluate forces, if some particle has moved
+more than skin/2) and `advance` (one velocity-Verlet step on the lists as they are). The contact
+forces of pairs and walls come from `jaxbed.contact.make_contact_force`, the function the two-body
+studies verify, and the integrator is `jaxbed.integrate.make_velocity_verlet`. Everything that
+is off in `DEMConfig` (friction, adhesion, walls, gravity) is never traced. Materials are dynamic
+arguments (jit, vmap and grad act on their fields); the particle masses are the state's.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, NamedTuple
+
+import jax.numpy as jnp
+from jax.ops import segment_sum
+
+from jaxbed import materials, neighbors, timestep
+from jaxbed.contact import (ContactHistory, ContactModel, adhesion, make_contact_force,
+                            pair_geometry, plane_geometry, torques)
+from jaxbed.contact.normal import hertz_energy
+from jaxbed.integrate import Bodies, half_kick, kinetic_energy, make_velocity_verlet
+from jaxbed.materials import GRAVITY, Material
+
+
+@dataclasses.dataclass(frozen=True)
+class DEMConfig:
+    """Static description of a particle scene (hashable; SI units; defaults: PHYSICS.md §1, §7).
+
+    box: (Lx, Ly, Lz), periodic in x, walls at the y and z faces when `walls`.
+    gravity: g along −z (m/s²); 0 leaves the term out.
+    skin: neighbour-list skin (m); capacity_factor: list buffers = occupancy × this.
+    steps_per_period: N_c of §7; impact_speed: the largest relative speed expected before
+    contacts exist (m/s; the paper's Δt corresponds to ≈ 10 m/s between mean-sized particles).
+    min_steps_per_period: a contact resolved by fewer steps per equivalent-spring period is
+    unstable: an error with a fixed Δt; the adaptive rule reruns the chunk with a smaller Δt
+    already below max(min_steps_per_period, N_c/2) (`jaxbed.run`).
+    max_overlap_ratio: δ/r* beyond which the run stops (interpenetration).
+    all_pairs: accept jax-md's all-pairs list when the box is too small for a cell list.
+    """
+
+    box: tuple = (0.36e-3, 3.6e-3, 9e-3)
+    model: ContactModel = ContactModel()
+    walls: bool = True
+    gravity: float = GRAVITY
+    skin: float = 10e-6
+    capacity_factor: float = 1.25
+    steps_per_period: int = timestep.DEFAULT_STEPS_PER_PERIOD
+    impact_speed: float = 1.0
+    min_steps_per_period: float = 10.0
+    max_overlap_ratio: float = 0.75
+    all_pairs: bool = False
+
+    def __post_init__(self):
+        box = tuple(float(x) for x in self.box)
+        if len(box) != 3 or not all(x > 0 and math.isfinite(x) for x in box):
+            raise ValueError(f"DEMConfig.box = {self.box!r}: three lengths > 0 (m)")
+        object.__setattr__(self, "box", box)
+        rules = {"gravity": (self.gravity >= 0, "must be >= 0 m/s² (it points along −z)"),
+                 "skin": (self.skin >= 0, "must be >= 0 m"),
+                 "capacity_factor": (self.capacity_factor >= 1, "must be >= 1"),
+                 "steps_per_period": (self.steps_per_period > 0, "must be > 0"),
+                 "impact_speed": (self.impact_speed > 0, "must be > 0 m/s"),
+                 "min_steps_per_period": (self.min_steps_per_period > 0, "must be > 0"),
+                 "max_overlap_ratio": (self.max_overlap_ratio > 0, "must be > 0")}
+        for name, (ok, rule) in rules.items():
+            if not ok:
+                raise ValueError(f"DEMConfig.{name} = {getattr(self, name)!r}: {rule}")
+
+
+class ParticleState(NamedTuple):
+    """The particle phase (a pytree of arrays). `bodies.force/torque` are those at `position`."""
+
+    bodies: Bodies  # position float64 (N, 3), x in [0, Lx)
+    neighbors: neighbors.Neighbors
+    pair_history: ContactHistory  # tangential springs on the pair slots, (P, 3)
+    wall_history: ContactHistory  # ... on the wall slots, (W, 3)
+    time: Any  # s
+    dt: Any  # s, the step the driver uses next
+    step: Any  # int64
+
+
+class StepInfo(NamedTuple):
+    """Cheap per-step reductions used by the driver's checks."""
+
+    max_overlap_ratio: Any  # max δ/r* over contacts
+    max_stiffness: Any  # max ω² = 0.8 K_n √δ / m* over contacts (1/s²), §7
+    finite: Any  # all velocities and spins finite
+
+
+def neighbor_spec(config: DEMConfig, radius, material: Material | None = None,
+                  capacities: neighbors.Capacities = neighbors.Capacities()):
+    """The list spec of a scene with these radii (host side; capacities are filled by
+    `neighbors.allocate`). The contact distance is 2 r_max plus the adhesion range (§4)."""
+    r_max = float(jnp.max(radius))
+    reach = -float(adhesion.interaction_start(
+        config.model.adhesion, materials.pair_constants(material or Material(), r_max, r_max)))
+    return neighbors.NeighborSpec(
+        box=config.box, contact_distance=2.0 * r_max + reach, reach=reach,
+        skin=float(config.skin), walls=config.walls, capacities=capacities,
+        all_pairs=config.all_pairs)
+
+
+def _pair_geometry(config: DEMConfig, b: Bodies, nb: neighbors.Neighbors):
+    n = b.position.shape[0]
+    i, j = nb.i, nb.j
+    separation = neighbors.periodic_x_displacement(config.box)(b.position[j], b.position[i])
+    r_i, r_j = b.radius[i], b.radius[j]
+    g = pair_geometry(separation, b.velocity[i], b.velocity[j], b.spin[i], b.spin[j], r_i, r_j,
+                      j < n)
+    return g, r_i, r_j
+
+
+def _wall_geometry(config: DEMConfig, b: Bodies, nb: neighbors.Neighbors):
+    n = b.position.shape[0]
+    p = nb.wall_particle
+    points, normals = neighbors.wall_planes(config.box)
+    r = b.radius[p]
+    g = plane_geometry(b.position[p], b.velocity[p], b.spin[p], r, jnp.asarray(points)[nb.wall],
+                       jnp.asarray(normals)[nb.wall])
+    return g._replace(overlap=jnp.where(p < n, g.overlap, -1.0)), r
+
+
+def omega_squared(overlap, c: materials.PairConstants):
+    """ω² = k_eq/m* = 0.8 K_n √δ / m* of the equivalent linear spring (§7); 0 out of contact."""
+    touching = overlap > 0
+    return jnp.where(touching, 0.8 * c.k_n * jnp.sqrt(jnp.where(touching, overlap, 1.0))
+                     / c.m_eff, 0.0)
+
+
+def _max(x):
+    return jnp.max(x, initial=0.0)
+
+
+def outside(config: DEMConfig, position):
+    """Per particle: centre beyond a y or z face of the box, or not finite (§1)."""
+    _, ly, lz = config.box
+    y, z = position[:, 1], position[:, 2]
+    return (y < 0) | (y > ly) | (z < 0) | (z > lz) | ~jnp.all(jnp.isfinite(position), -1)
+
+
+def make_forces(config: DEMConfig):
+    """forces(bodies, nb, pair_history, wall_history, material, wall_material, dt) ->
+    (force, torque, pair_history, wall_history, (max δ/r*, max ω²)): contact forces (§3–§5) on
+    the list slots, walls (§6) and gravity at `bodies.position`."""
+    contact_force = make_contact_force(config.model)
+    friction = config.model.friction
+    weight = jnp.array([0.0, 0.0, -config.gravity])
+
+    def forces(b: Bodies, nb, pair_history, wall_history, material, wall_material, dt):
+        n = b.position.shape[0]
+        g, r_i, r_j = _pair_geometry(config, b, nb)
+        c = materials.pair_constants(material, r_i, r_j)
+        f = contact_force(c, g, pair_history, dt)
+        force = (segment_sum(f.force, nb.i, n, indices_are_sorted=True)
+                 - segment_sum(f.force, nb.j, n))
+        torque = jnp.zeros_like(force)
+        if friction:
+            t_i, t_j = torques(f, g, r_i, r_j)
+            torque = (segment_sum(t_i, nb.i, n, indices_are_sorted=True)
+                      + segment_sum(t_j, nb.j, n))
+        ratio = _max(g.overlap / c.r_eff)
+        stiffness = _max(omega_squared(g.overlap, c))
+        pair_history = f.history
+        if config.walls:
+            gw, r = _wall_geometry(config, b, nb)
+            cw = materials.wall_constants(material, r, wall_material)
+            fw = contact_force(cw, gw, wall_history, dt)
+            force = force + segment_sum(fw.force, nb.wall_particle, n, indices_are_sorted=True)
+            if friction:
+                torque = torque + segment_sum(torques(fw, gw, r), nb.wall_particle, n,
+                                              indices_are_sorted=True)
+            ratio = jnp.maximum(ratio, _max(gw.overlap / r))
+            stiffness = jnp.maximum(stiffness, _max(omega_squared(gw.overlap, cw)))
+            wall_history = fw.history
+        if config.gravity:
+            force = force + b.mass[:, None] * weight
+        return force, torque, pair_history, wall_history, (ratio, stiffness)
+
+    return forces
+
+
+def drifted_position(config: DEMConfig, state: ParticleState):
+    """Where the coming velocity-Verlet step will evaluate the forces (half kick, drift, wrap:
+    the same arithmetic as the step, §6)."""
+    b = half_kick(state.bodies, state.dt)
+    return neighbors.wrap_x(b.position + state.dt * b.velocity, config.box)
+
+
+def make_refresh(config: DEMConfig, fns: neighbors.NeighborFns):
+    """refresh(state) -> state whose lists hold every pair that can touch at the coming step's
+    force evaluation: rebuilt there (springs carried over, §5) when some particle will have moved
+    more than skin/2 since the last rebuild. needs(state) -> bool says whether it would rebuild."""
+
+    def needs(state: ParticleState):
+        return fns.needs_rebuild(state.neighbors, drifted_position(config, state))
+
+    def refresh(state: ParticleState):
+        nb, pair_history, wall_history = fns.update(
+            state.neighbors, drifted_position(config, state), state.bodies.radius,
+            state.pair_history, state.wall_history)
+        return state._replace(neighbors=nb, pair_history=pair_history, wall_history=wall_history)
+
+    return refresh, needs
+
+
+def make_advance(config: DEMConfig):
+    """advance(state, material, wall_material=None) -> (state, StepInfo): one velocity-Verlet
+    step of length `state.dt` (§6) on the lists as they are, x wrapped into [0, Lx) (§1)."""
+    forces = make_forces(config)
+
+    def advance(state: ParticleState, material: Material, wall_material: Material | None = None):
+        nb = state.neighbors
+
+        def force_fn(b, histories, dt):
+            b = b._replace(position=neighbors.wrap_x(b.position, config.box))
+            force, torque, *histories, extra = forces(b, nb, *histories, material,
+                                                      wall_material, dt)
+            return force, torque, tuple(histories), extra
+
+        b, (pair_history, wall_history), (ratio, stiffness) = make_velocity_verlet(force_fn)(
+            state.bodies, (state.pair_history, state.wall_history), state.dt)
+        b = b._replace(position=neighbors.wrap_x(b.position, config.box))
+        finite = jnp.isfinite(jnp.sum(b.velocity) + jnp.sum(b.spin))
+        state = ParticleState(b, nb, pair_history, wall_history, state.time + state.dt, state.dt,
+                              state.step + 1)
+        return state, StepInfo(ratio, stiffness, finite)
+
+    return advance
+
+
+def make_dem_step(config: DEMConfig, fns: neighbors.NeighborFns):
+    """step(state, material, wall_material=None) -> (state, StepInfo): refresh the lists if
+    needed, then one velocity-Verlet step of length `state.dt` (§6). Scan it (jit and grad work);
+    `jaxbed.run` drives the same two stages with the rebuild test hoisted out of the step loop."""
+    refresh, _ = make_refresh(config, fns)
+    advance = make_advance(config)
+
+    def step(state: ParticleState, material: Material, wall_material: Material | None = None):
+        return advance(refresh(state), material, wall_material)
+
+    return step
+
+
+def make_prime(config: DEMConfig):
+    """prime(state, material, wall_material=None) -> state with the forces and torques at its
+    positions (springs not advanced: Δt = 0), as velocity Verlet expects them (§6)."""
+    forces = make_forces(config)
+
+    def prime(state: ParticleState, material: Material, wall_material: Material | None = None):
+        b = state.bodies
+        force, torque, pair_history, wall_history, _ = forces(
+            b, state.neighbors, state.pair_history, state.wall_history, material, wall_material,
+            0.0 * state.dt)
+        return state._replace(bodies=b._replace(force=force, torque=torque),
+                              pair_history=pair_history, wall_history=wall_history)
+
+    return prime
+
+
+class Contacts(NamedTuple):
+    """Overlaps and constants of every list slot at the state's positions (measurements)."""
+
+    pair_overlap: Any  # (P,), < 0 out of contact or empty
+    pair_constants: materials.PairConstants
+    wall_overlap: Any  # (W,)
+    wall_constants: materials.PairConstants
+
+
+def contacts(config: DEMConfig, state: ParticleState, material: Material,
+             wall_material: Material | None = None) -> Contacts:
+    """Overlaps δ and pair constants on the lists (§2)."""
+    b, nb = state.bodies, state.neighbors
+    g, r_i, r_j = _pair_geometry(config, b, nb)
+    pc = materials.pair_constants(material, r_i, r_j)
+    if config.walls:
+        gw, r = _wall_geometry(config, b, nb)
+        return Contacts(g.overlap, pc, gw.overlap, materials.wall_constants(material, r,
+                                                                            wall_material))
+    empty = jnp.zeros((0,))
+    return Contacts(g.overlap, pc, empty, materials.wall_constants(material, empty, wall_material))
+
+
+def coordination(state: ParticleState, c: Contacts):
+    """Particle–particle contacts (δ > 0) of each particle, (N,) int (§10)."""
+    n = state.bodies.position.shape[0]
+    touching = (c.pair_overlap > 0).astype(jnp.int32)
+    nb = state.neighbors
+    return segment_sum(touching, nb.i, n, indices_are_sorted=True) + segment_sum(touching, nb.j, n)
+
+
+def measurements(config: DEMConfig, state: ParticleState, material: Material,
+                 wall_material: Material | None = None) -> dict:
+    """The driver's series: kinetic energy (J), contacts, wall contacts, mean coordination
+    (particle–particle contacts per particle, §10)."""
+    c = contacts(config, state, material, wall_material)
+    n_contacts = jnp.sum(c.pair_overlap > 0)
+    return dict(kinetic_energy=kinetic_energy(state.bodies), contacts=n_contacts,
+                wall_contacts=jnp.sum(c.wall_overlap > 0),
+                mean_coordination=2.0 * n_contacts / state.bodies.position.shape[0])
+
+
+def energy(config: DEMConfig, state: ParticleState, material: Material,
+           wall_material: Material | None = None) -> dict:
+    """Kinetic, Hertz elastic (pairs and walls) and gravitational energy (J); conserved without
+    damping, friction and adhesion (§3, §6)."""
+    c = contacts(config, state, material, wall_material)
+    b = state.bodies
+    return dict(kinetic=kinetic_energy(b),
+                elastic=jnp.sum(hertz_energy(c.pair_overlap, c.pair_constants))
+                + jnp.sum(hertz_energy(c.wall_overlap, c.wall_constants)),
+                gravitational=config.gravity * jnp.sum(b.mass * b.position[:, 2]))
+
+
+def stable_timestep(config: DEMConfig, state: ParticleState, material: Material,
+                    wall_material: Material | None = None):
+    """Δt of §7: T/N_c minimised over the current contacts (T of the equivalent linear spring at
+    their overlap) and over a head-on impact of the smallest particles, with each other and with
+    a wall, at max(impact_speed, 2 max|v|) (s)."""
+    c = contacts(config, state, material, wall_material)
+    b = state.bodies
+    period = jnp.inf
+    for overlap, k in ((c.pair_overlap, c.pair_constants), (c.wall_overlap, c.wall_constants)):
+        touching = overlap > 0
+        t = timestep.contact_period(jnp.where(touching, overlap, 1.0), k)
+        period = jnp.minimum(period, jnp.min(jnp.where(touching, t, jnp.inf), initial=jnp.inf))
+    speed = jnp.maximum(config.impact_speed, 2.0 * jnp.sqrt(jnp.max(jnp.sum(b.velocity**2, -1))))
+    r_min = jnp.min(b.radius)
+    impacts = [materials.pair_constants(material, r_min, r_min)]
+    if config.walls:
+        impacts.append(materials.wall_constants(material, r_min, wall_material))
+    n_c = config.steps_per_period
+    dt = period / n_c
+    for k in impacts:
+        f_adh = 0.0 if config.model.adhesion == "none" else materials.pull_off_force(k)
+        dt = jnp.minimum(dt, timestep.collision_timestep(speed, k, f_adh, n_c))
+    return dt

@@ -1,0 +1,375 @@
+"""Contact candidates in the x-periodic box and the remap of contact memory across rebuilds
+(PHYSICS.md §1, §2, §5; NOTES.md 'jax-md neighbour lists', 'Tangential history layout').
+
+Pairs come from a jax-md cell-list neighbour list in the OrderedSparse format (each pair once)
+with one scalar cutoff, 2 r_max + reach + skin. Each rebuild keeps, of those candidates, the pairs
+closer than their own r_i + r_j + reach + skin (about two thirds of them in a Table 1 bed), sorted
+by the key (i, j), i > j, in a flat half list: each pair is evaluated once and its force applied
+to both particles with two `segment_sum`s. Every slot, full or empty, costs a full contact-force
+evaluation, so slots are what matters: in a 4400-particle Table 1 bed one force evaluation costs
+≈ 1200–1450 ns per particle on jax-md's Dense rows (18 slots per particle, each pair twice),
+≈ 780 on its OrderedSparse list (6 slots) and ≈ 540 on this filtered half list (4.2 slots)
+(benchmarks/dem_step.py; NOTES.md measured OrderedSparse 9–28 % faster than Dense for the normal
+force alone). Dense rows would only have made the history slots simpler; sorted keys do that job.
+Particle–wall candidates (walls y = 0, y = Ly, z = 0, z = Lz) form a second flat list, keyed by
+(particle, wall).
+
+Between rebuilds the lists are fixed; a rebuild happens when some particle has moved more than
+half the skin since the last one, which keeps every pair that can touch in the list. Contact
+memory (tangential springs) lives in slots aligned with the lists and is carried to the new slots
+by matching keys: both lists are sorted, so a binary search finds every surviving contact.
+Because the lists are sorted by key and pairs out of contact contribute exact zeros, the force
+sums do not depend on when the lists were rebuilt or how large they are.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax_md import partition
+
+N_WALLS = 4  # y = 0, y = Ly, z = 0, z = Lz
+
+
+def _period(box):
+    """P = (Lx, 0, 0) and its elementwise inverse (0 where not periodic)."""
+    return np.array([box[0], 0.0, 0.0]), np.array([1.0 / box[0], 0.0, 0.0])
+
+
+def periodic_x_displacement(box) -> Callable:
+    """displacement(Ra, Rb) = Ra − Rb, minimum image along x only: dR − P·round(dR/P) (§1, §2)."""
+    period, inverse = _period(box)
+
+    def displacement(ra, rb, **unused):
+        d = ra - rb
+        return d - period * jnp.round(d * inverse)
+
+    return displacement
+
+
+def wrap_x(position, box):
+    """Bring x into [0, Lx); y and z are untouched (§1)."""
+    period, inverse = _period(box)
+    return position - period * jnp.floor(position * inverse)
+
+
+def wall_planes(box):
+    """(points, inward normals) of the walls y = 0, y = Ly, z = 0, z = Lz, each (4, 3)."""
+    _, ly, lz = box
+    points = np.array([[0.0, 0.0, 0.0], [0.0, ly, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, lz]])
+    normals = np.array([[0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]])
+    return points, normals
+
+
+class Capacities(NamedTuple):
+    """Static buffer sizes."""
+
+    pairs: int = 0  # pair slots of the state (pairs within r_i + r_j + reach + skin)
+    candidates: int = 0  # jax-md's list (pairs within the scalar cutoff), used while rebuilding
+    cells: int = 0  # jax-md's cell-list capacity
+    walls: int = 0  # wall slots
+
+
+# Which error bit reports which buffer: jax-md's own bits for its buffers, ours next to them.
+OVERFLOW = Capacities(pairs=1 << 4,
+                      candidates=int(partition.PartitionErrorCode.NEIGHBOR_LIST_OVERFLOW),
+                      cells=int(partition.PartitionErrorCode.CELL_LIST_OVERFLOW), walls=1 << 5)
+OVERFLOW_BITS = functools.reduce(int.__or__, OVERFLOW)
+
+
+@dataclasses.dataclass(frozen=True)
+class NeighborSpec:
+    """Static description of the lists (hashable).
+
+    `reach` is the largest gap at which two particles, or a particle and a wall, interact (0, or
+    the DMT range, §4); `contact_distance` = 2 r_max + reach, the largest centre distance of an
+    interacting pair.
+    """
+
+    box: tuple
+    contact_distance: float
+    reach: float
+    skin: float
+    walls: bool
+    capacities: Capacities = Capacities()
+    all_pairs: bool = False
+
+    @property
+    def cutoff(self) -> float:
+        return float(self.contact_distance + self.skin)
+
+
+class Neighbors(NamedTuple):
+    """Candidate lists (a pytree of arrays; padding slots hold the particle count N)."""
+
+    i: Any  # (P,) int32, the larger index of each pair; sorted by (i, j)
+    j: Any  # (P,) int32, the smaller index
+    wall_particle: Any  # (W,) int32, sorted by (particle, wall)
+    wall: Any  # (W,) int32 in 0..3 (y = 0, y = Ly, z = 0, z = Lz)
+    reference_position: Any  # (N, 3) positions at the last rebuild
+    error: Any  # uint8 OVERFLOW bits, sticky
+    rebuilds: Any  # int32, number of rebuilds so far
+    candidate_capacity: Any  # int32, jax-md's list size (kept so a restart rebuilds alike)
+    cell_capacity: Any  # int32, jax-md's cell-list capacity (likewise)
+
+
+def pair_keys(nb: Neighbors, n: int):
+    """Sort keys i (N+1) + j of the pair slots (int64; padding sorts last)."""
+    return nb.i.astype(jnp.int64) * (n + 1) + nb.j
+
+
+def wall_keys(nb: Neighbors):
+    return nb.wall_particle.astype(jnp.int64) * N_WALLS + nb.wall
+
+
+def empty_keys(n: int):
+    """(pair, wall) keys of padding slots."""
+    return n * (n + 2), N_WALLS * n
+
+
+def remap(old_keys, new_keys, memory, empty_key):
+    """Carry per-slot `memory` (a pytree of (P_old, ...) arrays) to the slots of `new_keys`:
+    a slot whose key was in the old sorted list gets its memory, others get zeros (§5)."""
+    if old_keys.shape[0] == 0:
+        return jax.tree_util.tree_map(
+            lambda m: jnp.zeros(new_keys.shape + m.shape[1:], m.dtype), memory)
+    at = jnp.minimum(jnp.searchsorted(old_keys, new_keys), old_keys.shape[0] - 1)
+    found = (old_keys[at] == new_keys) & (new_keys < empty_key)
+
+    def carry(m):
+        mask = found.reshape(found.shape + (1,) * (m.ndim - 1))
+        return jnp.where(mask, m[at], jnp.zeros((), m.dtype))
+
+    return jax.tree_util.tree_map(carry, memory)
+
+
+def remap_memories(old: Neighbors, new: Neighbors, pair_memory, wall_memory, n: int):
+    """Both memories carried from the slots of `old` to those of `new`."""
+    empty_pair, empty_wall = empty_keys(n)
+    return (remap(pair_keys(old, n), pair_keys(new, n), pair_memory, empty_pair),
+            remap(wall_keys(old), wall_keys(new), wall_memory, empty_wall))
+
+
+def cells_per_axis(box, cutoff: float):
+    """Cells of the jax-md cell list along each axis (it needs >= 3 on every axis)."""
+    return tuple(int(math.floor(float(length) / cutoff)) for length in box)
+
+
+def check_cell_list(box, cutoff: float) -> None:
+    """Refuse geometries where jax-md silently falls back to an O(N²) all-pairs candidate list
+    (it uses cells only when every axis holds >= 3 of them; NOTES.md, jax-md issue 195)."""
+    cells = cells_per_axis(box, cutoff)
+    if min(cells) < 3:
+        axis = "xyz"[int(np.argmin(cells))]
+        raise ValueError(
+            f"neighbour cutoff {cutoff:.4g} m (largest contact distance + skin) leaves "
+            f"{min(cells)} cell(s) along {axis} (box {tuple(box)} m); jax-md needs >= 3 cells on "
+            f"every axis and would silently switch to an all-pairs list. Reduce the skin, enlarge "
+            f"the box, or set all_pairs=True to accept the O(N^2) list.")
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class NeighborFns:
+    """For one spec: rebuild(nb, position, radius) -> nb; needs_rebuild(nb, position) -> bool;
+    update(nb, position, radius, pair_memory, wall_memory) -> (nb, pair_memory, wall_memory)."""
+
+    spec: NeighborSpec
+    rebuild: Callable
+    needs_rebuild: Callable
+    update: Callable
+
+
+_FUNCTIONS: dict = {}
+
+
+def neighbor_functions(spec: NeighborSpec, position, template=None) -> NeighborFns:
+    """Build (or fetch) the list functions of `spec`. `position` (N, 3) only seeds jax-md's
+    template list (or pass one allocated at it); the capacities are those of the spec. Cached per
+    spec and particle count, so equal specs share compiled code."""
+    n = int(position.shape[0])
+    key = (spec, n)
+    if key not in _FUNCTIONS:
+        if template is None:
+            lists = _jax_md_lists(spec.box, spec.cutoff, spec.all_pairs)
+            template = lists.allocate(jnp.asarray(wrap_x(position, spec.box)))
+        _FUNCTIONS[key] = _build_functions(spec, n, template)
+    return _FUNCTIONS[key]
+
+
+@functools.lru_cache(maxsize=None)
+def _jax_md_lists(box: tuple, cutoff: float, all_pairs: bool):
+    """jax-md's list functions (cached: their inner jits compile once per geometry)."""
+    if not all_pairs:
+        check_cell_list(box, cutoff)
+    return partition.neighbor_list(
+        periodic_x_displacement(box), np.asarray(box, dtype=float),
+        r_cutoff=float(cutoff), dr_threshold=0.0,  # Python floats: NOTES.md (jax-md bug)
+        capacity_multiplier=1.0, disable_cell_list=all_pairs,
+        format=partition.NeighborListFormat.OrderedSparse)
+
+
+def _close_pairs(spec: NeighborSpec, position, radius, receiver, sender):
+    """Of jax-md's candidates, those closer than r_i + r_j + reach + skin."""
+    n = position.shape[0]
+    d = periodic_x_displacement(spec.box)(position[receiver], position[sender])
+    reach = radius[sender] + radius[receiver] + spec.reach + spec.skin
+    return (receiver < n) & (jnp.sum(d * d, -1) < reach * reach)
+
+
+def _build_functions(spec: NeighborSpec, n: int, template) -> NeighborFns:
+    box = spec.box
+    caps = spec.capacities
+    lists = _jax_md_lists(spec.box, spec.cutoff, spec.all_pairs)
+    if not spec.all_pairs and template.cell_list_fn is None:
+        raise RuntimeError("jax-md fell back to an all-pairs neighbour list; see check_cell_list")
+    template = dataclasses.replace(
+        template, idx=None, max_occupancy=caps.candidates,
+        cell_list_capacity=None if spec.all_pairs else caps.cells)
+    displacement = periodic_x_displacement(box)
+    points, normals = wall_planes(box)
+    empty_pair, empty_wall = empty_keys(n)
+    half_skin_sq = (0.5 * spec.skin) ** 2
+
+    def walls(position, radius):
+        if not spec.walls:
+            return jnp.zeros((0,), jnp.int32), jnp.zeros((0,), jnp.int32), jnp.array(False)
+        gap = (jnp.einsum("nk,wk->nw", position, normals) - jnp.sum(points * normals, -1)
+               - radius[:, None])
+        near = (gap < spec.skin + spec.reach).reshape(-1)
+        (flat,) = jnp.nonzero(near, size=caps.walls, fill_value=empty_wall)
+        flat = flat.astype(jnp.int32)
+        return flat // N_WALLS, flat % N_WALLS, jnp.sum(near) > caps.walls
+
+    def rebuild(nb: Neighbors, position, radius) -> Neighbors:
+        """Fresh lists at `position` (x already wrapped), overflow flags accumulated."""
+        current = dataclasses.replace(template, reference_position=nb.reference_position,
+                                      error=partition.PartitionError(nb.error))
+        fresh = lists.update(position, current)
+        receiver, sender = fresh.idx  # receiver j < sender i
+        keep = _close_pairs(spec, position, radius, receiver, sender)
+        keys = jnp.sort(jnp.where(keep, sender.astype(jnp.int64) * (n + 1) + receiver,
+                                  empty_pair))
+        if keys.shape[0] < caps.pairs:
+            keys = jnp.pad(keys, (0, caps.pairs - keys.shape[0]), constant_values=empty_pair)
+        keys = keys[:caps.pairs]
+        wall_particle, wall, wall_overflow = walls(position, radius)
+        error = (fresh.error.code
+                 | jnp.where(jnp.sum(keep) > caps.pairs, jnp.uint8(OVERFLOW.pairs), jnp.uint8(0))
+                 | jnp.where(wall_overflow, jnp.uint8(OVERFLOW.walls), jnp.uint8(0)))
+        return Neighbors((keys // (n + 1)).astype(jnp.int32), (keys % (n + 1)).astype(jnp.int32),
+                         wall_particle, wall, position, error, nb.rebuilds + 1,
+                         nb.candidate_capacity, nb.cell_capacity)
+
+    def needs_rebuild(nb: Neighbors, position):
+        """Some particle moved more than skin/2 since the last rebuild."""
+        moved = jnp.max(jnp.sum(displacement(position, nb.reference_position) ** 2, -1))
+        return moved > half_skin_sq
+
+    def update(nb: Neighbors, position, radius, pair_memory, wall_memory):
+        """Rebuild if `needs_rebuild`, carrying the memories to the new slots. Returns
+        (nb, pair_memory, wall_memory)."""
+
+        def fresh(args):
+            nb, pair_memory, wall_memory = args
+            new = rebuild(nb, position, radius)
+            return (new, *remap_memories(nb, new, pair_memory, wall_memory, n))
+
+        return jax.lax.cond(needs_rebuild(nb, position), fresh, lambda args: args,
+                            (nb, pair_memory, wall_memory))
+
+    return NeighborFns(spec, rebuild, needs_rebuild, update)
+
+
+def measure(spec: NeighborSpec, position, radius) -> Capacities:
+    """Occupancies at `position`: close pairs, jax-md's candidates, the fullest cell, wall
+    candidates (host side; the capacities of `spec` are ignored)."""
+    return _measure(spec, position, radius)[0]
+
+
+def _measure(spec: NeighborSpec, position, radius):
+    lists = _jax_md_lists(spec.box, spec.cutoff, spec.all_pairs)
+    position = jnp.asarray(wrap_x(position, spec.box))
+    radius = jnp.asarray(radius)
+    nl = lists.allocate(position)  # capacity multiplier 1: the occupancies themselves
+    receiver, sender = nl.idx
+    close = int(jnp.sum(_close_pairs(spec, position, radius, receiver, sender)))
+    candidates = int(jnp.sum(receiver < position.shape[0]))
+    cells = 0 if nl.cell_list_capacity is None else int(nl.cell_list_capacity)
+    walls = 0
+    if spec.walls:
+        points, normals = wall_planes(spec.box)
+        gap = position @ normals.T - np.sum(points * normals, -1) - radius[:, None]
+        walls = int(jnp.sum(gap < spec.skin + spec.reach))
+    return Capacities(close, candidates, cells, walls), nl
+
+
+def packed_capacities(spec: NeighborSpec, radius, packing_fraction: float = 0.64) -> Capacities:
+    """Occupancies of a random close packing of these spheres (volume fraction 0.64), from the
+    mean number density of centres between the smallest diameter and the reach of a pair:
+    close pairs, candidates, particles per cell, wall candidates. Reserving them lets a loose
+    packing settle into a bed with few re-allocations."""
+    n = int(radius.shape[0])
+    density = packing_fraction / float(jnp.mean(4.0 / 3.0 * math.pi * radius**3))
+    core = (2 * float(jnp.min(radius))) ** 3
+
+    def pairs(distance):
+        return int(math.ceil(0.5 * n * density * 4.0 / 3.0 * math.pi * (distance**3 - core)))
+
+    cell = math.prod(length / max(1, math.floor(length / spec.cutoff)) for length in spec.box)
+    lx, ly, lz = spec.box
+    layer = float(jnp.mean(radius)) + spec.skin  # centres this close to a wall are candidates
+    walls = min(n, density * layer * 2 * lx * (ly + lz)) if spec.walls else 0
+    close = 2 * float(jnp.mean(radius)) + spec.reach + spec.skin
+    return Capacities(pairs(close), pairs(spec.cutoff), int(math.ceil(density * cell)),
+                      int(math.ceil(walls)))
+
+
+def bucket(size: int) -> int:
+    """`size` rounded up to 8…15 × 2^k (at most 12.5 % more), so that scenes of similar size
+    share buffer shapes and compiled code."""
+    if size <= 16:
+        return max(0, int(size))
+    k = 1 << (int(size).bit_length() - 4)
+    return int(math.ceil(size / k)) * k
+
+
+def allocate(spec: NeighborSpec, position, radius, factor: float,
+             minimum: Capacities | None = None) -> tuple[NeighborFns, Neighbors]:
+    """Lists at `position` with capacities = max(occupancy × factor, minimum), bucketed, at
+    least 1 slot. `spec.capacities` is replaced; returns the functions and the lists."""
+    if factor < 1.0:
+        raise ValueError(f"capacity factor {factor}: must be >= 1")
+    need, template = _measure(spec, position, radius)
+    minimum = minimum or Capacities()
+    caps = Capacities(*(bucket(max(1, int(math.ceil(a * factor)), b))
+                        for a, b in zip(need, minimum)))
+    if not spec.walls:
+        caps = caps._replace(walls=0)
+    spec = dataclasses.replace(spec, capacities=caps)
+    n = int(position.shape[0])
+    fns = neighbor_functions(spec, position, template)
+    empty = Neighbors(jnp.full((caps.pairs,), n, jnp.int32), jnp.full((caps.pairs,), n, jnp.int32),
+                      jnp.full((caps.walls,), n, jnp.int32), jnp.zeros((caps.walls,), jnp.int32),
+                      jnp.asarray(position), jnp.zeros((), jnp.uint8), jnp.zeros((), jnp.int32),
+                      jnp.asarray(caps.candidates, jnp.int32), jnp.asarray(caps.cells, jnp.int32))
+    position = wrap_x(jnp.asarray(position), spec.box)
+    nb = jax.jit(fns.rebuild)(empty, position, jnp.asarray(radius))
+    return fns, nb._replace(rebuilds=jnp.zeros((), jnp.int32))
+
+
+def spec_of(spec: NeighborSpec, nb: Neighbors) -> NeighborSpec:
+    """`spec` with the capacities that the arrays of `nb` were built with (for restarts)."""
+    caps = Capacities(int(nb.i.shape[0]), int(nb.candidate_capacity), int(nb.cell_capacity),
+                      int(nb.wall_particle.shape[0]))
+    return dataclasses.replace(spec, capacities=caps)
+
+
+def overflow_message(error: int) -> str:
+    """Which buffers overflowed, in words."""
+    return ", ".join(name for name, bit in OVERFLOW._asdict().items() if error & bit)

@@ -1,0 +1,410 @@
+"""The chunked driver: compiled loops over DEM steps, host checks and callbacks between chunks
+(PHYSICS.md §6, §7, §10).
+
+Between chunks the host checks what the chunk reported (non-finite values, list overflow,
+under-resolved or interpenetrating contacts, particles outside the box), refreshes Δt (§7) when it
+is adaptive, and hands the state to the callbacks. A list overflow re-allocates larger buffers
+and reruns the chunk from its start, so no contact is ever dropped; a chunk whose stiffest contact
+was resolved too coarsely is rerun with a smaller Δt (adaptive: fewer than
+max(min_steps_per_period, N_c/2) steps per period) or stops the run (fixed Δt: fewer than
+min_steps_per_period). Runs are deterministic: a run restarted from a saved state continues
+bit-identically.
+
+Inside a chunk the neighbour-rebuild test is the condition of an inner `while_loop` whose body is
+the bare Verlet step (`dem.make_advance`), and the rebuild (`dem.make_refresh`) runs between inner
+loops: a `lax.cond` around every step would copy the lists and springs each step (≈ 20 % of the
+step on XLA:CPU). `make_rollout` scans `dem.make_dem_step` instead (reverse-mode AD needs a scan);
+both make the same rebuilds at the same steps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time as _time
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxbed import dem, neighbors
+from jaxbed.dem import DEMConfig, ParticleState
+from jaxbed.materials import Material
+
+
+class SimulationError(RuntimeError):
+    """The run cannot continue; the message names the step and the particles."""
+
+
+class NonFiniteError(SimulationError):
+    pass
+
+
+class StabilityError(SimulationError):
+    pass
+
+
+class DomainError(SimulationError):
+    pass
+
+
+class ChunkReport(NamedTuple):
+    """What a chunk carried out of its loop: maxima over its steps."""
+
+    max_overlap_ratio: Any
+    max_stiffness: Any
+    finite: Any
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Engine:
+    """The compiled functions of one scene and buffer size (built by `engine`)."""
+
+    config: DEMConfig
+    fns: neighbors.NeighborFns
+    step: Callable  # dem step (not jitted), for user scans
+    prime: Callable  # jitted
+    chunk: Callable  # jitted (state, material, wall_material, n_active) -> (state, ChunkReport)
+    probe: Callable  # jitted (state, material, wall_material, n_active, length) -> per step
+    timestep: Callable  # jitted dem.stable_timestep
+    measure: Callable  # jitted dem.measurements
+    contacts: Callable  # jitted dem.contacts
+    frame: Callable  # jitted (state, material, wall_material) -> dict of per-particle fields
+
+
+_ENGINES: dict = {}
+
+
+def engine(config: DEMConfig, fns: neighbors.NeighborFns) -> Engine:
+    """The compiled functions of a scene with the lists `fns` (cached: equal scenes and buffer
+    sizes share compilations; Material arguments are dynamic)."""
+    key = (config, fns)
+    if key in _ENGINES:
+        return _ENGINES[key]
+    step = dem.make_dem_step(config, fns)
+    refresh, needs = dem.make_refresh(config, fns)
+    advance = dem.make_advance(config)
+
+    def chunk(state, material, wall_material, n_active):
+        """`n_active` steps. The rebuild test is the inner loop's condition, so the loop body
+        is the bare Verlet step; the (rare) rebuilds happen between inner loops."""
+        def inner(carry):
+            state, k, r = carry
+            state, info = advance(state, material, wall_material)
+            r = ChunkReport(jnp.maximum(r.max_overlap_ratio, info.max_overlap_ratio),
+                            jnp.maximum(r.max_stiffness, info.max_stiffness),
+                            r.finite & info.finite)
+            return state, k + 1, r
+
+        def outer(carry):
+            state, k, r = carry
+            return jax.lax.while_loop(lambda c: (c[1] < n_active) & ~needs(c[0]), inner,
+                                      (refresh(state), k, r))
+
+        start = ChunkReport(jnp.zeros(()), jnp.zeros(()), jnp.array(True))
+        state, _, report = jax.lax.while_loop(lambda c: c[1] < n_active, outer,
+                                              (state, jnp.zeros((), jnp.int32), start))
+        return state, report
+
+    def probe(state, material, wall_material, n_active, length):
+        """Rerun a chunk recording, per step, the worst contact, non-finite and escaped
+        particles (the failure path only)."""
+        def body(state, k):
+            state = jax.lax.cond(k < n_active, lambda s: step(s, material, wall_material)[0],
+                                 lambda s: s, state)
+            c = dem.contacts(config, state, material, wall_material)
+            nb, b = state.neighbors, state.bodies
+            ratio = c.pair_overlap / c.pair_constants.r_eff
+            stiff = dem.omega_squared(c.pair_overlap, c.pair_constants)
+            pair_ids = jnp.stack([nb.i, nb.j], -1)
+            if config.walls:  # walls appear as particle −1 − wall index
+                ratio = jnp.concatenate([ratio, c.wall_overlap / c.wall_constants.r_eff])
+                stiff = jnp.concatenate(
+                    [stiff, dem.omega_squared(c.wall_overlap, c.wall_constants)])
+                pair_ids = jnp.concatenate(
+                    [pair_ids, jnp.stack([nb.wall_particle, -1 - nb.wall], -1)])
+            bad = ~(jnp.all(jnp.isfinite(b.velocity), -1) & jnp.all(jnp.isfinite(b.spin), -1))
+            out = dem.outside(config, b.position)
+            worst, stiffest = jnp.argmax(ratio), jnp.argmax(stiff)
+            return state, dict(step=state.step, time=state.time,
+                               nonfinite=jnp.any(bad), nonfinite_particle=jnp.argmax(bad),
+                               ratio=ratio[worst], ratio_pair=pair_ids[worst],
+                               stiffness=stiff[stiffest], stiffness_pair=pair_ids[stiffest],
+                               outside=jnp.any(out), outside_particle=jnp.argmax(out),
+                               outside_position=b.position[jnp.argmax(out)])
+
+        _, trace = jax.lax.scan(body, state, jnp.arange(length))
+        return trace
+
+    def frame(state, material, wall_material):
+        b = state.bodies
+        c = dem.contacts(config, state, material, wall_material)
+        return dict(position=b.position, velocity=b.velocity, spin=b.spin, radius=b.radius,
+                    force=b.force, coordination=dem.coordination(state, c))
+
+    eng = Engine(config, fns, step, jax.jit(dem.make_prime(config)),
+                 jax.jit(chunk), jax.jit(probe, static_argnames="length"),
+                 jax.jit(lambda s, m, w: dem.stable_timestep(config, s, m, w)),
+                 jax.jit(lambda s, m, w: dem.measurements(config, s, m, w)),
+                 jax.jit(lambda s, m, w: dem.contacts(config, s, m, w)), jax.jit(frame))
+    _ENGINES[key] = eng
+    return eng
+
+
+def engine_for(config: DEMConfig, state: ParticleState, material: Material) -> Engine:
+    """The engine matching the buffers of `state` (e.g. one restored from a checkpoint)."""
+    spec = dem.neighbor_spec(config, state.bodies.radius, material)
+    spec = neighbors.spec_of(spec, state.neighbors)
+    return engine(config, neighbors.neighbor_functions(spec, state.bodies.position))
+
+
+def make_rollout(config: DEMConfig, state: ParticleState, material: Material, n_steps: int):
+    """rollout(state, material, wall_material=None) -> state after `n_steps` steps at the
+    fixed Δt of its state, in one `lax.scan`: jit- and grad-friendly, without host checks.
+    Built on the host for states shaped like `state`; check `state.neighbors.error` afterwards
+    (an overflow drops contacts) and size the buffers generously."""
+    step = engine_for(config, state, material).step
+
+    def rollout(state: ParticleState, material: Material, wall_material: Material | None = None):
+        def body(s, _):
+            return step(s, material, wall_material)[0], None
+
+        return jax.lax.scan(body, state, None, length=n_steps)[0]
+
+    return rollout
+
+
+@dataclasses.dataclass
+class ChunkStats:
+    """What the driver knows after a chunk (passed to `on_chunk`)."""
+
+    time: float  # s
+    step: int
+    dt: float  # s
+    steps: int  # steps in this chunk
+    kinetic_energy: float  # J
+    contacts: int  # particle–particle contacts, δ > 0
+    wall_contacts: int
+    mean_coordination: float  # contacts per particle (§10)
+    rebuilds: int  # neighbour rebuilds so far
+    reallocations: int  # buffer re-allocations so far (each reran a chunk)
+    retries: int  # chunks rerun with a smaller Δt so far
+    wall_seconds: float  # host time of the chunk
+    particle_steps_per_second: float
+
+    def scalars(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+class RunResult(NamedTuple):
+    state: ParticleState
+    series: dict  # name -> np.ndarray, one entry per chunk (the ChunkStats fields)
+    engine: Engine
+
+
+def _locate(eng: Engine, start: ParticleState, material, wall_material, n_active):
+    """Rerun the chunk from `start`; return the error for its first failing step (non-finite
+    values, interpenetration, an under-resolved contact, an escaped particle), or None."""
+    trace = jax.device_get(eng.probe(start, material, wall_material, n_active, length=n_active))
+    config = eng.config
+    dt = float(start.dt)
+    active = np.arange(len(trace["step"])) < n_active
+    stiff_limit = (2 * math.pi / (config.min_steps_per_period * dt)) ** 2
+    failures = {
+        "overlap": trace["ratio"] > config.max_overlap_ratio,
+        "stiffness": trace["stiffness"] > stiff_limit,
+        "nonfinite": trace["nonfinite"] | ~np.isfinite(trace["ratio"]),
+        "outside": trace["outside"],
+    }
+    first = {k: np.flatnonzero(v & active) for k, v in failures.items()}
+    first = {k: v[0] for k, v in first.items() if len(v)}
+    if not first:
+        return None
+    what = min(first, key=lambda k: (first[k], list(failures).index(k)))
+    k = first[what]
+    at = f"step {trace['step'][k]} (t = {trace['time'][k]:.6g} s)"
+
+    def pair(key):
+        a, b = trace[f"{key}_pair"][k]
+        return f"particles {a} and {b}" if b >= 0 else f"particle {a} and wall {-1 - b}"
+
+    if what == "nonfinite":
+        return NonFiniteError(f"non-finite velocity or spin at {at}, first at particle "
+                              f"{trace['nonfinite_particle'][k]}")
+    if what == "outside":
+        p = trace["outside_particle"][k]
+        return DomainError(f"particle {p} left the box {config.box} at {at}, position "
+                           f"{trace['outside_position'][k]}")
+    if what == "overlap":
+        return StabilityError(
+            f"overlap δ/r* = {trace['ratio'][k]:.3g} > max_overlap_ratio = "
+            f"{config.max_overlap_ratio} at {at}, {pair('ratio')}: the particles interpenetrate "
+            f"(Δt too large for the impact speeds, or an overlapping initial packing)")
+    per_period = 2 * math.pi / (math.sqrt(trace["stiffness"][k]) * dt)
+    return StabilityError(
+        f"Δt = {dt:.4g} s resolves the contact period of {pair('stiffness')} with "
+        f"{per_period:.3g} steps (< min_steps_per_period = {config.min_steps_per_period}) at "
+        f"{at}: the timestep is above the stability limit (§7 asks for "
+        f"T/Δt = N_c = {config.steps_per_period})")
+
+
+def _fail(eng, start, material, wall_material, n_active, fallback: SimulationError):
+    raise _locate(eng, start, material, wall_material, n_active) or fallback
+
+
+def _reallocate(config, state: ParticleState, end: ParticleState, material):
+    """Larger buffers for the chunk that starts at `state`, whose end `end` overflowed: each
+    overflowed buffer grows to at least twice its size and to a packed bed's occupancy, and
+    every buffer holds the occupancy at both ends (× capacity_factor)."""
+    spec = dem.neighbor_spec(config, state.bodies.radius, material)
+    old = neighbors.spec_of(spec, state.neighbors).capacities
+    error = int(end.neighbors.error)
+    if error & neighbors.OVERFLOW.candidates:  # the close pairs were counted among too few
+        error |= neighbors.OVERFLOW.pairs
+    seen = [neighbors.measure(spec, s.bodies.position, s.bodies.radius) for s in (state, end)]
+    packed = neighbors.packed_capacities(spec, state.bodies.radius)
+    factor = config.capacity_factor
+    minimum = []
+    for k, bit in enumerate(neighbors.OVERFLOW):
+        grown = bool(error & bit)
+        need = max([s[k] for s in seen] + ([packed[k]] if grown else []))
+        minimum.append(max(int(math.ceil(factor * need)), 2 * old[k] if grown else old[k]))
+    minimum = neighbors.Capacities(*minimum)
+    return _allocate_like(config, state, material, minimum, factor)
+
+
+def _allocate_like(config, state: ParticleState, material, minimum, factor):
+    """`state` with lists re-allocated at its positions (springs carried), and its engine."""
+    spec = dem.neighbor_spec(config, state.bodies.radius, material)
+    fns, nb = neighbors.allocate(spec, state.bodies.position, state.bodies.radius, factor,
+                                 minimum)
+    n = state.bodies.position.shape[0]
+    pair_history, wall_history = neighbors.remap_memories(
+        state.neighbors, nb, state.pair_history, state.wall_history, n)
+    nb = nb._replace(rebuilds=state.neighbors.rebuilds)
+    state = state._replace(neighbors=nb, pair_history=pair_history, wall_history=wall_history)
+    return engine(config, fns), state
+
+
+def compact(config: DEMConfig, state: ParticleState, material: Material) -> ParticleState:
+    """`state` with buffers sized to its current occupancy × capacity_factor (springs carried),
+    e.g. after settling: every empty pair slot costs as much per step as a full one."""
+    return _allocate_like(config, state, material, None, config.capacity_factor)[1]
+
+
+def run(config: DEMConfig, state: ParticleState, material: Material, *, t_end: float | None = None,
+        n_steps: int | None = None, dt: float | None = None, chunk_steps: int = 1000,
+        wall_material: Material | None = None, on_chunk: Callable | None = None,
+        recorder: Any = None, frame_every: int = 1, progress: bool = True,
+        max_retries: int = 20) -> RunResult:
+    """Advance `state` to time `t_end` (s) or by `n_steps` steps, in chunks of `chunk_steps`.
+
+    dt: a fixed Δt (s; differentiable-run mode), or None for the adaptive rule of §7, refreshed
+    every chunk (`dem.stable_timestep`). After each chunk: `on_chunk(state, stats)` (return True
+    to stop), `recorder.append_series(**stats)` and, every `frame_every` chunks,
+    `recorder.write_frame(time, fields)` with fields position, velocity, spin, radius, force,
+    coordination (numpy). Raises NonFiniteError, StabilityError or DomainError naming the step
+    and particles.
+    """
+    if (t_end is None) == (n_steps is None):
+        raise ValueError("run: give exactly one of t_end (s) and n_steps")
+    if dt is not None and not (dt > 0 and math.isfinite(dt)):
+        raise ValueError(f"run: dt = {dt!r} must be a finite time step > 0 s")
+    if chunk_steps < 1 or frame_every < 1:
+        raise ValueError("run: chunk_steps and frame_every must be >= 1")
+    b = state.bodies
+    bad = np.flatnonzero(~np.all(np.isfinite(np.concatenate(
+        [np.asarray(b.position), np.asarray(b.velocity), np.asarray(b.spin)], 1)), 1))
+    if len(bad):
+        raise NonFiniteError(f"the initial state has non-finite positions, velocities or spins "
+                             f"at particle {bad[0]} (of {len(bad)})")
+    eng = engine_for(config, state, material)
+    adaptive = dt is None
+    if not adaptive:
+        state = state._replace(dt=jnp.asarray(dt, dtype=jnp.float64))
+    n = int(state.bodies.position.shape[0])
+    t0, step0 = float(state.time), int(state.step)
+    series: dict = {}
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=(t_end - t0) if t_end is not None else n_steps,
+                   unit="s" if t_end is not None else "step", dynamic_ncols=True)
+    reallocations = retries = chunks = 0
+    dt_limit = math.inf
+    try:
+        while True:
+            if adaptive:
+                step_dt = min(float(eng.timestep(state, material, wall_material)), dt_limit)
+                state = state._replace(dt=jnp.asarray(step_dt, dtype=jnp.float64))
+            step_dt = float(state.dt)
+            if t_end is not None:
+                left = int(math.ceil((t_end - float(state.time)) / step_dt - 1e-9))
+            else:
+                left = n_steps - (int(state.step) - step0)
+            if left <= 0:
+                break
+            n_active = min(chunk_steps, left)
+            start = state
+            for _ in range(max_retries + 1):
+                tic = _time.perf_counter()
+                end, report = eng.chunk(start, material, wall_material, n_active)
+                report = jax.device_get(report)
+                wall = _time.perf_counter() - tic
+                failing = (eng, start, material, wall_material, n_active)
+                if not report.finite:
+                    _fail(*failing, NonFiniteError(
+                        f"non-finite values in the chunk from step {int(start.step)}"))
+                if int(end.neighbors.error) & neighbors.OVERFLOW_BITS:
+                    eng, start = _reallocate(config, start, end, material)
+                    reallocations += 1
+                    continue
+                if report.max_overlap_ratio > config.max_overlap_ratio:
+                    _fail(*failing, StabilityError("interpenetrating contacts"))
+                stiff = float(report.max_stiffness)
+                per_period = 2 * math.pi / (math.sqrt(stiff) * step_dt) if stiff > 0 else math.inf
+                if adaptive and per_period < max(config.min_steps_per_period,
+                                                 0.5 * config.steps_per_period):
+                    dt_limit = 2 * math.pi / (math.sqrt(stiff) * config.steps_per_period)
+                    step_dt = dt_limit
+                    start = start._replace(dt=jnp.asarray(step_dt, dtype=jnp.float64))
+                    retries += 1
+                    continue
+                if per_period < config.min_steps_per_period:
+                    _fail(*failing, StabilityError("an under-resolved contact"))
+                if bool(jnp.any(dem.outside(config, end.bodies.position))):
+                    _fail(*failing, DomainError("a particle left the box"))
+                break
+            else:
+                raise StabilityError(f"chunk at step {int(start.step)} still failing after "
+                                     f"{max_retries} re-allocations or Δt reductions")
+            state = end
+            dt_limit *= 1.1
+            chunks += 1
+            m = jax.device_get(eng.measure(state, material, wall_material))
+            stats = ChunkStats(
+                time=float(state.time), step=int(state.step), dt=step_dt, steps=n_active,
+                kinetic_energy=float(m["kinetic_energy"]), contacts=int(m["contacts"]),
+                wall_contacts=int(m["wall_contacts"]),
+                mean_coordination=float(m["mean_coordination"]),
+                rebuilds=int(state.neighbors.rebuilds), reallocations=reallocations,
+                retries=retries, wall_seconds=wall,
+                particle_steps_per_second=n * n_active / wall if wall > 0 else math.inf)
+            for k, v in stats.scalars().items():
+                series.setdefault(k, []).append(v)
+            if bar is not None:
+                bar.update((stats.time - bar.n - t0) if t_end is not None else n_active)
+                bar.set_postfix_str(f"{stats.particle_steps_per_second:.3g} p-steps/s, "
+                                    f"dt={step_dt:.3g}s, contacts={stats.contacts}")
+            if recorder is not None:
+                recorder.append_series(**stats.scalars())
+                if chunks % frame_every == 0:
+                    fields = jax.device_get(eng.frame(state, material, wall_material))
+                    recorder.write_frame(stats.time, {k: np.asarray(v) for k, v in fields.items()})
+            if on_chunk is not None and on_chunk(state, stats):
+                break
+    finally:
+        if bar is not None:
+            bar.close()
+    return RunResult(state, {k: np.asarray(v) for k, v in series.items()}, eng)

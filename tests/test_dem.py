@@ -1,0 +1,238 @@
+"""The particle phase against independent truths: brute-force forces and Newton's third law,
+momentum conservation, the Hertz static overlap, energy conservation without damping, and the
+stress cases (PHYSICS.md §2–§7).
+
+Two scenes, each compiled once: CLUSTER (x-periodic, no walls, no gravity, full contact model)
+and FLOOR (walls, gravity, frictionless, no adhesion).
+"""
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxbed  # noqa: F401  (float64)
+from jaxbed import dem, materials, particles, run, timestep
+from jaxbed.contact import ContactHistory, ContactModel, make_contact_force, pair_geometry
+
+MATERIAL = materials.Material()
+ELASTIC = MATERIAL.replace(restitution=1.0)  # α = 0
+CLUSTER = dem.DEMConfig(box=(0.36e-3, 0.8e-3, 0.8e-3), walls=False, gravity=0.0)
+FLOOR = dem.DEMConfig(box=(0.36e-3, 0.72e-3, 0.72e-3), model=ContactModel(adhesion="none",
+                                                                         friction=False))
+N_CLUSTER = 96
+N_FLOOR = 30
+
+
+def _radii(n, seed):
+    return 0.5 * particles.truncated_gaussian_diameters(jax.random.PRNGKey(seed), n)
+
+
+R_CLUSTER = _radii(N_CLUSTER, 1)
+R_FLOOR = _radii(N_FLOOR, 2)
+
+
+def _cluster_positions(spacing=0.985):
+    """A compressed simple-cubic block (6 × 4 × 4) in the middle of the box: many overlaps,
+    some across the periodic x face (6 sites of 60 µm over Lx)."""
+    a = CLUSTER.box[0] / 6
+    ix, iy, iz = np.meshgrid(np.arange(6), np.arange(4), np.arange(4), indexing="ij")
+    grid = np.stack([ix, iy, iz], -1).reshape(-1, 3).astype(float)
+    d = spacing * 2 * float(np.mean(R_CLUSTER))
+    centre = np.array([0.5 * a, 0.5 * CLUSTER.box[1] - 1.5 * d, 0.5 * CLUSTER.box[2] - 1.5 * d])
+    rng = np.random.default_rng(0)
+    return jnp.asarray(centre + grid * np.array([a, d, d]) + rng.normal(0, 0.3e-6, grid.shape))
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    rng = np.random.default_rng(1)
+    velocity = rng.normal(0, 0.05, (N_CLUSTER, 3))
+    spin = rng.normal(0, 500.0, (N_CLUSTER, 3))
+    return particles.make_state(CLUSTER, MATERIAL, _cluster_positions(), R_CLUSTER, velocity, spin)
+
+
+def _floor_positions(height=0.0):
+    """Spheres on a 3 × 10 grid in x–y, far apart, their bottoms `height` above the floor."""
+    ix, iy = np.meshgrid(np.arange(3), np.arange(10), indexing="ij")
+    x = (ix.reshape(-1) + 0.5) * FLOOR.box[0] / 3
+    y = (iy.reshape(-1) + 0.5) * FLOOR.box[1] / 10
+    r = np.asarray(R_FLOOR)
+    return jnp.asarray(np.stack([x, y, r + height], -1))
+
+
+def _brute_force(state):
+    """Forces from all N²/2 pairs with the contact function itself (zero springs, Δt = 0)."""
+    b = state.bodies
+    n = b.position.shape[0]
+    i, j = np.tril_indices(n, -1)
+    sep = b.position[j] - b.position[i]
+    wraps = jnp.round(sep[:, 0] / CLUSTER.box[0])
+    sep = sep.at[:, 0].add(-CLUSTER.box[0] * wraps)
+    g = pair_geometry(sep, b.velocity[i], b.velocity[j], b.spin[i], b.spin[j], b.radius[i],
+                      b.radius[j])
+    c = materials.pair_constants(MATERIAL, b.radius[i], b.radius[j])
+    f = make_contact_force(CLUSTER.model)(c, g, ContactHistory.zeros(i.shape), 0.0)
+    force = np.zeros((n, 3))
+    np.add.at(force, i, np.asarray(f.force))
+    np.add.at(force, j, -np.asarray(f.force))
+    touching = np.asarray(g.overlap) > 0
+    return force, int(np.sum(touching)), int(np.sum(touching & (np.asarray(wraps) != 0)))
+
+
+def _momentum(state):
+    b = state.bodies
+    return np.sum(np.asarray(b.mass)[:, None] * np.asarray(b.velocity), 0)
+
+
+def test_forces_match_brute_force_and_obey_newtons_third_law(cluster):
+    force, touching, across = _brute_force(cluster)
+    assert touching > N_CLUSTER and across >= 8  # dense, and touching across x = 0
+    scale = np.max(np.abs(force))
+    np.testing.assert_allclose(cluster.bodies.force, force, rtol=0, atol=1e-12 * scale)
+    assert np.all(np.abs(np.sum(np.asarray(cluster.bodies.force), 0)) < 1e-13 * scale * N_CLUSTER)
+    m = jax.device_get(run.engine_for(CLUSTER, cluster, MATERIAL).measure(cluster, MATERIAL, None))
+    assert int(m["contacts"]) == touching
+    assert float(m["mean_coordination"]) == pytest.approx(2 * touching / N_CLUSTER)
+
+
+def test_momentum_is_conserved_with_friction_adhesion_and_the_periodic_face(cluster):
+    out = run.run(CLUSTER, cluster, MATERIAL, n_steps=400, chunk_steps=200, progress=False).state
+    p0, p1 = _momentum(cluster), _momentum(out)
+    speed = np.linalg.norm(np.asarray(out.bodies.velocity), axis=1)
+    scale = np.sum(np.asarray(out.bodies.mass) * speed)
+    assert np.all(np.abs(p1 - p0) < 1e-12 * scale)
+    assert np.any(np.abs(np.asarray(out.pair_history.spring)) > 0)  # springs were active
+    assert not np.allclose(out.bodies.velocity, cluster.bodies.velocity)  # things happened
+
+
+def test_hertz_static_overlap_on_the_floor():
+    """Spheres released touching the floor settle at δ = (m g / K_n)^{2/3} (§3, damping at rest
+    is zero), each with its own radius."""
+    state = particles.make_state(FLOOR, MATERIAL, _floor_positions(), R_FLOOR)
+    out = run.run(FLOOR, state, MATERIAL, t_end=3e-3, dt=5e-7, chunk_steps=1000,
+                  progress=False).state
+    r = np.asarray(R_FLOOR)
+    c = materials.wall_constants(MATERIAL, R_FLOOR)
+    expected = (np.asarray(out.bodies.mass) * FLOOR.gravity / np.asarray(c.k_n)) ** (2.0 / 3.0)
+    overlap = r - np.asarray(out.bodies.position[:, 2])
+    np.testing.assert_allclose(overlap, expected, rtol=2e-3)
+    assert np.max(np.abs(np.asarray(out.bodies.velocity))) < 1e-7
+
+
+@pytest.fixture(scope="module")
+def bouncing():
+    """Loose spheres thrown around the FLOOR box, elastic (e = 1), frictionless."""
+    key = jax.random.PRNGKey(3)
+    position = particles.lattice_packing(key, R_FLOOR, FLOOR.box, gap=0.3)
+    velocity = jax.random.normal(key, (N_FLOOR, 3)) * 0.2
+    return particles.make_state(FLOOR, ELASTIC, position, R_FLOOR, velocity)
+
+
+_energy = jax.jit(lambda s: dem.energy(FLOOR, s, ELASTIC))
+
+
+def test_energy_is_conserved_without_damping(bouncing):
+    """…and, the walls being frictionless here, the momentum along the periodic x axis."""
+    e0 = jax.device_get(_energy(bouncing))
+    result = run.run(FLOOR, bouncing, ELASTIC, n_steps=6000, chunk_steps=2000, progress=False)
+    e1 = jax.device_get(_energy(result.state))
+    print("relative energy change", (sum(e1.values()) - sum(e0.values())) / e0["kinetic"])
+    p0, p1 = _momentum(bouncing), _momentum(result.state)
+    scale = np.sum(np.asarray(bouncing.bodies.mass)
+                   * np.linalg.norm(np.asarray(bouncing.bodies.velocity), axis=1))
+    assert abs(p1[0] - p0[0]) < 1e-12 * scale and abs(p1[2] - p0[2]) > 1e-3 * scale
+    total0, total1 = sum(e0.values()), sum(e1.values())
+    assert result.series["contacts"].max() + result.series["wall_contacts"].max() > 0
+    assert abs(total1 - total0) < 1e-4 * e0["kinetic"]
+
+
+def test_ten_metres_per_second_into_the_floor_rebounds_at_e():
+    """A 10 m/s head-on wall impact under the adaptive Δt: rebound speed e·v (§3)."""
+    position = _floor_positions().at[4, 2].add(20e-6)
+    velocity = jnp.zeros((N_FLOOR, 3)).at[4, 2].set(-10.0)
+    state = particles.make_state(FLOOR, MATERIAL, position, R_FLOOR, velocity)
+    assert float(state.dt) <= float(timestep.collision_timestep(
+        20.0, materials.wall_constants(MATERIAL, jnp.min(R_FLOOR)))) * 1.0001
+    out = run.run(FLOOR, state, MATERIAL, t_end=12e-6, chunk_steps=200, progress=False).state
+    assert float(out.bodies.velocity[4, 2]) == pytest.approx(0.85 * 10.0, rel=2e-3)
+
+
+def test_an_impact_the_rule_did_not_foresee_reruns_the_chunk_with_a_smaller_dt():
+    """A sphere dropped 0.5 mm within one long chunk whose Δt was set for 0.1 mm/s impacts: the
+    driver sees the under-resolved contact, reruns the chunk with Δt from it, and the bounce is
+    right: v = e √(2 g h) − g (t − t_hit) after it (§3, §7)."""
+    config = dataclasses.replace(FLOOR, impact_speed=1e-4)
+    h = 5e-4
+    state = particles.make_state(config, MATERIAL, _floor_positions().at[4, 2].add(h), R_FLOOR)
+    result = run.run(config, state, MATERIAL, t_end=12e-3, chunk_steps=20000, progress=False)
+    assert result.series["retries"][-1] >= 1
+    t_hit = math.sqrt(2 * h / config.gravity)
+    expected = 0.85 * config.gravity * t_hit - config.gravity * (float(result.state.time) - t_hit)
+    assert float(result.state.bodies.velocity[4, 2]) == pytest.approx(expected, rel=3e-3)
+
+
+def test_a_timestep_above_the_stability_limit_is_an_error(bouncing):
+    with pytest.raises(run.StabilityError, match="stability limit|interpenetrate"):
+        run.run(FLOOR, bouncing, ELASTIC, n_steps=2000, dt=30 * float(bouncing.dt),
+                chunk_steps=2000, progress=False)
+
+
+def test_nan_stops_the_run_naming_step_and_particle(bouncing):
+    b = bouncing.bodies
+    bad = bouncing._replace(bodies=b._replace(mass=b.mass.at[7].set(jnp.nan)))  # v: NaN at step 1
+    with pytest.raises(run.NonFiniteError, match=r"step 1 .*particle 7"):
+        run.run(FLOOR, bad, ELASTIC, n_steps=10, chunk_steps=2000, progress=False)
+    bad = bouncing._replace(bodies=b._replace(velocity=b.velocity.at[7, 1].set(jnp.nan)))
+    with pytest.raises(run.NonFiniteError, match="initial state.*particle 7"):
+        run.run(FLOOR, bad, ELASTIC, n_steps=10, progress=False)
+
+
+def test_a_particle_leaving_the_box_is_an_error(cluster):
+    k = int(np.argmax(np.asarray(cluster.bodies.position[:, 2])))
+    b = cluster.bodies
+    gone = cluster._replace(bodies=b._replace(velocity=b.velocity.at[k].set([0.0, 0.0, 300.0])))
+    with pytest.raises(run.DomainError, match=f"particle {k} left the box"):
+        run.run(CLUSTER, gone, MATERIAL, n_steps=400, chunk_steps=200, progress=False)
+
+
+def test_lattice_packing_is_loose_random_and_inside_the_walls():
+    radius = _radii(400, 5)
+    box = (0.36e-3, 0.72e-3, 2e-3)
+    p = np.asarray(particles.lattice_packing(jax.random.PRNGKey(4), radius, box, gap=0.05))
+    r = np.asarray(radius)
+    d = p[:, None] - p[None]
+    d[..., 0] -= box[0] * np.round(d[..., 0] / box[0])
+    gap = np.linalg.norm(d, axis=-1) - (r[:, None] + r[None])
+    np.fill_diagonal(gap, np.inf)
+    assert gap.min() > 0
+    assert np.all(p[:, 1] > r) and np.all(p[:, 1] < box[1] - r) and np.all(p[:, 2] > r)
+    assert np.all((p[:, 0] >= 0) & (p[:, 0] < box[0]))
+    assert gap.min(1).mean() < 0.3 * 2 * r.max()  # loose but not sparse
+    d = np.asarray(particles.truncated_gaussian_diameters(jax.random.PRNGKey(0), 20000))
+    assert d.min() >= 47.6e-6 and d.max() <= 72.4e-6
+    assert np.mean(d) == pytest.approx(60e-6, rel=2e-3)
+    assert np.std(d) == pytest.approx(6e-6 * 0.8929, rel=2e-2)  # sd of a ±2.07σ truncation
+
+
+def test_an_interpenetrating_initial_packing_is_refused():
+    position = _cluster_positions()
+    position = position.at[1].set(position[0] + jnp.array([0.0, 0.0, 0.3 * float(R_CLUSTER[0])]))
+    with pytest.raises(ValueError, match="particles 1 and 0 overlap"):
+        particles.make_state(CLUSTER, MATERIAL, position, R_CLUSTER)
+
+
+@pytest.mark.slow
+def test_long_elastic_run_energy_drift(bouncing):
+    e0 = jax.device_get(_energy(bouncing))
+    state, drift = bouncing, []
+    for _ in range(10):
+        state = run.run(FLOOR, state, ELASTIC, n_steps=20000, chunk_steps=2000,
+                        progress=False).state
+        e = jax.device_get(_energy(state))
+        drift.append((sum(e.values()) - sum(e0.values())) / e0["kinetic"])
+    print("relative energy drift per 20 000 steps:", np.round(drift, 7))
+    assert max(abs(d) for d in drift) < 1e-3

@@ -1,0 +1,142 @@
+"""Neighbour lists of the x-periodic box against brute force; history remap; overflow; the
+all-pairs fallback (PHYSICS.md §1, §2, §5; NOTES.md 'jax-md neighbour lists')."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxbed  # noqa: F401  (float64)
+from jaxbed import neighbors
+
+BOX = (0.36e-3, 0.5e-3, 0.6e-3)
+SKIN = 10e-6
+
+
+def _cloud(n=120, seed=0):
+    """A dense random cloud (overlaps allowed: only geometry is tested here)."""
+    rng = np.random.default_rng(seed)
+    position = rng.uniform([0, 40e-6, 40e-6], [BOX[0], BOX[1] - 40e-6, BOX[2] - 40e-6], (n, 3))
+    radius = rng.uniform(24e-6, 36e-6, n)
+    return jnp.asarray(position), jnp.asarray(radius)
+
+
+def _spec(radius, walls=True, skin=SKIN, all_pairs=False):
+    return neighbors.NeighborSpec(BOX, float(2 * np.max(radius)), 0.0, skin, walls,
+                                  all_pairs=all_pairs)
+
+
+@pytest.fixture(scope="module")
+def lists():
+    position, radius = _cloud()
+    fns, nb = neighbors.allocate(_spec(radius), position, radius, 1.5)
+    return position, radius, fns, nb
+
+
+def _brute_pairs(position, radius, skin=SKIN):
+    """Pairs closer than r_i + r_j + skin, and all distances (minimum image along x)."""
+    p, r = np.asarray(position), np.asarray(radius)
+    d = p[:, None, :] - p[None, :, :]
+    d[..., 0] -= BOX[0] * np.round(d[..., 0] / BOX[0])
+    dist = np.linalg.norm(d, axis=-1)
+    i, j = np.nonzero(np.tril(dist < r[:, None] + r[None, :] + skin, k=-1))
+    return set(zip(i.tolist(), j.tolist())), dist
+
+
+def test_minimum_image_and_wrap():
+    disp = neighbors.periodic_x_displacement(BOX)
+    a = jnp.array([0.01e-3, 0.2e-3, 0.3e-3])
+    b = jnp.array([0.35e-3, 0.1e-3, 0.1e-3])
+    np.testing.assert_allclose(disp(a, b), [0.02e-3, 0.1e-3, 0.2e-3], rtol=1e-12)
+    np.testing.assert_allclose(disp(b, a), -np.asarray(disp(a, b)), rtol=0, atol=0)
+    w = neighbors.wrap_x(jnp.array([[-0.01e-3, -1.0, 2.0], [0.37e-3, 0.5, 0.5]]), BOX)
+    np.testing.assert_allclose(w, [[0.35e-3, -1.0, 2.0], [0.01e-3, 0.5, 0.5]], rtol=1e-12)
+
+
+def test_pairs_match_brute_force_across_the_periodic_face(lists):
+    position, radius, fns, nb = lists
+    n = len(radius)
+    expected, dist = _brute_pairs(position, radius)
+    i, j = np.asarray(nb.i), np.asarray(nb.j)
+    valid = j < n
+    found = set(zip(i[valid].tolist(), j[valid].tolist()))
+    assert found == expected
+    assert len(found) == valid.sum()  # no duplicates
+    keys = np.asarray(neighbors.pair_keys(nb, n))
+    assert np.all(np.diff(keys) >= 0) and np.all(i[valid] > j[valid])
+    p = np.asarray(position)
+    crossing = [(a, b) for a, b in expected if abs(p[a, 0] - p[b, 0]) > 0.5 * BOX[0]]
+    assert crossing, "the cloud should have pairs across x = 0 / x = Lx"
+    touching = {(a, b) for a, b in expected if dist[a, b] < radius[a] + radius[b]}
+    assert touching <= found
+
+
+def test_wall_candidates_match_brute_force(lists):
+    position, radius, fns, nb = lists
+    p, r = np.asarray(position), np.asarray(radius)
+    gap = np.stack([p[:, 1] - r, BOX[1] - p[:, 1] - r, p[:, 2] - r, BOX[2] - p[:, 2] - r], -1)
+    expected = set(zip(*np.nonzero(gap < SKIN)))
+    n = len(r)
+    valid = np.asarray(nb.wall_particle) < n
+    found = set(zip(np.asarray(nb.wall_particle)[valid].tolist(),
+                    np.asarray(nb.wall)[valid].tolist()))
+    assert found == {(int(a), int(b)) for a, b in expected} and len(found) > 0
+
+
+def test_remap_keeps_memory_of_surviving_keys_and_drops_the_rest():
+    old = jnp.array([3, 5, 9, 12, 99, 99])
+    new = jnp.array([1, 5, 9, 10, 12, 99])
+    memory = jnp.arange(6.0)[:, None] * jnp.ones((1, 3)) + 1.0
+    out = neighbors.remap(old, new, memory, empty_key=99)
+    np.testing.assert_array_equal(out[:, 0], [0.0, 2.0, 3.0, 0.0, 4.0, 0.0])
+
+
+def test_update_rebuilds_only_beyond_half_the_skin_and_carries_memory(lists):
+    position, radius, fns, nb = lists
+    n = len(radius)
+    valid = np.asarray(nb.j) < n
+    memory = jnp.where(jnp.asarray(valid)[:, None], jnp.asarray(np.asarray(nb.i))[:, None]
+                       * 1000.0 + jnp.asarray(np.asarray(nb.j))[:, None], 0.0) * jnp.ones((1, 3))
+    wall_memory = jnp.zeros(nb.wall_particle.shape + (3,))
+    update = jax.jit(fns.update)
+    small = position.at[0, 2].add(0.49 * SKIN / 2)
+    same, m1, _ = update(nb, small, radius, memory, wall_memory)
+    assert int(same.rebuilds) == int(nb.rebuilds)
+    rng = np.random.default_rng(3)
+    moved = neighbors.wrap_x(position + jnp.asarray(rng.normal(0, 3e-6, position.shape)), BOX)
+    moved = moved.at[0, 2].add(0.6 * SKIN)
+    new, m2, _ = update(nb, moved, radius, memory, wall_memory)
+    assert int(new.rebuilds) == int(nb.rebuilds) + 1
+    i, j, m2 = np.asarray(new.i), np.asarray(new.j), np.asarray(m2)[:, 0]
+    old_pairs = set(zip(np.asarray(nb.i)[valid].tolist(), np.asarray(nb.j)[valid].tolist()))
+    for a, b, m in zip(i, j, m2):
+        if b < n:
+            assert m == (a * 1000.0 + b if (a, b) in old_pairs else 0.0)
+    assert sum(1 for a, b in zip(i, j) if b < n and (a, b) in old_pairs) > 0.8 * len(old_pairs)
+
+
+def test_overflow_is_flagged_not_silent(lists):
+    position, radius, _, _ = lists
+    fns, nb = neighbors.allocate(_spec(radius), position, radius, 1.0)
+    assert int(nb.error) == 0
+    squeezed = position.at[:, 2].multiply(0.5)  # denser: more pairs than the buffers hold
+    new = jax.jit(fns.rebuild)(nb, squeezed, radius)
+    assert int(new.error) & neighbors.OVERFLOW.candidates
+    assert "candidates" in neighbors.overflow_message(int(new.error))
+    few = dataclasses.replace(fns.spec, capacities=fns.spec.capacities._replace(pairs=8))
+    new = jax.jit(neighbors.neighbor_functions(few, position).rebuild)(nb._replace(
+        i=nb.i[:8], j=nb.j[:8]), position, radius)
+    assert int(new.error) == neighbors.OVERFLOW.pairs  # only the pair slots were short
+
+
+@pytest.mark.filterwarnings("ignore:scatter inputs have incompatible types")  # inside jax-md
+def test_all_pairs_fallback_is_refused_with_a_clear_error():
+    position, radius = _cloud(20)
+    spec = dataclasses.replace(_spec(radius), skin=60e-6)  # cutoff > Lx/3
+    with pytest.raises(ValueError, match="all-pairs"):
+        neighbors.allocate(spec, position, radius, 1.5)
+    fns, nb = neighbors.allocate(dataclasses.replace(spec, all_pairs=True), position, radius, 1.5)
+    expected, _ = _brute_pairs(position, radius, skin=60e-6)
+    assert int(jnp.sum(nb.j < len(radius))) == len(expected)
