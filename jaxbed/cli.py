@@ -41,7 +41,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _run(args) -> int:
     scene = load_scene(args.scene)
-    from jaxbed.run import run_scene  # the engine; imported only when a run is asked for
+    from jaxbed.simulate import run_scene  # the engine; imported only when a run is asked for
     from jaxbed.plots import plot_run
 
     written = [Path(p) for p in run_scene(scene, args.out, t_end=args.t_end)]

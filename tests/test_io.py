@@ -256,7 +256,7 @@ def test_cli_run_records_and_plots(tmp_path, monkeypatch, capsys):
                 rec.append_series(time=t_end * k / 2, kinetic_energy=10.0**-k, mean_coordination=k)
         return [h5, rec.xdmf_path]
 
-    monkeypatch.setitem(sys.modules, "jaxbed.run", types.SimpleNamespace(run_scene=run_scene))
+    monkeypatch.setitem(sys.modules, "jaxbed.simulate", types.SimpleNamespace(run_scene=run_scene))
     assert cli.main(["run", "demo", "--out", str(tmp_path), "--t-end", "0.004"]) == 0
     assert calls == [("demo", tmp_path, 0.004)]
     printed = capsys.readouterr().out.split()

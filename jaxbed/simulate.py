@@ -1,0 +1,57 @@
+"""A scene, run end to end: particles drawn and packed, the bed run and recorded (HDF5 + XDMF),
+the final state checkpointed for reuse (PHYSICS.md §1, §7, §10)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import jax
+
+from jaxbed import dem, io, particles, run
+from jaxbed.materials import GRAVITY
+from jaxbed.scenes import Scene
+
+
+def dem_config(scene: Scene) -> dem.DEMConfig:
+    """The engine's static configuration of `scene`."""
+    options = {} if scene.run.steps_per_period is None else {
+        "steps_per_period": scene.run.steps_per_period}
+    return dem.DEMConfig(box=(scene.box.lx, scene.box.ly, scene.box.lz),
+                         model=scene.contact_model(), walls=scene.physics.walls,
+                         gravity=GRAVITY if scene.physics.gravity else 0.0,
+                         skin=scene.run.skin, **options)
+
+
+def initial_state(scene: Scene, config: dem.DEMConfig) -> dem.ParticleState:
+    """Diameters from the scene's truncated Gaussian, loosely packed from the floor, at rest."""
+    p = scene.particles
+    size_key, pack_key = jax.random.split(jax.random.PRNGKey(scene.run.seed))
+    diameter = particles.truncated_gaussian_diameters(
+        size_key, p.count, p.mean_diameter, p.sd_diameter, (p.min_diameter, p.max_diameter))
+    radius = 0.5 * diameter
+    position = particles.lattice_packing(pack_key, radius, config.box)
+    return particles.make_state(config, scene.material, position, radius, dt=scene.run.dt)
+
+
+def run_scene(scene: Scene, out_dir, t_end: float | None = None, progress: bool = True) -> list[Path]:
+    """Run `scene` for `t_end` (default: the scene's) and write `out_dir/<name>.h5` (frames every
+    `run.frame_interval` and the `series` group), `<name>.xdmf` and `<name>_final.h5`, a
+    checkpoint of the final state (load it with `io.load_checkpoint`). Returns those paths."""
+    if scene.physics.gas:
+        raise NotImplementedError(
+            f"scene {scene.name!r} has gas = true: the coupled gas–particle driver is not "
+            "available yet; run a scene without gas")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    config = dem_config(scene)
+    state = initial_state(scene, config)
+    chunk_steps = max(1, math.ceil(scene.run.frame_interval / float(state.dt)))
+    h5_path = out_dir / f"{scene.name}.h5"
+    with io.Recorder(h5_path, scene.name, {"config": scene.as_dict()}) as recorder:
+        result = run.run(config, state, scene.material, t_end=t_end or scene.run.t_end,
+                         dt=scene.run.dt, chunk_steps=chunk_steps, recorder=recorder,
+                         progress=progress)
+    checkpoint = io.save_checkpoint(out_dir / f"{scene.name}_final.h5", result.state,
+                                    {"scene": scene.name})
+    return [h5_path, recorder.xdmf_path, checkpoint]
