@@ -8,7 +8,7 @@ from pathlib import Path
 
 import jax
 
-from jaxbed import dem, io, particles, run
+from jaxbed import dem, io, neighbors, particles, run
 from jaxbed.materials import GRAVITY
 from jaxbed.scenes import Scene
 
@@ -35,9 +35,9 @@ def initial_state(scene: Scene, config: dem.DEMConfig) -> dem.ParticleState:
 
 
 def run_scene(scene: Scene, out_dir, t_end: float | None = None, progress: bool = True) -> list[Path]:
-    """Run `scene` for `t_end` (default: the scene's) and write `out_dir/<name>.h5` (frames every
-    `run.frame_interval` and the `series` group), `<name>.xdmf` and `<name>_final.h5`, a
-    checkpoint of the final state (load it with `io.load_checkpoint`). Returns those paths."""
+    """Run `scene` for `t_end` (default: the scene's) and write `out_dir/<name>.h5` (frames about
+    every `run.frame_interval` and the `series` group), `<name>.xdmf` and `<name>_final.h5`, a
+    checkpoint of the final state (read it back with `load_state`). Returns those paths."""
     if scene.physics.gas:
         raise NotImplementedError(
             f"scene {scene.name!r} has gas = true: the coupled gas–particle driver is not "
@@ -52,6 +52,18 @@ def run_scene(scene: Scene, out_dir, t_end: float | None = None, progress: bool 
         result = run.run(config, state, scene.material, t_end=t_end or scene.run.t_end,
                          dt=scene.run.dt, chunk_steps=chunk_steps, recorder=recorder,
                          progress=progress)
-    checkpoint = io.save_checkpoint(out_dir / f"{scene.name}_final.h5", result.state,
-                                    {"scene": scene.name})
+    final = result.state
+    capacities = neighbors.spec_of(dem.neighbor_spec(config, final.bodies.radius, scene.material),
+                                   final.neighbors).capacities
+    checkpoint = io.save_checkpoint(
+        out_dir / f"{scene.name}_final.h5", final,
+        {"scene": scene.name, "particles": int(final.bodies.radius.shape[0]),
+         "capacities": [int(c) for c in capacities]})
     return [h5_path, recorder.xdmf_path, checkpoint]
+
+
+def load_state(path) -> dem.ParticleState:
+    """The particle state saved by `run_scene` (e.g. a settled bed to start other runs from)."""
+    meta = io.read_metadata(path)
+    like = particles.state_like(meta["particles"], neighbors.Capacities(*meta["capacities"]))
+    return io.load_checkpoint(path, like)[0]

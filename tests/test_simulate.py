@@ -33,10 +33,8 @@ def test_run_scene_records_a_falling_bed(tmp_path):
     assert np.all(last["position"] >= 0) and np.all(last["position"] <= box)
     assert last["radius"].shape == (60,)
     # the checkpoint is the final state, bit for bit
-    config = simulate.dem_config(scene)
-    like = simulate.initial_state(scene, config)
-    state, meta = io.load_checkpoint(checkpoint, like)
-    assert meta["scene"] == scene.name
+    state = simulate.load_state(checkpoint)
+    assert io.read_metadata(checkpoint)["scene"] == scene.name
     np.testing.assert_array_equal(np.asarray(state.bodies.position), last["position"])
 
 
