@@ -1,0 +1,515 @@
+"""DEM throughput of jaxbed against LAMMPS on packed-and-relaxed beds: ns per particle-step and
+per contact, scaling with N, and what each physics switch costs (issue 3, items 8 and 11).
+
+Beds (cached under benchmarks/results/beds/, rebuilt when missing): Table 1 sizes (§1, the
+library's `particles.truncated_gaussian_diameters`) in the Table 1 cross-section (Lx = 0.36 mm,
+Ly = 3.6 mm, Lz = 9 mm); above 34 952 particles the box is widened in x by whole multiples of
+Lx (139 808 = 4 × 34 952 in Lx = 1.44 mm, x periodic, 17 neighbour cells), so every bed is
+≈ 5 mm or less tall and the bed pressure stays that of Table 1. Settling 35k or 140k particles
+under gravity is too slow here, so each bed is *packed and relaxed*, not settled:
+1. packed: centres uniform at random up to the height H where the spheres fill 62 % of [0, H]
+   (61.5 %, 61 % if that does not converge: shallow beds lose more to the floor and lid), pushed
+   apart under a lid at H (`random_packing`) until no overlap exceeds 10 nm. Near jamming this
+   leaves a random dense packing (bulk φ ≈ 0.62) with ≈ 5 contacts and ≈ 9.4 list partners per
+   particle, like a settled bed, unlike `lammps_peer.packed_bed`'s lattice (coordination ≈ 2.8);
+2. relaxed: 2000 jaxbed steps (`run.run`) of 2e-7 s with gravity, walls and the full model,
+   velocities and spins zeroed every 250 steps (a quench, which damps the elastic waves) and
+   at the end; then the buffers are compacted to occupancy × 1.25 (`run.compact`). The contacts
+   come to their adhesive equilibrium, but 0.4 ms is too short for the weight of a deep bed to
+   load them (the compression wave from the floor crosses ≈ 7 layers per 250 steps), so the
+   timed window starts at rest and the bed's upper part falls freely by < 1 µm during it.
+The relaxed state (lists and springs included) is what both codes time.
+
+Timing, at Δt = 1e-7 s, float64, full model (Hertz–Tsuji §3, constant adhesion §4, friction with
+history §5, walls and gravity §6):
+- jaxbed: `run.Engine.chunk` (the driver's compiled loop) on the relaxed state, once to compile
+  (a short chunk), then best of `--repeats` chunks of `--steps` steps, each from the relaxed state,
+  waited for with block_until_ready. One process; XLA:CPU decides how many threads it uses
+  (reported as CPU time / wall time).
+- LAMMPS: `lammps_peer.run_lammps` on the same positions, radii and velocities (spins and springs
+  start at zero), 1 and 2 MPI ranks, its own loop time, best of `--lammps-repeats`.
+The ratio is jaxbed against the faster LAMMPS. Rows record the contacts (δ > 0, particle pairs)
+at the end of the timed window, the list partners per particle, the neighbour rebuilds in the
+window, CPU use, and the 1-minute load average before and after (the machine is shared).
+
+At the first size (4400 by default) it also times each physics switch (adhesion, friction —
+which also drops torques and spring history —, walls) off, in jaxbed and where LAMMPS can in
+LAMMPS, and a breakdown of the jaxbed step into separately compiled parts (force evaluation,
+its gathers and scatters, pairs without walls, the Verlet step, the rebuild test, one rebuild).
+
+    python -m benchmarks.dem_throughput                  # 4400, 34 952, 139 808 (≈ 10–15 min)
+    python -m benchmarks.dem_throughput --n 34952 --steps 500
+    python -m benchmarks.dem_throughput --quick          # 4400, 200 steps (≈ 2 min)
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import dataclasses
+import gzip
+import json
+import math
+import os
+import pathlib
+import re
+import resource
+import tempfile
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.ops import segment_sum
+from scipy.spatial import cKDTree
+
+import jaxbed  # noqa: F401  (float64)
+from benchmarks.common import RESULTS_DIR, best_time, format_table, machine_info, write_results
+from benchmarks.lammps_peer import SKIN, TABLE1_BOX, run_lammps
+from jaxbed import dem, materials, neighbors, particles, run
+from jaxbed.contact import ContactModel, make_contact_force, pair_geometry
+
+SIZES = (4400, 34952, 139808)
+DEFAULT_STEPS = {4400: 2000, 34952: 500, 139808: 200}
+TABLE1_N = 34952  # particles per Table 1 box width (§1)
+DT = 1e-7  # s
+BEDS_DIR = RESULTS_DIR / "beds"
+FILL_FRACTIONS = (0.62, 0.615, 0.61)  # of the random packing's [0, H]: the densest that converges
+PACKING_TOLERANCE = 1e-8  # m, largest overlap left by random_packing
+RELAX_DT, RELAX_STEPS, QUENCH_EVERY = 2e-7, 2000, 250
+SEED = 0
+WARM_STEPS = 20  # the compiling chunk
+SWITCHES = {  # name: (ContactModel, walls), each the full model with one thing off
+    "full model": (ContactModel(), True),
+    "no adhesion": (ContactModel(adhesion="none"), True),
+    "no friction (no torques, no springs)": (ContactModel(friction=False), True),
+    "no walls": (ContactModel(), False),
+    "normal force only (no adhesion, no friction)": (ContactModel(adhesion="none", friction=False),
+                                                     True),
+}
+
+
+def bed_box(n: int) -> tuple:
+    """Table 1 box widened in x by ceil(n / 34 952) (m)."""
+    lx, ly, lz = TABLE1_BOX
+    return (lx * max(1, math.ceil(n / TABLE1_N)), ly, lz)
+
+
+def random_packing(radius, box, fill_fraction: float, seed: int = SEED,
+                   tolerance: float = PACKING_TOLERANCE, max_iterations: int = 6000):
+    """A random dense packing in the x-periodic box (§1): centres uniform in the cross-section and
+    in z up to the height H where the spheres fill `fill_fraction` of [0, H], then every
+    overlapping pair pushed apart by its overlap (half to each; heavy-ball momentum 0.9 for speed)
+    between the walls, the floor and a lid at H, until no overlap exceeds `tolerance` (m).
+    Returns positions (N, 3), m, x in [0, Lx). Raises RuntimeError if it does not converge
+    (fill_fraction at or above jamming). Near jamming most particles end touching (δ in
+    (0, tolerance)): ≈ 5 contacts per particle at a bulk φ ≈ 0.625."""
+    radius = np.asarray(radius, dtype=float)
+    lx, ly, lz = box
+    n = radius.size
+    height = np.sum(4 / 3 * np.pi * radius**3) / (lx * ly * fill_fraction)
+    if height > lz:
+        raise ValueError(f"{n} particles at fill fraction {fill_fraction} need H = {height:.4g} m "
+                         f"> Lz = {lz} m")
+    rng = np.random.default_rng(seed)
+    pos = np.column_stack([rng.uniform(0, lx, n), rng.uniform(radius, ly - radius),
+                           rng.uniform(radius, height - radius)])
+    lo = np.column_stack([np.full(n, -np.inf), radius, radius])
+    hi = np.column_stack([np.full(n, np.inf), ly - radius, height - radius])
+    skin = 0.4 * radius.max()
+    size = np.array([lx, 4 * ly, 4 * lz])  # periodic in x only
+    velocity = np.zeros_like(pos)
+    reference = None
+    for _ in range(max_iterations):
+        if reference is None or np.max(np.sum((pos - reference) ** 2, 1)) > (0.45 * skin) ** 2:
+            reference = pos.copy()
+            wrapped = pos.copy()
+            wrapped[:, 0] %= lx
+            i, j = cKDTree(wrapped, boxsize=size).query_pairs(
+                2 * radius.max() + skin, output_type="ndarray").T
+            contact = radius[i] + radius[j]
+        sep = pos[j] - pos[i]
+        sep[:, 0] -= lx * np.round(sep[:, 0] / lx)
+        dist = np.sqrt(np.einsum("pk,pk->p", sep, sep))
+        excess = contact - dist
+        if excess.max(initial=0.0) < tolerance:
+            pos[:, 0] %= lx
+            return pos
+        push = (np.where(excess > 0, 0.5 * excess / dist, 0.0)[:, None] * sep)
+        step = np.stack([np.bincount(j, push[:, k], n) - np.bincount(i, push[:, k], n)
+                         for k in range(3)], -1)
+        new = np.clip(pos + 0.9 * velocity + step, lo, hi)
+        velocity, pos = new - pos, new
+    raise RuntimeError(f"random_packing: overlaps above {tolerance} m after {max_iterations} "
+                       f"iterations (fill_fraction {fill_fraction} too high?)")
+
+
+def _quenched(state):
+    b = state.bodies
+    return state._replace(bodies=b._replace(velocity=jnp.zeros_like(b.velocity),
+                                            spin=jnp.zeros_like(b.spin)))
+
+
+def build_bed(n: int, material: materials.Material, seed: int = SEED):
+    """Packed and relaxed bed of n Table 1 particles (module docstring). Returns (state, info)."""
+    box = bed_box(n)
+    config = dem.DEMConfig(box=box, skin=SKIN)
+    tic = time.perf_counter()
+    radius = 0.5 * np.asarray(particles.truncated_gaussian_diameters(jax.random.PRNGKey(seed), n))
+    for fill in FILL_FRACTIONS:
+        try:
+            position = random_packing(radius, box, fill, seed=seed)
+            break
+        except RuntimeError as err:
+            print(f"  {err}; trying a lower fill fraction", flush=True)
+    else:
+        raise RuntimeError(f"random_packing: no fill fraction of {FILL_FRACTIONS} converged")
+    packed_s = time.perf_counter() - tic
+    state = particles.make_state(config, material, position, radius, dt=RELAX_DT,
+                                 expect_packed=False)
+    kinetic = []
+    for _ in range(RELAX_STEPS // QUENCH_EVERY):
+        result = run.run(config, state, material, n_steps=QUENCH_EVERY, dt=RELAX_DT,
+                         chunk_steps=QUENCH_EVERY, progress=False)
+        kinetic.append(float(result.series["kinetic_energy"][-1]) / n)
+        state = result.engine.prime(_quenched(result.state), material, None)
+    state = run.compact(config, state, material)
+    info = dict(n=n, box=list(box), seed=seed, fill_fraction=fill,
+                packing_tolerance_m=PACKING_TOLERANCE, relax_dt_s=RELAX_DT,
+                relax_steps=RELAX_STEPS, quench_every=QUENCH_EVERY, packing_s=packed_s,
+                build_s=time.perf_counter() - tic,
+                kinetic_energy_per_particle_J_per_quench=kinetic)
+    return state, info
+
+
+def load_or_build_bed(n: int, material: materials.Material):
+    """The cached bed of n particles, or a fresh one (then cached). Returns (config, state, info)."""
+    BEDS_DIR.mkdir(parents=True, exist_ok=True)
+    path = BEDS_DIR / (f"bed_N{n}_x{bed_box(n)[0] * 1e3:.2f}mm_fill{max(FILL_FRACTIONS)}_relax"
+                       f"{RELAX_STEPS}x{RELAX_DT:g}_seed{SEED}.npz")
+    config = dem.DEMConfig(box=bed_box(n), skin=SKIN)
+    if path.exists():
+        with np.load(path) as data:
+            arrays = {k: data[k] for k in data.files}
+        info = json.loads(str(arrays.pop("info")))
+        try:
+            state = particles.state_from_arrays(arrays)
+            info["cache"] = str(path.relative_to(RESULTS_DIR.parents[1]))
+            return config, state, info
+        except (KeyError, ValueError) as err:  # the state layout changed: rebuild
+            print(f"cached bed {path.name} unreadable ({err!r}); rebuilding")
+    print(f"building the packed-and-relaxed bed of {n} particles (cached in {path.name}) ...",
+          flush=True)
+    state, info = build_bed(n, material)
+    np.savez(path, info=json.dumps(info), **particles.state_to_arrays(state))
+    info["cache"] = str(path.relative_to(RESULTS_DIR.parents[1]))
+    return config, state, info
+
+
+def bed_description(config, state, material) -> dict:
+    """Height, bulk packing fraction, contacts, list partners, kinetic energy of a bed."""
+    eng = run.engine_for(config, state, material)
+    m = jax.device_get(eng.measure(state, material, None))
+    b = state.bodies
+    n = int(b.radius.shape[0])
+    z, r = np.asarray(b.position[:, 2]), np.asarray(b.radius)
+    top = float(np.max(z + r))
+    slab = (z > 0.25 * top) & (z < 0.75 * top)
+    lx, ly, _ = config.box
+    spec = dem.neighbor_spec(config, b.radius, material)
+    close = neighbors.measure(spec, b.position, b.radius).pairs
+    overlap = eng.contacts(state, material, None)
+    return dict(bed_top_mm=1e3 * top,
+                bulk_packing_fraction=float(np.sum(4 / 3 * np.pi * r[slab] ** 3)
+                                            / (lx * ly * 0.5 * top)),
+                contacts=int(m["contacts"]), wall_contacts=int(m["wall_contacts"]),
+                coordination=float(m["mean_coordination"]),
+                list_partners_per_particle=2.0 * close / n,
+                pair_slots=int(state.neighbors.i.shape[0]),
+                max_overlap_ratio=float(jnp.max(overlap.pair_overlap
+                                                / overlap.pair_constants.r_eff)),
+                kinetic_energy_per_particle_J=float(m["kinetic_energy"]) / n)
+
+
+def _load() -> float:
+    return os.getloadavg()[0]
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # kB on Linux
+
+
+def time_jaxbed(config, state, material, steps: int, repeats: int) -> dict:
+    """Best of `repeats` chunks of `steps` steps from `state`, after a compiling chunk."""
+    eng = run.engine_for(config, state, material)
+    state = eng.prime(state._replace(dt=jnp.asarray(DT)), material, None)
+    tic = time.perf_counter()
+    jax.block_until_ready(eng.chunk(state, material, None, min(steps, WARM_STEPS)))
+    compile_s = time.perf_counter() - tic
+    load_before, best, best_cpu = _load(), math.inf, 0.0
+    for _ in range(repeats):
+        cpu, tic = os.times(), time.perf_counter()
+        end, _ = jax.block_until_ready(eng.chunk(state, material, None, steps))
+        wall = time.perf_counter() - tic
+        now = os.times()
+        if wall < best:
+            best, best_cpu = wall, (now.user - cpu.user) + (now.system - cpu.system)
+    if int(end.neighbors.error) & neighbors.OVERFLOW_BITS:
+        raise RuntimeError(f"list overflow in the timed window: "
+                           f"{neighbors.overflow_message(int(end.neighbors.error))}")
+    n = int(state.bodies.radius.shape[0])
+    contacts = int(jax.device_get(eng.measure(end, material, None))["contacts"])
+    return dict(code="jaxbed", ranks=1, steps=steps, wall_s=best,
+                ns_per_particle_step=1e9 * best / (n * steps),
+                ns_per_contact_step=1e9 * best / (max(contacts, 1) * steps),
+                contacts_end=contacts,
+                rebuilds=int(end.neighbors.rebuilds) - int(state.neighbors.rebuilds),
+                cpu_use_percent=100.0 * best_cpu / best, compile_s=compile_s,
+                load_before=load_before, load_after=_load(), peak_rss_mb=_peak_rss_mb())
+
+
+_LAMMPS_BUILDS = re.compile(r"Neighbor list builds = (\d+)")
+_LAMMPS_NEIGHS = re.compile(r"Ave neighs/atom = ([0-9.eE+-]+)")
+_LAMMPS_SECTION = re.compile(r"^(Pair|Neigh|Comm|Modify|Output|Other)\s*\|.*\|\s*([0-9.]+)\s*$",
+                             re.M)
+
+
+def time_lammps(state, box, steps: int, ranks: int, repeats: int, adhesion=True,
+                friction=True) -> dict:
+    """Best of `repeats` LAMMPS runs of the same bed (positions, radii, velocities)."""
+    b = state.bodies
+    load_before = _load()
+    runs = [run_lammps(np.asarray(b.position), np.asarray(b.radius), box, steps=steps, dt=DT,
+                       ranks=ranks, adhesion=adhesion, friction=friction,
+                       velocities=np.asarray(b.velocity), skin=SKIN) for _ in range(repeats)]
+    out = min(runs, key=lambda o: o["wall_s"])
+    log = out["log_tail"]
+    builds, neighs = _LAMMPS_BUILDS.search(log), _LAMMPS_NEIGHS.search(log)
+    return dict(code="LAMMPS", ranks=ranks, steps=steps, wall_s=out["wall_s"],
+                ns_per_particle_step=out["ns_per_particle_step"],
+                ns_per_contact_step=1e9 * out["wall_s"] / (max(out["n_contacts"], 1) * steps),
+                contacts_end=out["n_contacts"], rebuilds=int(builds[1]) if builds else None,
+                cpu_use_percent=out["cpu_use_percent"],
+                list_partners_per_particle=2.0 * float(neighs[1]) if neighs else None,
+                lammps_time_percent={k: float(v) for k, v in _LAMMPS_SECTION.findall(log)},
+                lammps_version=out["lammps_version"], load_before=load_before,
+                load_after=_load())
+
+
+def time_switches(state, material, box, steps: int, repeats: int, lammps_repeats: int,
+                  ranks, full: dict) -> list[dict]:
+    """Each switch off on the same bed (fresh lists and springs); the full model's row is `full`."""
+    b = state.bodies
+    rows = []
+    for name, (model, walls) in SWITCHES.items():
+        config = dem.DEMConfig(box=box, model=model, walls=walls, skin=SKIN)
+        if name == "full model":
+            jb = full
+        else:
+            s = particles.make_state(config, material, b.position, b.radius, b.velocity, b.spin,
+                                     dt=DT, expect_packed=False)
+            jb = time_jaxbed(config, run.compact(config, s, material), material, steps, repeats)
+        row = dict(switch=name, jaxbed_ns=jb["ns_per_particle_step"],
+                   saves_ns=full["ns_per_particle_step"] - jb["ns_per_particle_step"],
+                   saves_percent=100 * (1 - jb["ns_per_particle_step"]
+                                        / full["ns_per_particle_step"]),
+                   jaxbed_load_before=jb["load_before"], jaxbed_load_after=jb["load_after"])
+        for r in ranks:
+            lm = None
+            if walls:  # run_lammps always has walls
+                lm = time_lammps(state, box, steps, r, lammps_repeats,
+                                 adhesion=model.adhesion != "none", friction=model.friction)
+            row[f"lammps_{r}_ranks_ns"] = None if lm is None else lm["ns_per_particle_step"]
+        rows.append(row)
+    return rows
+
+
+def breakdown(config, state, material, repeats: int = 10) -> list[dict]:
+    """ns per particle of separately compiled parts of the jaxbed step on this bed."""
+    eng = run.engine_for(config, state, material)
+    state = eng.prime(state._replace(dt=jnp.asarray(DT)), material, None)
+    b, nb = state.bodies, state.neighbors
+    n = int(b.radius.shape[0])
+    histories = (state.pair_history, state.wall_history)
+    forces = jax.jit(dem.make_forces(config))
+    pair_forces = jax.jit(dem.make_forces(dataclasses.replace(config, walls=False, gravity=0.0)))
+    advance = jax.jit(dem.make_advance(config))
+    needs = jax.jit(dem.make_refresh(config, eng.fns)[1])
+
+    @jax.jit
+    def gather(b, nb):
+        return [x[k] for x in (b.position, b.velocity, b.spin, b.radius, b.mass)
+                for k in (nb.i, nb.j)]
+
+    @jax.jit
+    def scatter(f, t, nb):
+        return (segment_sum(f, nb.i, n, indices_are_sorted=True) - segment_sum(f, nb.j, n),
+                segment_sum(t, nb.i, n, indices_are_sorted=True) + segment_sum(t, nb.j, n))
+
+    @jax.jit
+    def rebuild(nb, position, radius, pair_history, wall_history):
+        new = eng.fns.rebuild(nb, position, radius)
+        return new, neighbors.remap_memories(nb, new, pair_history, wall_history, n)
+
+    f = jnp.ones((nb.i.shape[0], 3))
+    separation = neighbors.periodic_x_displacement(config.box)(b.position[nb.j], b.position[nb.i])
+    geometry = pair_geometry(separation, b.velocity[nb.i], b.velocity[nb.j], b.spin[nb.i],
+                             b.spin[nb.j], b.radius[nb.i], b.radius[nb.j], nb.j < n)
+    constants = materials.pair_constants(material, b.radius[nb.i], b.radius[nb.j])
+    laws = {friction: jax.jit(make_contact_force(dataclasses.replace(config.model,
+                                                                      friction=friction)))
+            for friction in (True, False)}
+    parts = {
+        "force evaluation (pairs, walls, gravity)":
+            lambda: forces(b, nb, *histories, material, None, state.dt),
+        "  pairs only (no walls, no gravity)":
+            lambda: pair_forces(b, nb, *histories, material, None, state.dt),
+        "  gathers of the pair slots (x, v, ω, r, m at i and j)": lambda: gather(b, nb),
+        "  pair contact law alone, on gathered slots": lambda: laws[True](
+            constants, geometry, state.pair_history, state.dt),
+        "  pair contact law alone, without friction": lambda: laws[False](
+            constants, geometry, state.pair_history, state.dt),
+        "  scatters (2 segment_sums of force and torque)": lambda: scatter(f, f, nb),
+        "one Verlet step (forces + kicks, drift, wrap)": lambda: advance(state, material, None),
+        "rebuild test (moved > skin/2?)": lambda: needs(state),
+        "one rebuild with spring remap (amortised over the steps between rebuilds)":
+            lambda: rebuild(nb, b.position, b.radius, *histories),
+    }
+    return [dict(part=name, ns_per_particle=1e9 * best_time(fn, repeats) / n)
+            for name, fn in parts.items()]
+
+
+def trace_chunk(config, state, material, steps: int, top: int = 15) -> list[dict]:
+    """Where a chunk's time goes: the XLA:CPU operations of one traced chunk of `steps` steps
+    (jax.profiler, Perfetto trace), by total time; µs per step and share of all operation time
+    (operations on XLA's threads overlap, so the total exceeds the wall time when both run)."""
+    eng = run.engine_for(config, state, material)
+    state = eng.prime(state._replace(dt=jnp.asarray(DT)), material, None)
+    jax.block_until_ready(eng.chunk(state, material, None, min(steps, WARM_STEPS)))
+    with tempfile.TemporaryDirectory(prefix="dem_throughput_trace_") as folder:
+        with jax.profiler.trace(folder, create_perfetto_trace=True):
+            jax.block_until_ready(eng.chunk(state, material, None, steps))
+        with gzip.open(next(pathlib.Path(folder).rglob("*.trace.json.gz"))) as f:
+            events = json.load(f)["traceEvents"]
+    spent = collections.Counter()
+    for e in events:
+        if e.get("ph") == "X" and e.get("args", {}).get("hlo_module") == "jit_chunk":
+            spent[e["args"].get("hlo_op", e["name"])] += e["dur"]
+    total = sum(spent.values())
+    return [dict(operation=name, us_per_step=us / steps, percent=100.0 * us / total)
+            for name, us in spent.most_common(top)]
+
+
+def scaling(rows: list[dict]) -> list[dict]:
+    """Per code and ranks: ns/particle-step against N, relative to the smallest N, and the local
+    exponent a of wall time ∝ N^a between successive sizes."""
+    out = []
+    keys = sorted({(r["code"], r["ranks"]) for r in rows})
+    for code, ranks in keys:
+        series = sorted((r["n"], r["ns_per_particle_step"]) for r in rows
+                        if (r["code"], r["ranks"]) == (code, ranks))
+        for k, (n, ns) in enumerate(series):
+            exponent = None
+            if k:
+                n0, ns0 = series[k - 1]
+                exponent = 1 + math.log(ns / ns0) / math.log(n / n0)
+            out.append(dict(code=code, ranks=ranks, n=n, ns_per_particle_step=ns,
+                            relative_to_smallest_n=ns / series[0][1], exponent=exponent))
+    return out
+
+
+MAIN_COLUMNS = [("n", "N", "d"), ("code", "code", "s"), ("ranks", "ranks", "d"),
+                ("ns_per_particle_step", "ns/p-step", ".0f"),
+                ("ns_per_contact_step", "ns/contact", ".0f"), ("contacts_end", "contacts", "d"),
+                ("coordination", "coord.", ".2f"),
+                ("list_partners_per_particle", "partners", ".2f"), ("rebuilds", "rebuilds", "d"),
+                ("cpu_use_percent", "CPU %", ".0f"), ("load_before", "load0", ".2f"),
+                ("load_after", "load1", ".2f")]
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--n", type=int, nargs="+", default=list(SIZES), help="bed sizes")
+    p.add_argument("--steps", type=int, nargs="+", default=None,
+                   help="steps per timed run: one for all sizes or one per size "
+                        f"(default {DEFAULT_STEPS}, else ≈ 1e7 particle-steps)")
+    p.add_argument("--repeats", type=int, default=3, help="jaxbed timed chunks (best shown)")
+    p.add_argument("--lammps-repeats", type=int, default=2)
+    p.add_argument("--ranks", type=int, nargs="+", default=[1, 2], help="LAMMPS MPI ranks")
+    p.add_argument("--no-switches", action="store_true",
+                   help="skip the switch costs and the step breakdown at the first size")
+    p.add_argument("--quick", action="store_true", help="smoke test: 4400 particles, 200 steps")
+    args = p.parse_args(argv)
+    if args.quick:
+        args.n, args.steps, args.repeats, args.lammps_repeats = [4400], [200], 2, 1
+    steps = args.steps or [DEFAULT_STEPS.get(n, max(100, 10**7 // n // 100 * 100))
+                           for n in args.n]
+    if len(steps) == 1:
+        steps = steps * len(args.n)
+    if len(steps) != len(args.n) or min(steps) < 1:
+        p.error("--steps: give one count >= 1, or one per --n")
+    material = materials.Material()
+    info = machine_info()
+    print(f"{info['cpu']}, {info['cores']} cores | jax {jax.__version__} | float64, Δt = {DT} s, "
+          f"full model | load average {info['load_average_1_5_15min']}", flush=True)
+    rows, beds, switches, parts, trace = [], [], [], [], []
+    for k, (n, s) in enumerate(zip(args.n, steps)):
+        config, state, bed = load_or_build_bed(n, material)
+        bed.update(bed_description(config, state, material))
+        beds.append(bed)
+        print(f"bed N = {n}: box x {config.box[0] * 1e3:.2f} mm, top {bed['bed_top_mm']:.2f} mm, "
+              f"bulk φ {bed['bulk_packing_fraction']:.3f}, coordination {bed['coordination']:.2f}"
+              f", {bed['list_partners_per_particle']:.2f} list partners/particle, "
+              f"{bed['pair_slots']} pair slots, KE/N {bed['kinetic_energy_per_particle_J']:.2e} J",
+              flush=True)
+        common = dict(n=n, box_x_mm=1e3 * config.box[0], coordination=bed["coordination"])
+        jb = dict(common, **time_jaxbed(config, state, material, s, args.repeats),
+                  list_partners_per_particle=bed["list_partners_per_particle"],
+                  pair_slots=bed["pair_slots"])
+        size_rows = [jb]
+        for r in args.ranks:
+            size_rows.append(dict(common, **time_lammps(state, config.box, s, r,
+                                                        args.lammps_repeats)))
+        fastest = min((r for r in size_rows if r["code"] == "LAMMPS"),
+                      key=lambda r: r["ns_per_particle_step"])
+        jb["ratio_to_fastest_lammps"] = jb["ns_per_particle_step"] / fastest["ns_per_particle_step"]
+        rows += size_rows
+        print(format_table(size_rows, MAIN_COLUMNS), flush=True)
+        print(f"N = {n}: jaxbed/LAMMPS ({fastest['ranks']} ranks) = "
+              f"{jb['ratio_to_fastest_lammps']:.2f}, jaxbed peak RSS {jb['peak_rss_mb']:.0f} MB",
+              flush=True)
+        if k == 0 and not args.no_switches:
+            switches = time_switches(state, material, config.box, s, args.repeats,
+                                     args.lammps_repeats, args.ranks, jb)
+            print(format_table(switches, [("switch", f"switch off, N = {n}", "s"),
+                                          ("jaxbed_ns", "jaxbed ns/p-step", ".0f"),
+                                          ("saves_percent", "saves %", ".0f")]
+                               + [(f"lammps_{r}_ranks_ns", f"LAMMPS {r} ranks", ".0f")
+                                  for r in args.ranks]), flush=True)
+            parts = [dict(n=n, **row) for row in breakdown(config, state, material)]
+            print(format_table(parts, [("part", f"jaxbed step parts, N = {n}", "s"),
+                                       ("ns_per_particle", "ns/particle", ".0f")]), flush=True)
+            trace = [dict(n=n, **row) for row in trace_chunk(config, state, material, 100)]
+            print(format_table(trace, [("operation", f"top XLA operations of a chunk, N = {n}",
+                                        "s"), ("us_per_step", "µs/step", ".0f"),
+                                       ("percent", "% of op time", ".1f")]), flush=True)
+    scale = scaling(rows)
+    print(format_table(rows, MAIN_COLUMNS))
+    if len(args.n) > 1:
+        print(format_table(scale, [("code", "code", "s"), ("ranks", "ranks", "d"), ("n", "N", "d"),
+                                   ("ns_per_particle_step", "ns/p-step", ".0f"),
+                                   ("relative_to_smallest_n", "× smallest N", ".2f"),
+                                   ("exponent", "time ∝ N^a", ".2f")]))
+    name = "dem_throughput_quick" if args.quick else "dem_throughput"
+    write_results(name, rows, dict(n=args.n, steps=steps, dt=DT, repeats=args.repeats,
+                                   lammps_repeats=args.lammps_repeats, ranks=args.ranks,
+                                   skin=SKIN, precision="float64", model="full",
+                                   bed="packed and relaxed (see beds)"),
+                  extra=dict(beds=beds, switches=switches, breakdown=parts, trace=trace,
+                             scaling=scale))
+    last = [r for r in rows if r["code"] == "jaxbed"][-1]
+    print(f"jaxbed/LAMMPS time per particle-step: {last['ratio_to_fastest_lammps']:.2f}")
+
+
+if __name__ == "__main__":
+    main()
