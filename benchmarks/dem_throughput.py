@@ -26,20 +26,23 @@ history §5, walls and gravity §6):
   (a short chunk), then best of `--repeats` chunks of `--steps` steps, each from the relaxed state,
   waited for with block_until_ready. One process; XLA:CPU decides how many threads it uses
   (reported as CPU time / wall time).
-- LAMMPS: `lammps_peer.run_lammps` on the same positions, radii and velocities (spins and springs
-  start at zero), 1 and 2 MPI ranks, its own loop time, best of `--lammps-repeats`.
+- LAMMPS: `lammps_peer.run_lammps` on the same positions, radii and velocities (all zero after
+  the quench, as are the spins; its springs start at zero, jaxbed's carry the relaxation's),
+  1 and 2 MPI ranks, its own loop time, best of `--lammps-repeats`.
 The ratio is jaxbed against the faster LAMMPS. Rows record the contacts (δ > 0, particle pairs)
 at the end of the timed window, the list partners per particle, the neighbour rebuilds in the
 window, CPU use, and the 1-minute load average before and after (the machine is shared).
 
 At the first size (4400 by default) it also times each physics switch (adhesion, friction —
 which also drops torques and spring history —, walls) off, in jaxbed and where LAMMPS can in
-LAMMPS, and a breakdown of the jaxbed step into separately compiled parts (force evaluation,
-its gathers and scatters, pairs without walls, the Verlet step, the rebuild test, one rebuild).
+LAMMPS, a breakdown of the jaxbed step into separately compiled parts (force evaluation, its
+gathers, contact law and scatters, pairs without walls, the Verlet step, the rebuild test, one
+rebuild), and the top XLA:CPU operations of a traced 100-step chunk (jax.profiler).
 
-    python -m benchmarks.dem_throughput                  # 4400, 34 952, 139 808 (≈ 10–15 min)
+    python -m benchmarks.dem_throughput                  # 4400, 34 952, 139 808 (≈ 10 min;
+                                                         # building the beds once: ≈ 10 min more)
     python -m benchmarks.dem_throughput --n 34952 --steps 500
-    python -m benchmarks.dem_throughput --quick          # 4400, 200 steps (≈ 2 min)
+    python -m benchmarks.dem_throughput --quick          # 4400, 200 steps (≈ 1.5 min)
 """
 
 from __future__ import annotations
@@ -183,7 +186,7 @@ def build_bed(n: int, material: materials.Material, seed: int = SEED):
 
 
 def load_or_build_bed(n: int, material: materials.Material):
-    """The cached bed of n particles, or a fresh one (then cached). Returns (config, state, info)."""
+    """The cached bed of n particles, or a new one (then cached). Returns (config, state, info)."""
     BEDS_DIR.mkdir(parents=True, exist_ok=True)
     path = BEDS_DIR / (f"bed_N{n}_x{bed_box(n)[0] * 1e3:.2f}mm_fill{max(FILL_FRACTIONS)}_relax"
                        f"{RELAX_STEPS}x{RELAX_DT:g}_seed{SEED}.npz")

@@ -49,11 +49,11 @@ class Collision(NamedTuple):
 def _setup(material, d1, d2, speed, angle, wall_material, model, steps_per_period, dt):
     r1 = 0.5 * d1
     start = adhesion.interaction_start(model.adhesion, materials.wall_constants(material, r1))
+    rel = jnp.stack([speed * jnp.tan(angle), 0.0 * speed, -speed])
     if d2 is None:
         c = materials.wall_constants(material, r1, wall_material)
         radius = jnp.reshape(r1, (1,))
         mass = jnp.reshape(materials.sphere_mass(material, r1), (1,))
-        rel = jnp.stack([speed * jnp.tan(angle), 0.0 * speed, -speed])
         velocity = rel[None]
         position = jnp.zeros((1, 3))
     else:
@@ -61,7 +61,6 @@ def _setup(material, d1, d2, speed, angle, wall_material, model, steps_per_perio
         c = materials.pair_constants(material, r1, r2)
         radius = jnp.stack([r1, r2])
         mass = materials.sphere_mass(material, radius)
-        rel = jnp.stack([speed * jnp.tan(angle), 0.0 * speed, -speed])
         share = jnp.stack([mass[1], -mass[0]]) / (mass[0] + mass[1])
         velocity = share[:, None] * rel[None]
         gap = r1 + r2 - start
