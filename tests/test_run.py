@@ -23,7 +23,6 @@ def _pile():
     and adhesive contacts from the first step, some across the periodic face."""
     ix, iy, iz = np.meshgrid(np.arange(6), np.arange(4), np.arange(2), indexing="ij")
     d = 59.9e-6  # gentle overlaps, up to 0.2 µm, with the 60 ± 0.1 µm diameters
-    r = np.asarray(RADIUS)
     position = np.stack([(ix.reshape(-1) + 0.5) * BED.box[0] / 6,
                          0.5 * BED.box[1] + (iy.reshape(-1) - 1.5) * d,
                          30e-6 + iz.reshape(-1) * d - 0.2e-6], -1)
