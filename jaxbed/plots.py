@@ -10,7 +10,7 @@ from matplotlib.collections import EllipseCollection
 from matplotlib.figure import Figure
 
 from jaxbed import io
-from jaxbed.analysis import coordination_pdf
+from jaxbed.analysis import FluidizationFit, coordination_pdf
 
 
 def _save(fig: Figure, path: Path) -> Path:
@@ -72,8 +72,65 @@ def plot_coordination_pdf(counts, time: float, path: Path) -> Path:
     return _save(fig, path)
 
 
+def plot_gas_fraction(eps, cell_size, path: Path, times=None) -> Path:
+    """Gas-fraction maps averaged over x (y across, z up; PHYSICS.md §10, Figs. 2, 7), one panel
+    per frame, colour scale 0.3–1. `eps`: (nx, ny, nz) or (frames, nx, ny, nz); `cell_size`: h
+    (m), or (hx, hy, hz); `times` (s), one per frame, title the panels."""
+    maps = np.asarray(eps, dtype=float)
+    maps = maps[None] if maps.ndim == 3 else maps
+    if maps.ndim != 4:
+        raise ValueError(f"eps: shape {np.shape(eps)}, expected (nx, ny, nz) or "
+                         f"(frames, nx, ny, nz)")
+    if times is not None and len(times) != len(maps):
+        raise ValueError(f"times: {len(times)} given for {len(maps)} frames")
+    _, hy, hz = np.broadcast_to(np.asarray(cell_size, dtype=float), (3,)) * 1e3
+    ny, nz = maps.shape[2:]
+    panel_width = 4.2 * ny * hy / (nz * hz)  # inches, for 4.2 inch tall maps
+    fig = Figure(figsize=(1.5 + len(maps) * (panel_width + 0.3), 5.0))
+    axes = fig.subplots(1, len(maps), sharey=True, squeeze=False)[0]
+    for k, (ax, m) in enumerate(zip(axes, maps.mean(axis=1))):
+        image = ax.imshow(m.T, origin="lower", extent=(0.0, ny * hy, 0.0, nz * hz), vmin=0.3,
+                          vmax=1.0, cmap="viridis", interpolation="nearest")
+        ax.set_xlabel("y (mm)")
+        if times is not None:
+            ax.set_title(f"t = {times[k]:.4g} s")
+    axes[0].set_ylabel("z (mm)")
+    fig.colorbar(image, ax=list(axes), label="gas fraction ε")
+    return _save(fig, path)
+
+
+def plot_pressure_drop(u, dp, fit: FluidizationFit | None, path: Path) -> Path:
+    """ΔP against superficial U (§10, Fig. 9) with, from `fit` (`minimum_fluidization`; None for
+    the bare curve), the fixed-bed line, the measured plateau, the weight per area, u_mf and the
+    bubbling onset."""
+    u, dp = np.asarray(u, dtype=float), np.asarray(dp, dtype=float)
+    order = np.argsort(u, kind="stable")
+    fig = Figure(figsize=(6, 4))
+    ax = fig.subplots()
+    ax.plot(u[order] * 1e3, dp[order], ".-", ms=3, lw=0.6, color="0.3", label="ΔP")
+    if fit is not None:
+        u_line = fit.u_mf if fit.fluidized else u.max()
+        ax.plot([0.0, u_line * 1e3], [0.0, fit.slope * u_line], "C0--",
+                label=f"fixed bed, {fit.slope:.3g} Pa s/m")
+        ax.axhline(fit.weight_per_area, color="C2", ls=":", label="weight / area")
+        if fit.fluidized:
+            ax.axhline(fit.plateau, color="C0", lw=0.8, label=f"plateau {fit.plateau:.3g} Pa")
+            ax.axvline(fit.u_mf * 1e3, color="C1", label=f"u_mf = {fit.u_mf * 1e3:.3g} mm/s")
+        if np.isfinite(fit.u_bubbling):
+            ax.axvline(fit.u_bubbling * 1e3, color="C3",
+                       label=f"bubbling from {fit.u_bubbling * 1e3:.3g} mm/s")
+    ax.set_xlabel("superficial inlet velocity U (mm/s)")
+    ax.set_ylabel("pressure drop ΔP (Pa)")
+    ax.set_xlim(left=0.0)
+    ax.set_ylim(bottom=0.0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    return _save(fig, path)
+
+
 def plot_run(h5_path: str | os.PathLike, out_dir: str | os.PathLike) -> list[Path]:
-    """Write `<stem>_series.png`, `<stem>_side.png` and `<stem>_coordination.png` (the last two
+    """Write `<stem>_series.png`, `<stem>_pressure_drop.png` (ΔP against the inlet velocity),
+    `<stem>_side.png`, `<stem>_coordination.png` and `<stem>_gas_fraction.png` (the last three
     from the final frame; each only when its data was recorded); returns the paths."""
     h5_path, out_dir = Path(h5_path), Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -82,6 +139,9 @@ def plot_run(h5_path: str | os.PathLike, out_dir: str | os.PathLike) -> list[Pat
     series = io.read_series(h5_path)
     if "time" in series and series["time"].size:
         written.append(plot_series(series, out_dir / f"{stem}_series.png"))
+    if "inlet_velocity" in series and "pressure_drop" in series and series["pressure_drop"].size:
+        written.append(plot_pressure_drop(series["inlet_velocity"], series["pressure_drop"], None,
+                                          out_dir / f"{stem}_pressure_drop.png"))
     if io.frame_times(h5_path).size:
         frame = io.read_frame(h5_path, -1)
         if "radius" in frame:
@@ -89,4 +149,9 @@ def plot_run(h5_path: str | os.PathLike, out_dir: str | os.PathLike) -> list[Pat
         if "coordination" in frame:
             written.append(plot_coordination_pdf(frame["coordination"], frame["time"],
                                                  out_dir / f"{stem}_coordination.png"))
+        if "gas_fraction" in frame.get("grid", {}):
+            grid = frame["grid"]
+            written.append(plot_gas_fraction(grid["gas_fraction"], grid["spacing"],
+                                             out_dir / f"{stem}_gas_fraction.png",
+                                             times=[frame["time"]]))
     return written

@@ -1,0 +1,184 @@
+"""Fluidization measurements (PHYSICS.md §10, Fig. 9): bed weight, Ergun's fixed-bed pressure
+gradient, minimum fluidization and bubbling onset from a ΔP(U) ramp, bed height and expansion,
+and the x–y averaged gas fraction ε(z)."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+
+def _finite(name: str, value, ndim: int | None = None) -> np.ndarray:
+    a = np.asarray(value, dtype=float)
+    if ndim is not None and a.ndim != ndim:
+        raise ValueError(f"{name}: shape {a.shape}, expected {ndim} dimension(s)")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name}: not all finite")
+    return a
+
+
+def bed_weight_per_area(masses, box, gravity: float = 9.81, gas_density: float = 0.0,
+                        volumes=None) -> float:
+    """Σ (m − ρ_f V) g / (Lx Ly) (Pa): the pressure drop that carries the bed (§10, Fig. 9).
+
+    `box` = (Lx, Ly, Lz) (m); `gravity` = |g| (m/s²). With the default `gas_density` = 0 this is
+    the bare weight per area, the paper's plateau. With ρ_f and the particle `volumes` (m³) it is
+    the buoyant weight: the hydrostatic part of −V_p ∇P (§8) lifts each particle by ρ_f V_p g, so
+    the drag only carries the rest. A ΔP of the §9 pressure (which includes the gas's own weight,
+    the ε ρ_f g term) between heights Δz apart adds the gas head ρ_f g Δz on top of this. For
+    Table 1 both corrections are ~0.03 % and ~0.1 % of the weight, below the noise of a ramp.
+    """
+    m = _finite("masses", masses)
+    lengths = _finite("box", box, ndim=1)
+    if lengths.shape != (3,) or np.any(lengths <= 0):
+        raise ValueError(f"box = {box!r}: three lengths > 0 (m)")
+    if not (np.ndim(gravity) == 0 and np.isfinite(gravity) and gravity > 0):
+        raise ValueError(f"gravity = {gravity!r}: the magnitude |g| > 0 (m/s²), a scalar")
+    if gas_density < 0:
+        raise ValueError(f"gas_density = {gas_density!r}: must be >= 0 (kg/m³)")
+    displaced = 0.0
+    if gas_density > 0:
+        if volumes is None:
+            raise ValueError("bed_weight_per_area: gas_density > 0 needs the particle volumes")
+        displaced = gas_density * float(np.sum(_finite("volumes", volumes)))
+    return (float(np.sum(m)) - displaced) * float(gravity) / (lengths[0] * lengths[1])
+
+
+def ergun_pressure_gradient(U, eps, d, rho_f, mu):
+    """Ergun's fixed-bed pressure gradient −dP/dz (Pa/m) at superficial velocity U (m/s):
+    150 μ (1−ε)² U/(ε³ d²) + 1.75 ρ_f (1−ε) U|U|/(ε³ d) — the momentum balance −ε∇P = β u of
+    §9 with Gidaspow's dense-branch β (§8 option). Odd in U; broadcasts; plain arithmetic, so
+    numpy in gives numpy out and jax in (traced or not) gives jax out."""
+    viscous = 150.0 * mu * (1.0 - eps) ** 2 * U / (eps**3 * d**2)
+    inertial = 1.75 * rho_f * (1.0 - eps) * U * abs(U) / (eps**3 * d)
+    return viscous + inertial
+
+
+class FluidizationFit(NamedTuple):
+    """What `minimum_fluidization` read off a ΔP(U) ramp (SI units).
+
+    `fluidized` is False when the ramp never reaches a plateau; then `u_mf`, `plateau` and
+    `u_bubbling` are nan. `u_bubbling` is also nan when no fluctuations beyond `u_mf` exceed
+    `threshold`."""
+
+    u_mf: float  # minimum fluidization velocity (m/s): fixed-bed line ∩ plateau
+    plateau: float  # measured plateau level (Pa), the median ΔP on the plateau
+    u_bubbling: float  # first U beyond u_mf where ΔP fluctuations exceed `threshold` (m/s)
+    slope: float  # fixed-bed ΔP/U, fitted through the origin (Pa s/m)
+    weight_per_area: float  # the expected plateau (Pa) the fit was given
+    noise: float  # ΔP scatter about the fixed-bed line (Pa)
+    threshold: float  # fluctuation level taken as bubbling (Pa)
+    fluidized: bool
+
+
+def _running_scatter(u, dp, window: int) -> np.ndarray:
+    """Scatter (Pa) of ΔP about a straight line fitted in each `window` consecutive points (the
+    slow ramp trend removed): sqrt(residual² sum/(w − 2)), one value per window start."""
+    uw = np.lib.stride_tricks.sliding_window_view(u, window)
+    pw = np.lib.stride_tricks.sliding_window_view(dp, window)
+    du = uw - uw.mean(axis=1, keepdims=True)
+    dpw = pw - pw.mean(axis=1, keepdims=True)
+    sxx, sxy, syy = (du * du).sum(1), (du * dpw).sum(1), (dpw * dpw).sum(1)
+    trend = np.divide(sxy**2, sxx, out=np.zeros_like(sxy), where=sxx > 0)
+    return np.sqrt(np.maximum(syy - trend, 0.0) / (window - 2))
+
+
+def minimum_fluidization(u, dp, weight_per_area: float, *, fixed_bed_fraction: float = 0.6,
+                         plateau_start: float = 1.25, window: int = 9, noise_factor: float = 3.0,
+                         threshold_fraction: float = 0.02) -> FluidizationFit:
+    """u_mf, plateau and bubbling onset from ΔP (Pa) against superficial U (m/s) under a slow
+    ramp (§10, Fig. 9). Points may come in any order; they are sorted by U.
+
+    Fixed bed: the points before ΔP first exceeds `fixed_bed_fraction` × weight, fitted by
+    ΔP = slope U through the origin (Ergun's inertial term is < 0.1 % at Table 1 Re_p ≈ 0.03).
+    Plateau: the median ΔP of the points with U ≥ `plateau_start` × weight/slope (past where the
+    fixed-bed line reaches the weight), so a measured level off the weight (wall friction,
+    adhesion) is kept. u_mf = plateau/slope. The ramp counts as fluidized when there are at least
+    `window` plateau points and the plateau lies below `plateau_start` × weight (else the data
+    still follow the fixed-bed line); otherwise the result has nan fields and fluidized False.
+    Bubbling: the centre U of the first `window`-point window wholly beyond u_mf whose ΔP scatter
+    about its own straight line exceeds max(`noise_factor` × the fixed-bed scatter,
+    `threshold_fraction` × plateau); its resolution is about half a window of U samples.
+    Raises ValueError for bad input or fewer than 2 fixed-bed points with U > 0.
+    """
+    u, dp = _finite("u", u, ndim=1), _finite("dp", dp, ndim=1)
+    if u.shape != dp.shape:
+        raise ValueError(f"u {u.shape} and dp {dp.shape}: need one ΔP per velocity")
+    if np.any(u < 0):
+        raise ValueError("u: superficial velocities must be >= 0 (an upward ramp)")
+    if not (np.isfinite(weight_per_area) and weight_per_area > 0):
+        raise ValueError(f"weight_per_area = {weight_per_area!r}: must be > 0 (Pa)")
+    if not 0 < fixed_bed_fraction < 1 or plateau_start <= 1 or window < 3:
+        raise ValueError(f"need 0 < fixed_bed_fraction < 1, plateau_start > 1, window >= 3 "
+                         f"(got {fixed_bed_fraction}, {plateau_start}, {window})")
+    order = np.argsort(u, kind="stable")
+    u, dp = u[order], dp[order]
+    above = np.flatnonzero(dp > fixed_bed_fraction * weight_per_area)
+    fixed = slice(0, above[0] if above.size else u.size)
+    uf, pf = u[fixed], dp[fixed]
+    if np.count_nonzero(uf > 0) < 2:
+        raise ValueError(f"fewer than 2 points with U > 0 below {fixed_bed_fraction} × the weight "
+                         f"({weight_per_area:.4g} Pa): no fixed-bed branch to fit (does the ramp "
+                         f"start at U = 0, and is the weight right?)")
+    slope = float(np.dot(uf, pf) / np.dot(uf, uf))
+    noise = float(np.sqrt(np.sum((pf - slope * uf) ** 2) / (uf.size - 1)))
+    on_plateau = u >= plateau_start * weight_per_area / slope
+    plateau = float(np.median(dp[on_plateau])) if np.count_nonzero(on_plateau) >= window else np.nan
+    if not plateau < plateau_start * weight_per_area:  # also catches nan
+        return FluidizationFit(np.nan, np.nan, np.nan, slope, float(weight_per_area), noise,
+                               np.nan, False)
+    u_mf = plateau / slope
+    threshold = max(noise_factor * noise, threshold_fraction * plateau)
+    first = int(np.searchsorted(u, u_mf, side="right"))
+    u_bubbling = np.nan
+    if u.size - first >= window:
+        scatter = _running_scatter(u[first:], dp[first:], window)
+        exceed = np.flatnonzero(scatter > threshold)
+        if exceed.size:
+            u_bubbling = float(u[first + exceed[0] + window // 2])
+    return FluidizationFit(u_mf, plateau, u_bubbling, slope, float(weight_per_area), noise,
+                           threshold, True)
+
+
+def _volume_below(z, centres, radii) -> float:
+    """Particle volume below height z (m³): each sphere's cap π h²(3r − h)/3, h its part below z."""
+    h = np.clip(z - (centres - radii), 0.0, 2.0 * radii)
+    return float(np.sum(np.pi * h**2 * (3.0 * radii - h) / 3.0))
+
+
+def bed_height(positions, radii, fraction: float = 0.99, tolerance: float = 1e-9) -> float:
+    """Bed surface height (m): the z below which `fraction` of the particle volume lies, each
+    sphere split exactly at z (bisection to `tolerance` m). For particles filling 0 < z < H
+    uniformly it is fraction × H."""
+    pos, r = _finite("positions", positions, ndim=2), _finite("radii", radii, ndim=1)
+    if pos.shape != (r.size, 3) or r.size == 0:
+        raise ValueError(f"positions {pos.shape} and radii {r.shape}: need (N, 3) and (N,), N >= 1")
+    if np.any(r <= 0):
+        raise ValueError("radii: must be > 0 (m)")
+    if not 0 < fraction <= 1:
+        raise ValueError(f"fraction = {fraction!r}: must lie in (0, 1]")
+    z = pos[:, 2]
+    target = fraction * _volume_below(np.inf, z, r)
+    lo, hi = float(np.min(z - r)), float(np.max(z + r))
+    while hi - lo > tolerance:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _volume_below(mid, z, r) < target else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def bed_expansion(h, h0):
+    """Relative bed expansion (h − h0)/h0 (0 for the settled bed of height h0)."""
+    if not np.all(np.asarray(h0) > 0):
+        raise ValueError(f"h0 = {h0!r}: the settled bed height must be > 0 (m)")
+    return jnp.asarray(h) / h0 - 1.0
+
+
+def gas_fraction_profile(gas_fraction):
+    """x–y averaged gas fraction ε(z) (§9 cells are equal, so the plain mean is the volume
+    average): (…, nx, ny, nz) → (…, nz), e.g. frames × cells → frames × heights. jnp."""
+    if np.ndim(gas_fraction) < 3:
+        raise ValueError(f"gas_fraction: shape {np.shape(gas_fraction)}, "
+                         f"expected (..., nx, ny, nz)")
+    return jnp.mean(jnp.asarray(gas_fraction), axis=(-3, -2))
