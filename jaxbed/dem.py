@@ -1,13 +1,16 @@
 """The particle phase: state, contact forces on the neighbour lists, one velocity-Verlet step
 (PHYSICS.md §1–§7).
 
-`make_dem_step(config, fns)` builds `step(state, material, wall_material=None)`, two stages:
+`make_dem_step(config, fns)` builds `step(state, material, wall_material=None, external=None)`,
+two stages:
 `refresh` (rebuild the lists where the coming step will evaluate forces, if some particle has moved
 more than skin/2) and `advance` (one velocity-Verlet step on the lists as they are). The contact
 forces of pairs and walls come from `jaxbed.contact.make_contact_force`, the function the two-body
 studies verify, and the integrator is `jaxbed.integrate.make_velocity_verlet`. Everything that
 is off in `DEMConfig` (friction, adhesion, walls, gravity) is never traced. Materials are dynamic
-arguments (jit, vmap and grad act on their fields); the particle masses are the state's.
+arguments (jit, vmap and grad act on their fields); the particle masses are the state's. An
+`ExternalForce` (the gas's drag and pressure force, frozen over a gas step, §8) is an optional
+dynamic argument; without it the term is never traced.
 """
 
 from __future__ import annotations
@@ -82,6 +85,20 @@ class ParticleState(NamedTuple):
     time: Any  # s
     dt: Any  # s, the step the driver uses next
     step: Any  # int64
+
+
+class ExternalForce(NamedTuple):
+    """A force on each particle held over many steps, linear in its velocity v:
+    F = coefficient (velocity − v) + force — the gas's drag γ (u − v) and pressure force
+    −V_p ∇P with the gas fields frozen (§8, §9)."""
+
+    coefficient: Any  # γ (N,) (kg/s)
+    velocity: Any  # u at the particles (N, 3) (m/s)
+    force: Any  # (N, 3) (N)
+
+    def at(self, velocity):
+        """The force on particles moving at `velocity` (N, 3) (N)."""
+        return self.coefficient[:, None] * (self.velocity - velocity) + self.force
 
 
 class StepInfo(NamedTuple):
@@ -209,17 +226,21 @@ def make_refresh(config: DEMConfig, fns: neighbors.NeighborFns):
 
 
 def make_advance(config: DEMConfig):
-    """advance(state, material, wall_material=None) -> (state, StepInfo): one velocity-Verlet
-    step of length `state.dt` (§6) on the lists as they are, x wrapped into [0, Lx) (§1)."""
+    """advance(state, material, wall_material=None, external=None) -> (state, StepInfo): one
+    velocity-Verlet step of length `state.dt` (§6) on the lists as they are, x wrapped into
+    [0, Lx) (§1); an `ExternalForce` acts at the half-step velocities, as the contacts do."""
     forces = make_forces(config)
 
-    def advance(state: ParticleState, material: Material, wall_material: Material | None = None):
+    def advance(state: ParticleState, material: Material, wall_material: Material | None = None,
+                external: ExternalForce | None = None):
         nb = state.neighbors
 
         def force_fn(b, histories, dt):
             b = b._replace(position=neighbors.wrap_x(b.position, config.box))
             force, torque, *histories, extra = forces(b, nb, *histories, material,
                                                       wall_material, dt)
+            if external is not None:
+                force = force + external.at(b.velocity)
             return force, torque, tuple(histories), extra
 
         b, (pair_history, wall_history), (ratio, stiffness) = make_velocity_verlet(force_fn)(
@@ -234,14 +255,16 @@ def make_advance(config: DEMConfig):
 
 
 def make_dem_step(config: DEMConfig, fns: neighbors.NeighborFns):
-    """step(state, material, wall_material=None) -> (state, StepInfo): refresh the lists if
-    needed, then one velocity-Verlet step of length `state.dt` (§6). Scan it (jit and grad work);
-    `jaxbed.run` drives the same two stages with the rebuild test hoisted out of the step loop."""
+    """step(state, material, wall_material=None, external=None) -> (state, StepInfo): refresh
+    the lists if needed, then one velocity-Verlet step of length `state.dt` (§6). Scan it (jit
+    and grad work); `jaxbed.run` drives the same two stages with the rebuild test hoisted out of
+    the step loop."""
     refresh, _ = make_refresh(config, fns)
     advance = make_advance(config)
 
-    def step(state: ParticleState, material: Material, wall_material: Material | None = None):
-        return advance(refresh(state), material, wall_material)
+    def step(state: ParticleState, material: Material, wall_material: Material | None = None,
+             external: ExternalForce | None = None):
+        return advance(refresh(state), material, wall_material, external)
 
     return step
 

@@ -14,7 +14,7 @@ import jaxbed
 from jaxbed import cli, materials
 from jaxbed.scenes import Particles, SceneError, list_scenes, load_scene, scene_from_dict
 
-BUILTINS = ("demo", "jet", "pressure_ramp", "settle_4400", "wilson2016")
+BUILTINS = ("demo", "jet", "pressure_ramp", "settle", "settle_4400", "wilson2016")
 
 
 def scene_toml(**tables):
@@ -72,10 +72,13 @@ def test_builtins_keep_the_jax_md_cell_list(name):
     assert min(math.floor(length / cell) for length in (s.box.lx, s.box.ly, s.box.lz)) >= 3
 
 
-def test_demo_is_small_and_settles_without_gas():
-    s = load_scene("demo")
-    assert 400 <= s.particles.count <= 1000 and not s.physics.gas and s.physics.gravity
-    assert s.material == jaxbed.Material()  # Table 1
+def test_demo_is_a_small_fluidized_bed_and_settle_a_small_bed_without_gas():
+    demo = load_scene("demo")
+    assert demo.particles.count <= 500 and demo.physics.gas and demo.physics.gravity
+    assert demo.gas.inlet_velocity > 0 and demo.material.youngs_modulus == 3.162e6
+    settle = load_scene("settle")
+    assert 400 <= settle.particles.count <= 1000 and not settle.physics.gas
+    assert settle.material == jaxbed.Material()  # Table 1
 
 
 def test_mean_volume_of_the_truncated_gaussian():

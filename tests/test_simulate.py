@@ -1,4 +1,4 @@
-"""A scene run end to end through the real engine: records, checkpoint, refusal of gas scenes."""
+"""A scene run end to end through the real engine: records and checkpoints."""
 
 import dataclasses
 
@@ -9,7 +9,7 @@ from jaxbed import io, simulate
 from jaxbed.scenes import load_scene
 
 
-def _tiny(name="demo", **run):
+def _tiny(name="settle", **run):
     s = load_scene(name)
     return dataclasses.replace(
         s, particles=dataclasses.replace(s.particles, count=60),
@@ -36,8 +36,3 @@ def test_run_scene_records_a_falling_bed(tmp_path):
     state = simulate.load_state(checkpoint)
     assert io.read_metadata(checkpoint)["scene"] == scene.name
     np.testing.assert_array_equal(np.asarray(state.bodies.position), last["position"])
-
-
-def test_gas_scenes_are_refused_until_the_coupled_driver_exists(tmp_path):
-    with pytest.raises(NotImplementedError, match="gas"):
-        simulate.run_scene(_tiny("wilson2016"), tmp_path, progress=False)

@@ -139,7 +139,8 @@ class Gas:
 
     The inlet superficial velocity rises linearly from 0 to `inlet_velocity` over `ramp_time`
     (0: constant); with `jet_width` > 0 the central `jet_width` of y blows at `jet_velocity` and
-    the rest at `inlet_velocity`.
+    the rest at `inlet_velocity`. `periodic_x`: the gas is periodic in x like the particles
+    (default), or has free-slip x faces.
     """
 
     density: float = 0.7118  # ρ_f, kg/m³
@@ -150,6 +151,7 @@ class Gas:
     ramp_time: float = 0.0  # s
     jet_velocity: float = 0.0  # m/s
     jet_width: float = 0.0  # m
+    periodic_x: bool = True
 
     def __post_init__(self):
         for key in ("density", "viscosity", "cell_size", "dt"):
