@@ -19,12 +19,13 @@ def _save(fig: Figure, path: Path) -> Path:
 
 
 def plot_series(series: dict[str, np.ndarray], path: Path) -> Path:
-    """Kinetic energy and mean coordination against time."""
-    names = [n for n in ("kinetic_energy", "mean_coordination") if n in series]
+    """Kinetic energy, mean coordination and, with a gas, the pressure drop against time."""
+    names = [n for n in ("kinetic_energy", "mean_coordination", "pressure_drop") if n in series]
     fig = Figure(figsize=(6, 2.2 * max(len(names), 1)))
     axes = fig.subplots(max(len(names), 1), 1, sharex=True, squeeze=False)[:, 0]
     t = series["time"]
-    labels = {"kinetic_energy": "kinetic energy (J)", "mean_coordination": "mean coordination"}
+    labels = {"kinetic_energy": "kinetic energy (J)", "mean_coordination": "mean coordination",
+              "pressure_drop": "pressure drop (Pa)"}
     for ax, name in zip(axes, names):
         y = series[name]
         ax.plot(t, y)
