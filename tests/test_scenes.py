@@ -14,7 +14,8 @@ import jaxbed
 from jaxbed import cli, materials
 from jaxbed.scenes import Particles, SceneError, list_scenes, load_scene, scene_from_dict
 
-BUILTINS = ("demo", "jet", "pressure_ramp", "settle", "settle_4400", "wilson2016")
+BUILTINS = ("demo", "jet", "jet_small", "pressure_ramp", "pressure_ramp_small", "settle",
+            "settle_4400", "wilson2016")
 
 
 def scene_toml(**tables):
