@@ -151,8 +151,10 @@ def test_energy_is_conserved_without_damping(bouncing):
 
 
 def test_ten_metres_per_second_into_the_floor_rebounds_at_e():
-    """A 10 m/s head-on wall impact under the adaptive Δt: rebound speed e·v (§3)."""
-    position = _floor_positions().at[4, 2].add(20e-6)
+    """A 10 m/s head-on wall impact under the adaptive Δt: rebound speed e·v (§3). Released
+    5 µm above the floor, within the skin: the lists are those of the Hertz test, and so is
+    the compiled engine."""
+    position = _floor_positions().at[4, 2].add(5e-6)
     velocity = jnp.zeros((N_FLOOR, 3)).at[4, 2].set(-10.0)
     state = particles.make_state(FLOOR, MATERIAL, position, R_FLOOR, velocity)
     assert float(state.dt) <= float(timestep.collision_timestep(
@@ -184,8 +186,9 @@ def test_a_timestep_above_the_stability_limit_is_an_error(bouncing):
 def test_nan_stops_the_run_naming_step_and_particle(bouncing):
     b = bouncing.bodies
     bad = bouncing._replace(bodies=b._replace(mass=b.mass.at[7].set(jnp.nan)))  # v: NaN at step 1
-    with pytest.raises(run.NonFiniteError, match=r"step 1 .*particle 7"):
-        run.run(FLOOR, bad, ELASTIC, n_steps=10, chunk_steps=2000, progress=False)
+    with pytest.raises(run.NonFiniteError, match=r"step 1 .*particle 7"):  # the chunk (and the
+        # probe that locates the failure) of the stability test: one compiled probe
+        run.run(FLOOR, bad, ELASTIC, n_steps=2000, chunk_steps=2000, progress=False)
     bad = bouncing._replace(bodies=b._replace(velocity=b.velocity.at[7, 1].set(jnp.nan)))
     with pytest.raises(run.NonFiniteError, match="initial state.*particle 7"):
         run.run(FLOOR, bad, ELASTIC, n_steps=10, progress=False)

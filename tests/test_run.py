@@ -95,17 +95,24 @@ def _falling():
 
 def test_overflow_reallocates_and_reruns_without_dropping_contacts():
     """Buffers sized to a very loose packing overflow as it piles onto the floor; the driver grows
-    them and reruns the chunk: the trajectory equals one with ample buffers from the start."""
+    them and reruns the chunk: the trajectory equals one with ample buffers from the start.
+
+    The first chunk is long enough for every buffer (pairs, candidates, cells, walls) to
+    overflow in it: the single re-allocation then lands on the packed-bed buffers of `ample`
+    (and `pile`), whose engine is compiled already."""
     position, velocity = _falling()
     small = particles.make_state(BED, MATERIAL, position, RADIUS, velocity, expect_packed=False)
     ample = particles.make_state(BED, MATERIAL, position, RADIUS, velocity)
     assert small.neighbors.i.shape[0] < ample.neighbors.i.shape[0] / 10
-    got = run.run(BED, small, MATERIAL, t_end=1e-3, chunk_steps=1000, progress=False)
-    ref = run.run(BED, ample, MATERIAL, t_end=1e-3, chunk_steps=1000, progress=False)
+    got = run.run(BED, small, MATERIAL, t_end=1e-3, chunk_steps=3500, progress=False)
+    ref = run.run(BED, ample, MATERIAL, t_end=1e-3, chunk_steps=3500, progress=False)
     assert got.series["reallocations"][-1] >= 1 and ref.series["reallocations"][-1] == 0
     assert got.state.neighbors.i.shape[0] > small.neighbors.i.shape[0]
+    assert got.state.neighbors.wall_particle.shape[0] > small.neighbors.wall_particle.shape[0]
     assert got.series["contacts"].max() > 0
-    np.testing.assert_array_equal(got.series["contacts"], ref.series["contacts"])
+    for name in ("contacts", "wall_contacts", "rebuilds"):
+        np.testing.assert_array_equal(got.series[name], ref.series[name])
+    _same(got.series["kinetic_energy"], ref.series["kinetic_energy"])
     for a, b in zip(jax.tree_util.tree_leaves(got.state.bodies),
                     jax.tree_util.tree_leaves(ref.state.bodies)):
         _same(a, b)
