@@ -86,7 +86,7 @@ def plot_gas_fraction(eps, cell_size, path: Path, times=None) -> Path:
         raise ValueError(f"times: {len(times)} given for {len(maps)} frames")
     _, hy, hz = np.broadcast_to(np.asarray(cell_size, dtype=float), (3,)) * 1e3
     ny, nz = maps.shape[2:]
-    panel_width = 4.2 * ny * hy / (nz * hz)  # inches, for 4.2 inch tall maps
+    panel_width = max(4.2 * ny * hy / (nz * hz), 0.9)  # inches, for 4.2 inch tall maps
     fig = Figure(figsize=(1.5 + len(maps) * (panel_width + 0.3), 5.0))
     axes = fig.subplots(1, len(maps), sharey=True, squeeze=False)[0]
     for k, (ax, m) in enumerate(zip(axes, maps.mean(axis=1))):
@@ -94,7 +94,7 @@ def plot_gas_fraction(eps, cell_size, path: Path, times=None) -> Path:
                           vmax=1.0, cmap="viridis", interpolation="nearest")
         ax.set_xlabel("y (mm)")
         if times is not None:
-            ax.set_title(f"t = {times[k]:.4g} s")
+            ax.set_title(f"t = {times[k]:.3g} s", fontsize=7)
     axes[0].set_ylabel("z (mm)")
     fig.colorbar(image, ax=list(axes), label="gas fraction ε")
     return _save(fig, path)
