@@ -313,7 +313,9 @@ def packed_capacities(spec: NeighborSpec, radius, packing_fraction: float = 0.64
     """Occupancies of a random close packing of these spheres (volume fraction 0.64), from the
     mean number density of centres between the smallest diameter and the reach of a pair:
     close pairs, candidates, particles per cell, wall candidates. Reserving them lets a loose
-    packing settle into a bed with few re-allocations."""
+    packing settle into a bed with few re-allocations. A cell holds a few particles on average
+    and its fullest one more: the cell capacity is the mean + 2 √mean (a fluidized bed's clusters
+    filled 6 where the mean was 4)."""
     n = int(radius.shape[0])
     density = packing_fraction / float(jnp.mean(4.0 / 3.0 * math.pi * radius**3))
     core = (2 * float(jnp.min(radius))) ** 3
@@ -326,7 +328,9 @@ def packed_capacities(spec: NeighborSpec, radius, packing_fraction: float = 0.64
     layer = float(jnp.mean(radius)) + spec.skin  # centres this close to a wall are candidates
     walls = min(n, density * layer * 2 * lx * (ly + lz)) if spec.walls else 0
     close = 2 * float(jnp.mean(radius)) + spec.reach + spec.skin
-    return Capacities(pairs(close), pairs(spec.cutoff), int(math.ceil(density * cell)),
+    per_cell = density * cell
+    return Capacities(pairs(close), pairs(spec.cutoff),
+                      int(math.ceil(per_cell + 2 * math.sqrt(per_cell))),
                       int(math.ceil(walls)))
 
 
