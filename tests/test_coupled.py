@@ -10,11 +10,12 @@ gas and the floor as the only vertical supports.
 import dataclasses
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxbed import io, run, simulate
+from jaxbed import coupled, io, run, simulate
 from jaxbed.gas import GasConfig
 from jaxbed.materials import GRAVITY
 from jaxbed.scenes import scene_from_dict
@@ -112,3 +113,24 @@ def test_bad_coupled_set_ups_are_refused(bed):
     with pytest.raises(ValueError, match="needs its gas"):
         run.run(config, state, SCENE.material, n_steps=1, progress=False,
                 gas_state=simulate.load_gas_state(bed["gas_checkpoint"], gas))
+
+
+def test_the_scan_form_of_a_coupled_step_is_the_driven_one(bed):
+    """`coupled.make_coupled_step` (one gas step and its sub-steps in a lax.scan: the jit/grad
+    form) advances a bed as the driver's chunk does."""
+    config, gas = simulate.dem_config(SCENE), simulate.gas_config(SCENE)
+    state = simulate.load_state(bed["checkpoint"])
+    gas_state = simulate.load_gas_state(bed["gas_checkpoint"], gas)
+    n_sub = coupled.sub_steps(gas, float(state.dt))
+    state = state._replace(dt=jnp.asarray(gas.dt / n_sub))
+    driven = run.run(config, state, SCENE.material, n_steps=1, dt=gas.dt / n_sub, gas=gas,
+                     gas_state=gas_state, progress=False)
+    step = jax.jit(coupled.make_coupled_step(config, gas, driven.engine.fns, n_sub))
+    scanned, scanned_gas, info = step(state, gas_state, SCENE.material)
+    assert bool(info.converged)
+    np.testing.assert_allclose(np.asarray(scanned.bodies.position),
+                               np.asarray(driven.state.bodies.position), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(np.asarray(scanned.bodies.velocity),
+                               np.asarray(driven.state.bodies.velocity), rtol=1e-9, atol=1e-15)
+    np.testing.assert_array_equal(np.asarray(scanned_gas.pressure),
+                                  np.asarray(driven.gas_state.pressure))
