@@ -154,6 +154,25 @@ def test_minimum_fluidization_keeps_a_measured_plateau_and_sees_no_bubbles_in_pl
     assert np.isnan(fit.u_bubbling) and fit.noise == pytest.approx(0.003 * weight, rel=0.3)
 
 
+def test_an_overshoot_past_u_mf_is_not_taken_for_bubbling():
+    """A cohesive bed holds the fixed-bed line to 1.2 W before it breaks loose and relaxes to the
+    plateau (notebook 02): no bubbling onset on that hump, and a later one still found."""
+    weight, height, u_mf = _ergun_bed()
+    u = np.linspace(0.0, 4 * u_mf, 241)
+    hump = np.interp(u, [0.0, 1.2 * u_mf, 1.6 * u_mf, 4 * u_mf],
+                     [0.0, 1.2 * weight, weight, weight])
+    fixed = np.minimum(height * np.asarray(ergun_pressure_gradient(u, EPS_BED, D, RHO_F, MU)),
+                       1.2 * weight)
+    dp = np.where(u < 1.2 * u_mf, fixed, hump) + _ramp(u, weight, height, np.inf) - np.minimum(
+        height * np.asarray(ergun_pressure_gradient(u, EPS_BED, D, RHO_F, MU)), weight)
+    fit = minimum_fluidization(u, dp, weight)
+    assert fit.fluidized and fit.plateau == pytest.approx(weight, rel=0.02)
+    assert np.isnan(fit.u_bubbling)
+    late = _ramp(u, weight, height, 3 * u_mf) - _ramp(u, weight, height, np.inf)
+    fit = minimum_fluidization(u, dp + late, weight)
+    assert abs(fit.u_bubbling - 3 * u_mf) <= 9 * (u[1] - u[0])
+
+
 def test_minimum_fluidization_of_a_ramp_that_never_fluidizes():
     weight, height, u_mf = _ergun_bed()
     u = np.linspace(0.0, 0.9 * u_mf, 60)

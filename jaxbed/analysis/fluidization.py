@@ -98,9 +98,10 @@ def minimum_fluidization(u, dp, weight_per_area: float, *, fixed_bed_fraction: f
     adhesion) is kept. u_mf = plateau/slope. The ramp counts as fluidized when there are at least
     `window` plateau points and the plateau lies below `plateau_start` × weight (else the data
     still follow the fixed-bed line); otherwise the result has nan fields and fluidized False.
-    Bubbling: the centre U of the first `window`-point window wholly beyond u_mf whose ΔP scatter
-    about its own straight line exceeds max(`noise_factor` × the fixed-bed scatter,
-    `threshold_fraction` × plateau); its resolution is about half a window of U samples.
+    Bubbling: the centre U of the first `window`-point window wholly beyond u_mf, and beyond an
+    overshoot above the plateau, whose ΔP scatter about its own straight line exceeds
+    max(`noise_factor` × the fixed-bed scatter, `threshold_fraction` × plateau); its resolution is
+    about half a window of U samples.
     Raises ValueError for bad input or fewer than 2 fixed-bed points with U > 0.
     """
     u, dp = _finite("u", u, ndim=1), _finite("dp", dp, ndim=1)
@@ -132,6 +133,10 @@ def minimum_fluidization(u, dp, weight_per_area: float, *, fixed_bed_fraction: f
     u_mf = plateau / slope
     threshold = max(noise_factor * noise, threshold_fraction * plateau)
     first = int(np.searchsorted(u, u_mf, side="right"))
+    # An overshoot past u_mf (a cohesive bed breaking loose) is not bubbling: search from where
+    # ΔP has come back down to the plateau.
+    back = np.flatnonzero(dp[first:] <= plateau)
+    first += int(back[0]) if back.size else u.size - first
     u_bubbling = np.nan
     if u.size - first >= window:
         scatter = _running_scatter(u[first:], dp[first:], window)
