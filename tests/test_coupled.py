@@ -21,18 +21,26 @@ from jaxbed.materials import GRAVITY
 from jaxbed.scenes import scene_from_dict
 
 CELL = 0.18e-3
-COLUMN = 2  # gas cells across y
 U = 0.02  # m/s, ≈ 6 u_mf of these particles (Ergun, ε_mf ≈ 0.45)
+
+
+def _fluidized(count: int, column: int, height: int, t_end: float):
+    """`count` soft (E = 1e4 Pa), frictionless, non-adhesive spheres of Table 1 size in
+    2 × `column` × `height` gas cells, blown at U for `t_end` s."""
+    return scene_from_dict({
+        "name": "fluidized",
+        "material": {"youngs_modulus": 1e4, "work_of_adhesion": 0.0},
+        "particles": {"count": count},
+        "box": {"lx": 2 * CELL, "ly": column * CELL, "lz": height * CELL},
+        "physics": {"adhesion": "none", "friction": False, "gas": True},
+        "run": {"t_end": t_end, "frame_interval": 2.5e-3, "steps_per_period": 50},
+        "gas": {"inlet_velocity": U},
+    })
+
+
+COLUMN = 2  # gas cells across y
 T_END, T_AVERAGE = 0.12, 0.04  # s: ΔP is averaged over [T_AVERAGE, T_END]
-SCENE = scene_from_dict({
-    "name": "fluidized",
-    "material": {"youngs_modulus": 1e4, "work_of_adhesion": 0.0},
-    "particles": {"count": 300},
-    "box": {"lx": 2 * CELL, "ly": COLUMN * CELL, "lz": 12 * CELL},
-    "physics": {"adhesion": "none", "friction": False, "gas": True},
-    "run": {"t_end": T_END, "frame_interval": 2.5e-3, "steps_per_period": 50},
-    "gas": {"inlet_velocity": U},
-})
+SCENE = _fluidized(300, COLUMN, 12, T_END)
 
 
 @pytest.fixture(scope="module")
@@ -49,22 +57,37 @@ def _weight_per_area(state, gas: GasConfig):
     return float(jnp.sum(state.bodies.mass)) * GRAVITY / (lx * ly) + gas.density * GRAVITY * lz
 
 
+def _mean_pressure_drop_and_weight(scene, series, t_average):
+    state = simulate.initial_state(scene, simulate.dem_config(scene))
+    late = series["time"] > t_average
+    return (series["pressure_drop"][late].mean(),
+            _weight_per_area(state, simulate.gas_config(scene)))
+
+
 def test_fluidized_bed_pressure_drop_equals_its_weight_per_area(bed):
-    state = simulate.initial_state(SCENE, simulate.dem_config(SCENE))
-    weight = _weight_per_area(state, simulate.gas_config(SCENE))
     s = bed["series"]
-    late = s["time"] > T_AVERAGE
-    mean = s["pressure_drop"][late].mean()
+    mean, weight = _mean_pressure_drop_and_weight(SCENE, s, T_AVERAGE)
     # Measured: −1.6 % for this bed; −4.6 to −5.8 % for other packings and a 2 × 4 column, with
-    # averages from 0.03–0.1 s to 0.12–0.2 s. Not the 3 % asked for: the bed slugs in so narrow
-    # a column (ΔP swings ±1 Pa over ≈ 0.05 s), ≈ 2 % of its weight rests on the floor while a
-    # slug collapses (contact forces sampled each chunk), and on this coarse grid (3 diameters
-    # a cell) ΔP and the gas force on the particles differ by 1–3 % at an instant.
+    # averages from 0.03–0.1 s to 0.12–0.2 s: so small a bed slugs in so narrow a column (ΔP
+    # swings ±1 Pa over ≈ 0.05 s), ≈ 2 % of its weight rests on the floor while a slug
+    # collapses (contact forces sampled each chunk), and with 3 diameters a cell ΔP and the gas
+    # force on the particles differ by 1–3 % at an instant. The 3 % of a fluidized bed holds for
+    # a deeper, wider one (the slow test below); this one is held to 7 %.
     assert mean == pytest.approx(weight, rel=0.07)
     # the bed is lifted by its gas: before that, while it falls onto the inlet, ΔP is below
     assert s["pressure_drop"][0] < 0.8 * weight
     np.testing.assert_allclose(s["inlet_velocity"], U, rtol=1e-12)
     assert np.all(s["gas_iterations"] > 0)
+
+
+@pytest.mark.slow
+def test_a_deeper_wider_fluidized_bed_carries_its_weight_within_3_percent(tmp_path):
+    """3600 particles in 2 × 8 × 28 cells (a bed ≈ 7 cells deep when packed), 0.2 s: the
+    time-averaged ΔP over [0.05, 0.2] s is the weight per area (measured −1.7 %; ≈ 2.5 min)."""
+    scene = _fluidized(3600, 8, 28, 0.2)
+    h5 = simulate.run_scene(scene, tmp_path, progress=False)[0]
+    mean, weight = _mean_pressure_drop_and_weight(scene, io.read_series(h5), 0.05)
+    assert mean == pytest.approx(weight, rel=0.03)
 
 
 def test_gas_frames_sit_beside_the_particles_in_the_record(bed):
