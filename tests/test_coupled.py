@@ -125,7 +125,7 @@ def test_a_coupled_run_restarts_bit_identically(bed):
     assert float(straight.gas_state.time) == pytest.approx(float(gas_state.time) + 4 * gas.dt)
 
 
-def test_bad_coupled_set_ups_are_refused(bed):
+def test_bad_coupled_set_ups_are_refused_and_a_failing_gas_solve_stops_the_run(bed):
     config, gas = simulate.dem_config(SCENE), simulate.gas_config(SCENE)
     state = simulate.load_state(bed["checkpoint"])
     taller = dataclasses.replace(gas, shape=(2, COLUMN, 13))
@@ -133,6 +133,10 @@ def test_bad_coupled_set_ups_are_refused(bed):
         run.run(config, state, SCENE.material, n_steps=1, gas=taller, progress=False)
     with pytest.raises(ValueError, match="must divide the gas step"):
         run.run(config, state, SCENE.material, n_steps=1, gas=gas, dt=3e-6, progress=False)
+    starved = dataclasses.replace(gas, max_iterations=2)  # CG needs ≈ 30 here
+    with pytest.raises(run.GasSolverError, match=r"missed its tolerance.*max_iterations = 2"):
+        run.run(config, state, SCENE.material, n_steps=1, gas=starved, progress=False,
+                gas_state=simulate.load_gas_state(bed["gas_checkpoint"], gas))
     with pytest.raises(ValueError, match="needs its gas"):
         run.run(config, state, SCENE.material, n_steps=1, progress=False,
                 gas_state=simulate.load_gas_state(bed["gas_checkpoint"], gas))
