@@ -64,20 +64,25 @@ def machine_info() -> dict[str, Any]:
     }
 
 
-def best_time(fn: Callable[[], Any], repeats: int) -> float:
-    """Best wall time (s) of `repeats` calls of `fn`, after one untimed call (compilation).
+def call_times(fn: Callable[[], Any], repeats: int) -> list[float]:
+    """Wall times (s) of `repeats` calls of `fn`, after one untimed call (compilation).
 
     `fn` must return JAX arrays (any pytree); each call is waited for with block_until_ready.
     """
     import jax
 
     jax.block_until_ready(fn())
-    best = float("inf")
+    times = []
     for _ in range(repeats):
         start = time.perf_counter()
         jax.block_until_ready(fn())
-        best = min(best, time.perf_counter() - start)
-    return best
+        times.append(time.perf_counter() - start)
+    return times
+
+
+def best_time(fn: Callable[[], Any], repeats: int) -> float:
+    """Best wall time (s) of `repeats` calls of `fn` (`call_times`)."""
+    return min(call_times(fn, repeats))
 
 
 def format_table(rows: Sequence[dict[str, Any]], columns: Sequence[tuple[str, str, str]]) -> str:

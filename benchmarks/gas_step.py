@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxbed  # noqa: F401  (float64)
-from benchmarks.common import format_table, machine_info, write_results
+from benchmarks.common import call_times, format_table, machine_info, write_results
 from jaxbed.gas import GasConfig, coupling, initial_state, make_gas_step, particle_forces
 
 N = 34952
@@ -38,12 +38,7 @@ def packed_bed(config, n, seed=0):
 
 def timed(part, fn, *args, repeats):
     """Row {part, median_ms, min_ms} of `repeats` calls of fn(*args), after a compiling call."""
-    jax.block_until_ready(fn(*args))
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - t0)
+    times = call_times(lambda: fn(*args), repeats)
     return dict(part=part, median_ms=1e3 * float(np.median(times)), min_ms=1e3 * min(times))
 
 

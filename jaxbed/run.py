@@ -329,7 +329,7 @@ def _locate_coupled(eng: Engine, start: ParticleState, gas_start: GasState, mate
     """`_locate` for a coupled chunk: its gas steps replayed one by one, the particle steps of
     each probed under that step's frozen gas force."""
     state, gas_state = start, gas_start
-    n_sub = int(round(eng.gas.dt / float(start.dt)))
+    n_sub = coupled.sub_steps(eng.gas, float(start.dt))
     for _ in range(n_active):
         _, external, _ = eng.gas_update(gas_state, state.bodies)
         error = _locate(eng, state, material, wall_material, n_sub, external)
@@ -522,7 +522,7 @@ def run(config: DEMConfig, state: ParticleState, material: Material, *, t_end: f
             dt_limit *= 1.1
             chunks += 1
             taken += n_active
-            steps = n_active * (int(round(gas.dt / step_dt)) if with_gas else 1)
+            steps = n_active * (coupled.sub_steps(gas, step_dt) if with_gas else 1)
             m = jax.device_get(eng.measure(state, material, wall_material))
             gas_stats = {} if not with_gas else dict(
                 inlet_velocity=float(gas_report.inlet_velocity),
