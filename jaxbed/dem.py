@@ -36,7 +36,9 @@ class DEMConfig:
 
     box: (Lx, Ly, Lz), periodic in x, walls at the y and z faces when `walls`.
     gravity: g along −z (m/s²); 0 leaves the term out.
-    skin: neighbour-list skin (m); capacity_factor: list buffers = occupancy × this.
+    skin: that of the pair and wall slots the forces run over (m); list_skin: that of the
+    cell-list candidates they are rebuilt from (m, >= skin; None: max(skin, 10 µm)); see
+    `jaxbed.neighbors`. capacity_factor: list buffers = occupancy × this.
     steps_per_period: N_c of §7; impact_speed: the largest relative speed expected before
     contacts exist (m/s; the paper's Δt corresponds to ≈ 10 m/s between mean-sized particles).
     min_steps_per_period: a contact resolved by fewer steps per equivalent-spring period is
@@ -50,7 +52,8 @@ class DEMConfig:
     model: ContactModel = ContactModel()
     walls: bool = True
     gravity: float = GRAVITY
-    skin: float = 10e-6
+    skin: float = neighbors.DEFAULT_SKIN
+    list_skin: float | None = None
     capacity_factor: float = 1.25
     steps_per_period: int = timestep.DEFAULT_STEPS_PER_PERIOD
     impact_speed: float = 1.0
@@ -70,9 +73,12 @@ class DEMConfig:
                  "impact_speed": (self.impact_speed > 0, "must be > 0 m/s"),
                  "min_steps_per_period": (self.min_steps_per_period > 0, "must be > 0"),
                  "max_overlap_ratio": (self.max_overlap_ratio > 0, "must be > 0")}
+        if self.list_skin is not None:
+            rules["list_skin"] = (self.list_skin >= self.skin, "must be >= skin")
         for name, (ok, rule) in rules.items():
             if not ok:
                 raise ValueError(f"DEMConfig.{name} = {getattr(self, name)!r}: {rule}")
+
 
 
 class ParticleState(NamedTuple):
@@ -119,7 +125,7 @@ def neighbor_spec(config: DEMConfig, radius, material: Material | None = None,
     return neighbors.NeighborSpec(
         box=config.box, contact_distance=2.0 * r_max + reach, reach=reach,
         skin=float(config.skin), walls=config.walls, capacities=capacities,
-        all_pairs=config.all_pairs)
+        all_pairs=config.all_pairs, list_skin=config.list_skin)
 
 
 def _pair_geometry(config: DEMConfig, b: Bodies, nb: neighbors.Neighbors):

@@ -1,25 +1,32 @@
 """Contact candidates in the x-periodic box and the remap of contact memory across rebuilds
 (PHYSICS.md §1, §2, §5; NOTES.md 'jax-md neighbour lists', 'Tangential history layout').
 
-Pairs come from a jax-md cell-list neighbour list in the OrderedSparse format (each pair once)
-with one scalar cutoff, 2 r_max + reach + skin. Each rebuild keeps, of those candidates, the pairs
-closer than their own r_i + r_j + reach + skin (about two thirds of them in a Table 1 bed), sorted
-by the key (i, j), i > j, in a flat half list: each pair is evaluated once and its force applied
-to both particles with two `segment_sum`s. Every slot, full or empty, costs a full contact-force
-evaluation, so slots are what matters: in a 4400-particle Table 1 bed one force evaluation costs
-≈ 1200–1450 ns per particle on jax-md's Dense rows (18 slots per particle, each pair twice),
-≈ 780 on its OrderedSparse list (6 slots) and ≈ 540 on this filtered half list (4.2 slots)
-(benchmarks/dem_step.py; NOTES.md measured OrderedSparse 9–28 % faster than Dense for the normal
-force alone). Dense rows would only have made the history slots simpler; sorted keys do that job.
-Particle–wall candidates (walls y = 0, y = Ly, z = 0, z = Lz) form a second flat list, keyed by
-(particle, wall).
+Two tiers. The *candidates* are a jax-md cell-list neighbour list in the OrderedSparse format
+(each pair once) with one scalar cutoff, 2 r_max + reach + list_skin. The *pair slots*, the list
+the force loop runs over, are the candidates closer than their own r_i + r_j + reach + skin,
+sorted by the key (i, j), i > j, in a flat half list: each pair is evaluated once and its force
+applied to both particles with two `segment_sum`s. Every slot, full or empty, costs a full
+contact-force evaluation, so slots are what matters: in a 4400-particle Table 1 bed one force
+evaluation costs ≈ 1200–1450 ns per particle on jax-md's Dense rows (18 slots per particle, each
+pair twice), ≈ 780 on its OrderedSparse list (6 slots) and ≈ 540 on a filtered half list (4.2
+slots at a 10 µm skin) (benchmarks/dem_step.py; NOTES.md measured OrderedSparse 9–28 % faster than
+Dense for the normal force alone). Dense rows would only have made the history slots simpler;
+sorted keys do that job. Particle–wall slots (walls y = 0, y = Ly, z = 0, z = Lz) form a second
+flat list, keyed by (particle, wall), within the same skin.
 
-Between rebuilds the lists are fixed; a rebuild happens when some particle has moved more than
-half the skin since the last one, which keeps every pair that can touch in the list. Contact
-memory (tangential springs) lives in slots aligned with the lists and is carried to the new slots
-by matching keys: both lists are sorted, so a binary search finds every surviving contact.
-Because the lists are sorted by key and pairs out of contact contribute exact zeros, the force
-sums do not depend on when the lists were rebuilt or how large they are.
+A small skin makes few slots (a settled Table 1 bed: 3.4 pairs per particle within 2 µm against
+4.5 within 10 µm, and a ≈ 30 % cheaper step) but needs frequent rebuilds; the two tiers make those
+cheap (the `settle` scene runs 2× faster at skin 2 µm, list_skin 12 µm than at 12 µm, 12 µm).
+The slots are rebuilt from the candidates when some particle has moved more than skin/2 since the
+last slot rebuild (a filter and a sort: about one step's cost); the candidates are rebuilt with the
+cell list (≈ ten steps' cost) only at a slot rebuild where some particle has moved more than
+(list_skin − skin)/2 since the last cell-list build. A pair missing from the candidates was
+farther apart than 2 r_max + reach + list_skin then, so it is still farther than
+r_i + r_j + reach + skin and no slot is lost: the slots are those a cell-list rebuild would give.
+Contact memory (tangential springs) lives in slots aligned with the lists and is carried to the
+new slots by matching keys: both lists are sorted, so a binary search finds every surviving
+contact. Because the lists are sorted by key and pairs out of contact contribute exact zeros, the
+force sums do not depend on when the lists were rebuilt or how large they are.
 """
 
 from __future__ import annotations
@@ -35,6 +42,13 @@ import numpy as np
 from jax_md import partition
 
 N_WALLS = 4  # y = 0, y = Ly, z = 0, z = Lz
+DEFAULT_SKIN = 2e-6  # m, of the pair and wall slots
+DEFAULT_LIST_SKIN = 10e-6  # m, of the cell-list candidates (at least the slots' skin)
+
+
+def candidate_skin(skin: float, list_skin: float | None = None) -> float:
+    """The candidates' skin (m): `list_skin`, or max(skin, DEFAULT_LIST_SKIN) when None."""
+    return float(max(skin, DEFAULT_LIST_SKIN) if list_skin is None else list_skin)
 
 
 def _period(box):
@@ -71,7 +85,7 @@ class Capacities(NamedTuple):
     """Static buffer sizes."""
 
     pairs: int = 0  # pair slots of the state (pairs within r_i + r_j + reach + skin)
-    candidates: int = 0  # jax-md's list (pairs within the scalar cutoff), used while rebuilding
+    candidates: int = 0  # jax-md's list (pairs within the scalar cutoff, with list_skin)
     cells: int = 0  # jax-md's cell-list capacity
     walls: int = 0  # wall slots
 
@@ -89,7 +103,8 @@ class NeighborSpec:
 
     `reach` is the largest gap at which two particles, or a particle and a wall, interact (0, or
     the DMT range, §4); `contact_distance` = 2 r_max + reach, the largest centre distance of an
-    interacting pair.
+    interacting pair. `skin` is that of the pair and wall slots, `list_skin` (>= skin; None:
+    max(skin, DEFAULT_LIST_SKIN)) that of the candidates.
     """
 
     box: tuple
@@ -99,24 +114,38 @@ class NeighborSpec:
     walls: bool
     capacities: Capacities = Capacities()
     all_pairs: bool = False
+    list_skin: float | None = None
+
+    def __post_init__(self):
+        if not 0 <= self.skin <= self.candidate_skin:
+            raise ValueError(f"skin = {self.skin!r} m, list_skin = {self.list_skin!r} m: need "
+                             f"0 <= skin <= list_skin")
+
+    @property
+    def candidate_skin(self) -> float:
+        return candidate_skin(self.skin, self.list_skin)
 
     @property
     def cutoff(self) -> float:
-        return float(self.contact_distance + self.skin)
+        """The candidates' scalar cutoff, 2 r_max + reach + list_skin (m)."""
+        return float(self.contact_distance + self.candidate_skin)
 
 
 class Neighbors(NamedTuple):
-    """Candidate lists (a pytree of arrays; padding slots hold the particle count N)."""
+    """The slots and their candidates (a pytree of arrays; padding holds the particle count N)."""
 
     i: Any  # (P,) int32, the larger index of each pair; sorted by (i, j)
     j: Any  # (P,) int32, the smaller index
     wall_particle: Any  # (W,) int32, sorted by (particle, wall)
     wall: Any  # (W,) int32 in 0..3 (y = 0, y = Ly, z = 0, z = Lz)
-    reference_position: Any  # (N, 3) positions at the last rebuild
+    reference_position: Any  # (N, 3) positions at the last slot rebuild
+    candidate_i: Any  # (C,) int32, jax-md's list: the larger index of each candidate pair
+    candidate_j: Any  # (C,) int32, the smaller index
+    candidate_reference: Any  # (N, 3) positions at the last cell-list build
     error: Any  # uint8 OVERFLOW bits, sticky
-    rebuilds: Any  # int32, number of rebuilds so far
-    candidate_capacity: Any  # int32, jax-md's list size (kept so a restart rebuilds alike)
-    cell_capacity: Any  # int32, jax-md's cell-list capacity (likewise)
+    rebuilds: Any  # int32, slot rebuilds so far
+    cell_list_builds: Any  # int32, candidate (cell-list) builds so far
+    cell_capacity: Any  # int32, jax-md's cell-list capacity (kept so a restart rebuilds alike)
 
 
 def pair_keys(nb: Neighbors, n: int):
@@ -168,10 +197,10 @@ def check_cell_list(box, cutoff: float) -> None:
     if min(cells) < 3:
         axis = "xyz"[int(np.argmin(cells))]
         raise ValueError(
-            f"neighbour cutoff {cutoff:.4g} m (largest contact distance + skin) leaves "
+            f"neighbour cutoff {cutoff:.4g} m (largest contact distance + list skin) leaves "
             f"{min(cells)} cell(s) along {axis} (box {tuple(box)} m); jax-md needs >= 3 cells on "
-            f"every axis and would silently switch to an all-pairs list. Reduce the skin, enlarge "
-            f"the box, or set all_pairs=True to accept the O(N^2) list.")
+            f"every axis and would silently switch to an all-pairs list. Reduce the list skin, "
+            f"enlarge the box, or set all_pairs=True to accept the O(N^2) list.")
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -235,6 +264,7 @@ def _build_functions(spec: NeighborSpec, n: int, template) -> NeighborFns:
     points, normals = wall_planes(box)
     empty_pair, empty_wall = empty_keys(n)
     half_skin_sq = (0.5 * spec.skin) ** 2
+    spare_sq = (0.5 * (spec.candidate_skin - spec.skin)) ** 2
 
     def walls(position, radius):
         if not spec.walls:
@@ -246,38 +276,53 @@ def _build_functions(spec: NeighborSpec, n: int, template) -> NeighborFns:
         flat = flat.astype(jnp.int32)
         return flat // N_WALLS, flat % N_WALLS, jnp.sum(near) > caps.walls
 
-    def rebuild(nb: Neighbors, position, radius) -> Neighbors:
-        """Fresh lists at `position` (x already wrapped), overflow flags accumulated."""
-        current = dataclasses.replace(template, reference_position=nb.reference_position,
+    def candidates(nb: Neighbors, position) -> Neighbors:
+        """jax-md's list rebuilt at `position` (x already wrapped)."""
+        current = dataclasses.replace(template, reference_position=nb.candidate_reference,
                                       error=partition.PartitionError(nb.error))
         fresh = lists.update(position, current)
         receiver, sender = fresh.idx  # receiver j < sender i
-        keep = _close_pairs(spec, position, radius, receiver, sender)
-        keys = jnp.sort(jnp.where(keep, sender.astype(jnp.int64) * (n + 1) + receiver,
-                                  empty_pair))
+        return nb._replace(candidate_i=sender, candidate_j=receiver, candidate_reference=position,
+                           error=fresh.error.code, cell_list_builds=nb.cell_list_builds + 1)
+
+    def slots(nb: Neighbors, position, radius) -> Neighbors:
+        """Pair and wall slots at `position` from the candidates, overflow flags accumulated."""
+        keep = _close_pairs(spec, position, radius, nb.candidate_j, nb.candidate_i)
+        keys = jnp.sort(jnp.where(keep, nb.candidate_i.astype(jnp.int64) * (n + 1)
+                                  + nb.candidate_j, empty_pair))
         if keys.shape[0] < caps.pairs:
             keys = jnp.pad(keys, (0, caps.pairs - keys.shape[0]), constant_values=empty_pair)
         keys = keys[:caps.pairs]
         wall_particle, wall, wall_overflow = walls(position, radius)
-        error = (fresh.error.code
+        error = (nb.error
                  | jnp.where(jnp.sum(keep) > caps.pairs, jnp.uint8(OVERFLOW.pairs), jnp.uint8(0))
                  | jnp.where(wall_overflow, jnp.uint8(OVERFLOW.walls), jnp.uint8(0)))
-        return Neighbors((keys // (n + 1)).astype(jnp.int32), (keys % (n + 1)).astype(jnp.int32),
-                         wall_particle, wall, position, error, nb.rebuilds + 1,
-                         nb.candidate_capacity, nb.cell_capacity)
+        return nb._replace(i=(keys // (n + 1)).astype(jnp.int32),
+                           j=(keys % (n + 1)).astype(jnp.int32), wall_particle=wall_particle,
+                           wall=wall, reference_position=position, error=error,
+                           rebuilds=nb.rebuilds + 1)
+
+    def rebuild(nb: Neighbors, position, radius) -> Neighbors:
+        """Fresh candidates and slots at `position` (x already wrapped)."""
+        return slots(candidates(nb, position), position, radius)
+
+    def moved_sq(reference, position):
+        return jnp.max(jnp.sum(displacement(position, reference) ** 2, -1))
 
     def needs_rebuild(nb: Neighbors, position):
-        """Some particle moved more than skin/2 since the last rebuild."""
-        moved = jnp.max(jnp.sum(displacement(position, nb.reference_position) ** 2, -1))
-        return moved > half_skin_sq
+        """Some particle moved more than skin/2 since the last slot rebuild."""
+        return moved_sq(nb.reference_position, position) > half_skin_sq
 
     def update(nb: Neighbors, position, radius, pair_memory, wall_memory):
-        """Rebuild if `needs_rebuild`, carrying the memories to the new slots. Returns
-        (nb, pair_memory, wall_memory)."""
+        """Rebuild the slots if `needs_rebuild` (and the candidates first if some particle has
+        moved more than (list_skin − skin)/2 since they were built), carrying the memories to
+        the new slots. Returns (nb, pair_memory, wall_memory)."""
 
         def fresh(args):
             nb, pair_memory, wall_memory = args
-            new = rebuild(nb, position, radius)
+            stale = moved_sq(nb.candidate_reference, position) > spare_sq
+            new = jax.lax.cond(stale, lambda nb: candidates(nb, position), lambda nb: nb, nb)
+            new = slots(new, position, radius)
             return (new, *remap_memories(nb, new, pair_memory, wall_memory, n))
 
         return jax.lax.cond(needs_rebuild(nb, position), fresh, lambda args: args,
@@ -358,18 +403,22 @@ def allocate(spec: NeighborSpec, position, radius, factor: float,
     spec = dataclasses.replace(spec, capacities=caps)
     n = int(position.shape[0])
     fns = neighbor_functions(spec, position, template)
-    empty = Neighbors(jnp.full((caps.pairs,), n, jnp.int32), jnp.full((caps.pairs,), n, jnp.int32),
-                      jnp.full((caps.walls,), n, jnp.int32), jnp.zeros((caps.walls,), jnp.int32),
-                      jnp.asarray(position), jnp.zeros((), jnp.uint8), jnp.zeros((), jnp.int32),
-                      jnp.asarray(caps.candidates, jnp.int32), jnp.asarray(caps.cells, jnp.int32))
+    def filled(size):
+        return jnp.full((size,), n, jnp.int32)
+
+    zero = jnp.zeros((), jnp.int32)
+    empty = Neighbors(filled(caps.pairs), filled(caps.pairs), filled(caps.walls),
+                      jnp.zeros((caps.walls,), jnp.int32), jnp.asarray(position),
+                      filled(caps.candidates), filled(caps.candidates), jnp.asarray(position),
+                      jnp.zeros((), jnp.uint8), zero, zero, jnp.asarray(caps.cells, jnp.int32))
     position = wrap_x(jnp.asarray(position), spec.box)
     nb = jax.jit(fns.rebuild)(empty, position, jnp.asarray(radius))
-    return fns, nb._replace(rebuilds=jnp.zeros((), jnp.int32))
+    return fns, nb._replace(rebuilds=zero, cell_list_builds=zero)
 
 
 def spec_of(spec: NeighborSpec, nb: Neighbors) -> NeighborSpec:
     """`spec` with the capacities that the arrays of `nb` were built with (for restarts)."""
-    caps = Capacities(int(nb.i.shape[0]), int(nb.candidate_capacity), int(nb.cell_capacity),
+    caps = Capacities(int(nb.i.shape[0]), int(nb.candidate_i.shape[0]), int(nb.cell_capacity),
                       int(nb.wall_particle.shape[0]))
     return dataclasses.replace(spec, capacities=caps)
 

@@ -254,7 +254,8 @@ class ChunkStats:
     contacts: int  # particle–particle contacts, δ > 0
     wall_contacts: int
     mean_coordination: float  # contacts per particle (§10)
-    rebuilds: int  # neighbour rebuilds so far
+    rebuilds: int  # pair-slot rebuilds so far
+    cell_list_builds: int  # of them, those that rebuilt the candidates from the cell list
     reallocations: int  # buffer re-allocations so far (each reran a chunk)
     retries: int  # chunks rerun with a smaller Δt so far
     wall_seconds: float  # host time of the chunk
@@ -376,7 +377,8 @@ def _allocate_like(config, state: ParticleState, material, minimum, factor, gas=
     n = state.bodies.position.shape[0]
     pair_history, wall_history = neighbors.remap_memories(
         state.neighbors, nb, state.pair_history, state.wall_history, n)
-    nb = nb._replace(rebuilds=state.neighbors.rebuilds)
+    nb = nb._replace(rebuilds=state.neighbors.rebuilds,
+                     cell_list_builds=state.neighbors.cell_list_builds)
     state = state._replace(neighbors=nb, pair_history=pair_history, wall_history=wall_history)
     return engine(config, fns, gas), state
 
@@ -533,7 +535,8 @@ def run(config: DEMConfig, state: ParticleState, material: Material, *, t_end: f
                 kinetic_energy=float(m["kinetic_energy"]), contacts=int(m["contacts"]),
                 wall_contacts=int(m["wall_contacts"]),
                 mean_coordination=float(m["mean_coordination"]),
-                rebuilds=int(state.neighbors.rebuilds), reallocations=reallocations,
+                rebuilds=int(state.neighbors.rebuilds),
+                cell_list_builds=int(state.neighbors.cell_list_builds), reallocations=reallocations,
                 retries=retries, wall_seconds=wall,
                 particle_steps_per_second=n * steps / wall if wall > 0 else math.inf,
                 gas=gas_stats)

@@ -23,7 +23,7 @@ def dem_config(scene: Scene) -> dem.DEMConfig:
     return dem.DEMConfig(box=(scene.box.lx, scene.box.ly, scene.box.lz),
                          model=scene.contact_model(), walls=scene.physics.walls,
                          gravity=GRAVITY if scene.physics.gravity else 0.0,
-                         skin=scene.run.skin, **options)
+                         skin=scene.run.skin, list_skin=scene.run.list_skin, **options)
 
 
 def gas_config(scene: Scene) -> GasConfig:

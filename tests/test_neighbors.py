@@ -117,6 +117,30 @@ def test_update_rebuilds_only_beyond_half_the_skin_and_carries_memory(lists):
     assert sum(1 for a, b in zip(i, j) if b < n and (a, b) in old_pairs) > 0.8 * len(old_pairs)
 
 
+def test_slots_are_rebuilt_from_the_candidates_until_those_are_stale():
+    """Two tiers: a move beyond skin/2 rebuilds the slots from the candidates, which are rebuilt
+    only beyond (list_skin − skin)/2; either way the slots are the brute-force pairs."""
+    position, radius = _cloud()
+    spec = dataclasses.replace(_spec(radius, skin=2e-6), list_skin=SKIN)
+    fns, nb = neighbors.allocate(spec, position, radius, 1.5)
+    n = len(radius)
+    update = jax.jit(fns.update)
+    memory = (jnp.zeros(nb.i.shape + (3,)), jnp.zeros(nb.wall_particle.shape + (3,)))
+    rng = np.random.default_rng(4)
+    for shift, cell_list_builds in ((1.5e-6, 0), (4.5e-6, 1)):
+        jiggle = jnp.asarray(rng.uniform(-0.2e-6, 0.2e-6, position.shape))
+        moved = neighbors.wrap_x(position + jiggle, BOX).at[0, 2].add(shift)
+        new, *_ = update(nb, moved, radius, *memory)
+        assert int(new.rebuilds) == int(nb.rebuilds) + 1
+        assert int(new.cell_list_builds) == int(nb.cell_list_builds) + cell_list_builds
+        expected, _ = _brute_pairs(moved, radius, skin=2e-6)
+        valid = np.asarray(new.j) < n
+        assert set(zip(np.asarray(new.i)[valid].tolist(),
+                       np.asarray(new.j)[valid].tolist())) == expected
+    with pytest.raises(ValueError, match="need 0 <= skin <= list_skin"):
+        dataclasses.replace(spec, list_skin=1e-6)
+
+
 def test_overflow_is_flagged_not_silent(lists):
     position, radius, _, _ = lists
     fns, nb = neighbors.allocate(_spec(radius), position, radius, 1.0)

@@ -51,7 +51,8 @@ def _springs(state):
 
 
 def test_history_survives_rebuilding_every_step(pile):
-    """skin = 0 rebuilds the lists at every step; a 40 µm skin never needs to: same run."""
+    """skin = 0 rebuilds the pair slots at every step (from candidates of a 10 µm list skin,
+    rebuilt far less often); a 40 µm skin never needs to: same run."""
     never = run.run(BED, pile, MATERIAL, n_steps=400, chunk_steps=200, progress=False).state
     every_cfg = dataclasses.replace(BED, skin=0.0)
     position, velocity, spin = _pile()
@@ -59,6 +60,7 @@ def test_history_survives_rebuilding_every_step(pile):
     every = run.run(every_cfg, start, MATERIAL, n_steps=400, chunk_steps=200,
                     progress=False).state
     assert int(never.neighbors.rebuilds) == 0 and int(every.neighbors.rebuilds) == 400
+    assert 0 < int(every.neighbors.cell_list_builds) < 400
     springs_never, springs_every = _springs(never), _springs(every)
     assert len(springs_never) > 20  # many contacts carried springs throughout
     assert springs_never.keys() == springs_every.keys()

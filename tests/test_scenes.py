@@ -11,7 +11,7 @@ import pytest
 from scipy.stats import truncnorm
 
 import jaxbed
-from jaxbed import cli, materials
+from jaxbed import cli, materials, neighbors
 from jaxbed.scenes import Particles, SceneError, list_scenes, load_scene, scene_from_dict
 
 BUILTINS = ("demo", "jet", "jet_small", "pressure_ramp", "pressure_ramp_small", "settle",
@@ -69,7 +69,7 @@ def test_gas_scenes_of_the_paper():
 def test_builtins_keep_the_jax_md_cell_list(name):
     """NOTES.md: jax-md uses its cell list only with >= 3 cells of cutoff + skin on every axis."""
     s = load_scene(name)
-    cell = s.particles.max_diameter + s.run.skin
+    cell = s.particles.max_diameter + neighbors.candidate_skin(s.run.skin, s.run.list_skin)
     assert min(math.floor(length / cell) for length in (s.box.lx, s.box.ly, s.box.lz)) >= 3
 
 
@@ -134,7 +134,7 @@ def test_a_scene_file_loads_by_path_with_its_stem_as_name(tmp_path):
     ({"physics": {"coulomb": "x"}}, r"physics.coulomb = 'x': choose one of tsuji, net, offset"),
     ({"particles": {"min_diameter": 70e-6, "max_diameter": 50e-6}}, r"max_diameter = 5e-05: must be >= min"),
     ({"particles": {"count": 20000}}, r"particles.count = 20000: the particles would fill .* random close"),
-    ({"box": {"lx": 0.1e-3}}, r"box.lx = 0.0001: must be >= 2 × \(max_diameter \+ skin\)"),
+    ({"box": {"lx": 0.1e-3}}, r"box.lx = 0.0001: must be >= 2 × \(max_diameter \+ list skin\)"),
     ({"physics": {"gas": True}, "box": {"ly": 1.7e-3}},
      r"box.ly = 0.0017: must be a whole number of gas cells"),
     ({"physics": {"gas": True}, "gas": {"jet_velocity": 0.05}}, r"gas.jet_width = 0.0: must be > 0 when jet"),
@@ -157,6 +157,13 @@ def test_missing_required_keys():
 def test_a_large_skin_warns_about_the_all_pairs_fallback():
     with pytest.warns(UserWarning, match="fewer than 3 neighbour cells"):
         scene_from_dict(scene_toml(run={"skin": 50e-6}), name="t")
+    with pytest.warns(UserWarning, match="fewer than 3 neighbour cells"):
+        scene_from_dict(scene_toml(run={"skin": 2e-6, "list_skin": 50e-6}), name="t")
+
+
+def test_the_list_skin_may_not_be_below_the_skin():
+    with pytest.raises(SceneError, match=r"run.list_skin = 1e-06: must be >= run.skin"):
+        scene_from_dict(scene_toml(run={"skin": 2e-6, "list_skin": 1e-6}), name="t")
 
 
 def test_file_errors_say_which_file(tmp_path):

@@ -23,6 +23,7 @@ import numpy as np
 
 from jaxbed.contact import ContactModel, adhesion, tangential
 from jaxbed.materials import Material
+from jaxbed.neighbors import DEFAULT_SKIN, candidate_skin
 from jaxbed.timestep import DEFAULT_STEPS_PER_PERIOD
 
 RANDOM_CLOSE_PACKING = 0.64  # the densest random packing of spheres; a box needs more room
@@ -111,7 +112,8 @@ class Run:
     frame_interval: float
     steps_per_period: int | None = None  # N_c (§7); DEFAULT_STEPS_PER_PERIOD unless `dt` is given
     dt: float | None = None  # a fixed particle timestep instead of §7's
-    skin: float = 12e-6  # neighbour-list skin, m
+    skin: float = DEFAULT_SKIN  # pair and wall slots' skin, m (`jaxbed.neighbors`)
+    list_skin: float | None = None  # cell-list candidates' skin, m; None: max(skin, 10 µm)
     seed: int = 0
 
     def __post_init__(self):
@@ -130,6 +132,9 @@ class Run:
             _check("run.steps_per_period", self.steps_per_period, self.steps_per_period >= 1,
                    "must be >= 1")
         _check("run.skin", self.skin, self.skin > 0, "must be > 0 m")
+        if self.list_skin is not None:
+            _check("run.list_skin", self.list_skin, self.list_skin >= self.skin,
+                   f"must be >= run.skin = {self.skin} m")
         _check("run.seed", self.seed, self.seed >= 0, "must be >= 0")
 
 
@@ -181,7 +186,7 @@ class Scene:
         p, b = self.particles, self.box
         cutoff = self.cutoff
         _check("box.lx", b.lx, b.lx >= 2 * cutoff,
-               f"must be >= 2 × (max_diameter + skin) = {2 * cutoff:.4g} m for the periodic "
+               f"must be >= 2 × (max_diameter + list skin) = {2 * cutoff:.4g} m for the periodic "
                "minimum image")
         for axis in ("ly", "lz"):
             length = getattr(b, axis)
@@ -195,8 +200,9 @@ class Scene:
             self._check_gas()
         if min(b.lx, b.ly, b.lz) < MIN_CELLS * cutoff:
             warnings.warn(f"scene {self.name!r}: the box has fewer than {MIN_CELLS} neighbour cells "
-                          f"of max_diameter + skin = {cutoff:.4g} m along an axis, so jax-md falls "
-                          "back to an all-pairs candidate list (NOTES.md); reduce run.skin",
+                          f"of max_diameter + list skin = {cutoff:.4g} m along an axis, so jax-md "
+                          "falls back to an all-pairs candidate list (NOTES.md); reduce "
+                          "run.list_skin",
                           stacklevel=2)
 
     def _check_gas(self):
@@ -209,8 +215,8 @@ class Scene:
 
     @property
     def cutoff(self) -> float:
-        """Neighbour-list distance: the largest contact distance plus the skin (m)."""
-        return self.particles.max_diameter + self.run.skin
+        """The cell list's cutoff: the largest contact distance plus the list skin (m)."""
+        return self.particles.max_diameter + candidate_skin(self.run.skin, self.run.list_skin)
 
     def contact_model(self) -> ContactModel:
         return self.physics.contact_model()
