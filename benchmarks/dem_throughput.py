@@ -29,6 +29,11 @@ history §5, walls and gravity §6):
 - LAMMPS: `lammps_peer.run_lammps` on the same positions, radii and velocities (all zero after
   the quench, as are the spins; its springs start at zero, jaxbed's carry the relaxation's),
   1 and 2 MPI ranks, its own loop time, best of `--lammps-repeats`.
+Both codes use the same neighbour skin (`--skin`, default jaxbed's pair-slot skin, 2 µm;
+jaxbed's cell-list candidates keep their 10 µm list skin). The bed is at rest, so neither
+rebuilds a list in the timed window: the skin sets how many pairs each step visits (every one
+costs jaxbed a full contact-law evaluation, LAMMPS a distance test). Particles are numbered in
+spatial order (`particles.spatial_order`), as LAMMPS sorts its atoms.
 The ratio is jaxbed against the faster LAMMPS. Rows record the contacts (δ > 0, particle pairs)
 at the end of the timed window, the list partners per particle, the neighbour rebuilds in the
 window, CPU use, and the 1-minute load average before and after (the machine is shared).
@@ -36,8 +41,9 @@ window, CPU use, and the 1-minute load average before and after (the machine is 
 At the first size (4400 by default) it also times each physics switch (adhesion, friction —
 which also drops torques and spring history —, walls) off, in jaxbed and where LAMMPS can in
 LAMMPS, a breakdown of the jaxbed step into separately compiled parts (force evaluation, its
-gathers, contact law and scatters, pairs without walls, the Verlet step, the rebuild test, one
-rebuild), and the top XLA:CPU operations of a traced 100-step chunk (jax.profiler).
+gathers, contact law and scatters, pairs without walls, the Verlet step, the rebuild test, a
+slot rebuild from the candidates, a cell-list rebuild), and the top XLA:CPU operations of a
+traced 100-step chunk (jax.profiler).
 
     python -m benchmarks.dem_throughput                  # 4400, 34 952, 139 808 (≈ 10 min;
                                                          # building the beds once: ≈ 10 min more)
@@ -167,6 +173,8 @@ def build_bed(n: int, material: materials.Material, seed: int = SEED):
             print(f"  {err}; trying a lower fill fraction", flush=True)
     else:
         raise RuntimeError(f"random_packing: no fill fraction of {FILL_FRACTIONS} converged")
+    order = particles.spatial_order(position, 2.0 * radius.max())  # neighbours close in memory
+    position, radius = position[order], radius[order]
     packed_s = time.perf_counter() - tic
     state = particles.make_state(config, material, position, radius, dt=RELAX_DT,
                                  expect_packed=False)
@@ -185,12 +193,13 @@ def build_bed(n: int, material: materials.Material, seed: int = SEED):
     return state, info
 
 
-def load_or_build_bed(n: int, material: materials.Material):
-    """The cached bed of n particles, or a new one (then cached). Returns (config, state, info)."""
+def load_or_build_bed(n: int, material: materials.Material, skin: float = SKIN):
+    """The cached bed of n particles, or a new one (then cached), with pair slots for `skin`.
+    Returns (config, state, info)."""
     BEDS_DIR.mkdir(parents=True, exist_ok=True)
     path = BEDS_DIR / (f"bed_N{n}_x{bed_box(n)[0] * 1e3:.2f}mm_fill{max(FILL_FRACTIONS)}_relax"
-                       f"{RELAX_STEPS}x{RELAX_DT:g}_seed{SEED}.npz")
-    config = dem.DEMConfig(box=bed_box(n), skin=SKIN)
+                       f"{RELAX_STEPS}x{RELAX_DT:g}_seed{SEED}_zyx.npz")
+    config = dem.DEMConfig(box=bed_box(n), skin=skin)
     if path.exists():
         with np.load(path) as data:
             arrays = {k: data[k] for k in data.files}
@@ -198,7 +207,7 @@ def load_or_build_bed(n: int, material: materials.Material):
         try:
             state = particles.state_from_arrays(arrays)
             info["cache"] = str(path.relative_to(RESULTS_DIR.parents[1]))
-            return config, state, info
+            return config, run.compact(config, state, material), info
         except (KeyError, ValueError) as err:  # the state layout changed: rebuild
             print(f"cached bed {path.name} unreadable ({err!r}); rebuilding")
     print(f"building the packed-and-relaxed bed of {n} particles (cached in {path.name}) ...",
@@ -206,7 +215,7 @@ def load_or_build_bed(n: int, material: materials.Material):
     state, info = build_bed(n, material)
     np.savez(path, info=json.dumps(info), **particles.state_to_arrays(state))
     info["cache"] = str(path.relative_to(RESULTS_DIR.parents[1]))
-    return config, state, info
+    return config, run.compact(config, state, material), info
 
 
 def bed_description(config, state, material) -> dict:
@@ -278,13 +287,13 @@ _LAMMPS_SECTION = re.compile(r"^(Pair|Neigh|Comm|Modify|Output|Other)\s*\|.*\|\s
 
 
 def time_lammps(state, box, steps: int, ranks: int, repeats: int, adhesion=True,
-                friction=True) -> dict:
+                friction=True, skin: float = SKIN) -> dict:
     """Best of `repeats` LAMMPS runs of the same bed (positions, radii, velocities)."""
     b = state.bodies
     load_before = _load()
     runs = [run_lammps(np.asarray(b.position), np.asarray(b.radius), box, steps=steps, dt=DT,
                        ranks=ranks, adhesion=adhesion, friction=friction,
-                       velocities=np.asarray(b.velocity), skin=SKIN) for _ in range(repeats)]
+                       velocities=np.asarray(b.velocity), skin=skin) for _ in range(repeats)]
     out = min(runs, key=lambda o: o["wall_s"])
     log = out["log_tail"]
     builds, neighs = _LAMMPS_BUILDS.search(log), _LAMMPS_NEIGHS.search(log)
@@ -299,13 +308,14 @@ def time_lammps(state, box, steps: int, ranks: int, repeats: int, adhesion=True,
                 load_after=_load())
 
 
-def time_switches(state, material, box, steps: int, repeats: int, lammps_repeats: int,
+def time_switches(full_config, state, material, steps: int, repeats: int, lammps_repeats: int,
                   ranks, full: dict) -> list[dict]:
     """Each switch off on the same bed (fresh lists and springs); the full model's row is `full`."""
     b = state.bodies
+    box = full_config.box
     rows = []
     for name, (model, walls) in SWITCHES.items():
-        config = dem.DEMConfig(box=box, model=model, walls=walls, skin=SKIN)
+        config = dataclasses.replace(full_config, model=model, walls=walls)
         if name == "full model":
             jb = full
         else:
@@ -321,7 +331,8 @@ def time_switches(state, material, box, steps: int, repeats: int, lammps_repeats
             lm = None
             if walls:  # run_lammps always has walls
                 lm = time_lammps(state, box, steps, r, lammps_repeats,
-                                 adhesion=model.adhesion != "none", friction=model.friction)
+                                 adhesion=model.adhesion != "none", friction=model.friction,
+                                 skin=config.skin)
             row[f"lammps_{r}_ranks_ns"] = None if lm is None else lm["ns_per_particle_step"]
         rows.append(row)
     return rows
@@ -354,6 +365,10 @@ def breakdown(config, state, material, repeats: int = 10) -> list[dict]:
         new = eng.fns.rebuild(nb, position, radius)
         return new, neighbors.remap_memories(nb, new, pair_history, wall_history, n)
 
+    update = jax.jit(eng.fns.update)
+    spare = 0.5 * (neighbors.candidate_skin(config.skin, config.list_skin) - config.skin)
+    nudged = b.position.at[0, 2].add(0.5 * (0.5 * config.skin + spare))  # slots, not candidates
+
     f = jnp.ones((nb.i.shape[0], 3))
     separation = neighbors.periodic_x_displacement(config.box)(b.position[nb.j], b.position[nb.i])
     geometry = pair_geometry(separation, b.velocity[nb.i], b.velocity[nb.j], b.spin[nb.i],
@@ -375,7 +390,9 @@ def breakdown(config, state, material, repeats: int = 10) -> list[dict]:
         "  scatters (2 segment_sums of force and torque)": lambda: scatter(f, f, nb),
         "one Verlet step (forces + kicks, drift, wrap)": lambda: advance(state, material, None),
         "rebuild test (moved > skin/2?)": lambda: needs(state),
-        "one rebuild with spring remap (amortised over the steps between rebuilds)":
+        "one slot rebuild from the candidates, with spring remap": lambda: update(
+            nb, nudged, b.radius, *histories),
+        "one cell-list and slot rebuild, with spring remap":
             lambda: rebuild(nb, b.position, b.radius, *histories),
     }
     return [dict(part=name, ns_per_particle=1e9 * best_time(fn, repeats) / n)
@@ -396,7 +413,7 @@ def trace_chunk(config, state, material, steps: int, top: int = 15) -> list[dict
             events = json.load(f)["traceEvents"]
     spent = collections.Counter()
     for e in events:
-        if e.get("ph") == "X" and e.get("args", {}).get("hlo_module") == "jit_chunk":
+        if e.get("ph") == "X" and e.get("args", {}).get("hlo_module") in ("jit_chunk", "jit_particle_steps"):
             spent[e["args"].get("hlo_op", e["name"])] += e["dur"]
     total = sum(spent.values())
     return [dict(operation=name, us_per_step=us / steps, percent=100.0 * us / total)
@@ -436,12 +453,16 @@ def main(argv=None):
     p.add_argument("--steps", type=int, nargs="+", default=None,
                    help="steps per timed run: one for all sizes or one per size "
                         f"(default {DEFAULT_STEPS}, else ≈ 1e7 particle-steps)")
-    p.add_argument("--repeats", type=int, default=3, help="jaxbed timed chunks (best shown)")
-    p.add_argument("--lammps-repeats", type=int, default=2)
+    p.add_argument("--repeats", type=int, default=5, help="jaxbed timed chunks (best shown)")
+    p.add_argument("--lammps-repeats", type=int, default=3)
+    p.add_argument("--skin", type=float, default=SKIN,
+                   help=f"neighbour skin of both codes (m; default {SKIN})")
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2], help="LAMMPS MPI ranks")
     p.add_argument("--no-switches", action="store_true",
                    help="skip the switch costs and the step breakdown at the first size")
     p.add_argument("--quick", action="store_true", help="smoke test: 4400 particles, 200 steps")
+    p.add_argument("--name", default=None, help="results/NAME.{json,csv} (default "
+                   "dem_throughput, or dem_throughput_quick with --quick)")
     args = p.parse_args(argv)
     if args.quick:
         args.n, args.steps, args.repeats, args.lammps_repeats = [4400], [200], 2, 1
@@ -457,7 +478,7 @@ def main(argv=None):
           f"full model | load average {info['load_average_1_5_15min']}", flush=True)
     rows, beds, switches, parts, trace = [], [], [], [], []
     for k, (n, s) in enumerate(zip(args.n, steps)):
-        config, state, bed = load_or_build_bed(n, material)
+        config, state, bed = load_or_build_bed(n, material, args.skin)
         bed.update(bed_description(config, state, material))
         beds.append(bed)
         print(f"bed N = {n}: box x {config.box[0] * 1e3:.2f} mm, top {bed['bed_top_mm']:.2f} mm, "
@@ -472,7 +493,7 @@ def main(argv=None):
         size_rows = [jb]
         for r in args.ranks:
             size_rows.append(dict(common, **time_lammps(state, config.box, s, r,
-                                                        args.lammps_repeats)))
+                                                        args.lammps_repeats, skin=args.skin)))
         fastest = min((r for r in size_rows if r["code"] == "LAMMPS"),
                       key=lambda r: r["ns_per_particle_step"])
         jb["ratio_to_fastest_lammps"] = jb["ns_per_particle_step"] / fastest["ns_per_particle_step"]
@@ -482,7 +503,7 @@ def main(argv=None):
               f"{jb['ratio_to_fastest_lammps']:.2f}, jaxbed peak RSS {jb['peak_rss_mb']:.0f} MB",
               flush=True)
         if k == 0 and not args.no_switches:
-            switches = time_switches(state, material, config.box, s, args.repeats,
+            switches = time_switches(config, state, material, s, args.repeats,
                                      args.lammps_repeats, args.ranks, jb)
             print(format_table(switches, [("switch", f"switch off, N = {n}", "s"),
                                           ("jaxbed_ns", "jaxbed ns/p-step", ".0f"),
@@ -503,10 +524,12 @@ def main(argv=None):
                                    ("ns_per_particle_step", "ns/p-step", ".0f"),
                                    ("relative_to_smallest_n", "× smallest N", ".2f"),
                                    ("exponent", "time ∝ N^a", ".2f")]))
-    name = "dem_throughput_quick" if args.quick else "dem_throughput"
+    name = args.name or ("dem_throughput_quick" if args.quick else "dem_throughput")
     write_results(name, rows, dict(n=args.n, steps=steps, dt=DT, repeats=args.repeats,
                                    lammps_repeats=args.lammps_repeats, ranks=args.ranks,
-                                   skin=SKIN, precision="float64", model="full",
+                                   skin=args.skin,
+                                   list_skin=neighbors.candidate_skin(args.skin),
+                                   precision="float64", model="full",
                                    bed="packed and relaxed (see beds)"),
                   extra=dict(beds=beds, switches=switches, breakdown=parts, trace=trace,
                              scaling=scale))

@@ -58,10 +58,11 @@ if __package__ in (None, ""):  # run as a script: the repository root holds jaxb
 
 from jaxbed import materials  # noqa: E402
 from jaxbed.materials import GRAVITY, Material  # noqa: E402
+from jaxbed.neighbors import DEFAULT_SKIN  # noqa: E402
 
 TABLE1_BOX = (0.36e-3, 3.6e-3, 9e-3)  # m, PHYSICS.md §1
 TABLE1_DIAMETER = (60e-6, 6e-6, 47.6e-6, 72.4e-6)  # mean, sd, min, max (m), PHYSICS.md §1
-SKIN = 1e-5  # neighbour skin (m), comparable to jaxbed's
+SKIN = DEFAULT_SKIN  # neighbour skin (m): that of jaxbed's pair slots
 LOG_TAIL_LINES = 40
 
 _LOOP = re.compile(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms")

@@ -40,6 +40,14 @@ def truncated_gaussian_diameters(key, n: int, mean: float = DIAMETER_MEAN,
     return jnp.clip(mean + sd * z, low, high)
 
 
+def spatial_order(position, cell: float):
+    """The permutation that lists particles cell by cell of a grid of spacing `cell` (m): by z,
+    then y, then x. Neighbours then sit close in memory, so the force loop's gathers and scatters
+    hit the cache (`benchmarks/dem_throughput.py` orders its beds so)."""
+    index = np.floor(np.asarray(position) / cell).astype(np.int64)
+    return np.lexsort((index[:, 0], index[:, 1], index[:, 2]))
+
+
 def lattice_packing(key, radius, box, *, gap: float = 0.1, bottom: float = 0.0):
     """A loose random packing without overlaps: sites of a cubic lattice of spacing
     a = (1 + gap)·d_max, each jittered uniformly by up to (a − d_max)/2 per axis, filled layer by

@@ -221,6 +221,16 @@ def test_lattice_packing_is_loose_random_and_inside_the_walls():
     assert np.std(d) == pytest.approx(6e-6 * 0.8929, rel=2e-2)  # sd of a ±2.07σ truncation
 
 
+def test_spatial_order_numbers_particles_cell_by_cell():
+    rng = np.random.default_rng(2)
+    position = rng.uniform(0, [0.36e-3, 0.72e-3, 2e-3], (500, 3))
+    order = particles.spatial_order(position, 72e-6)
+    assert sorted(order.tolist()) == list(range(500))
+    cell = np.floor(position[order] / 72e-6).astype(int)
+    key = (cell[:, 2] * 100 + cell[:, 1]) * 100 + cell[:, 0]
+    assert np.all(np.diff(key) >= 0) and len(np.unique(key)) > 50
+
+
 def test_an_interpenetrating_initial_packing_is_refused():
     position = _cluster_positions()
     position = position.at[1].set(position[0] + jnp.array([0.0, 0.0, 0.3 * float(R_CLUSTER[0])]))
