@@ -80,7 +80,6 @@ class DEMConfig:
                 raise ValueError(f"DEMConfig.{name} = {getattr(self, name)!r}: {rule}")
 
 
-
 class ParticleState(NamedTuple):
     """The particle phase (a pytree of arrays). `bodies.force/torque` are those at `position`."""
 

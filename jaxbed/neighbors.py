@@ -16,7 +16,8 @@ flat list, keyed by (particle, wall), within the same skin.
 
 A small skin makes few slots (a settled Table 1 bed: 3.4 pairs per particle within 2 µm against
 4.5 within 10 µm, and a ≈ 30 % cheaper step) but needs frequent rebuilds; the two tiers make those
-cheap (the `settle` scene runs 2× faster at skin 2 µm, list_skin 12 µm than at 12 µm, 12 µm).
+cheap (the `settle` scene runs 1.6× faster at skin 2 µm, list_skin 12 µm than at 12 µm, 12 µm:
+benchmarks/list_skins.py).
 The slots are rebuilt from the candidates when some particle has moved more than skin/2 since the
 last slot rebuild (a filter and a sort: about one step's cost); the candidates are rebuilt with the
 cell list (≈ ten steps' cost) only at a slot rebuild where some particle has moved more than
@@ -403,6 +404,7 @@ def allocate(spec: NeighborSpec, position, radius, factor: float,
     spec = dataclasses.replace(spec, capacities=caps)
     n = int(position.shape[0])
     fns = neighbor_functions(spec, position, template)
+
     def filled(size):
         return jnp.full((size,), n, jnp.int32)
 
