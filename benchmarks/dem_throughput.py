@@ -366,8 +366,9 @@ def breakdown(config, state, material, repeats: int = 10) -> list[dict]:
         return new, neighbors.remap_memories(nb, new, pair_history, wall_history, n)
 
     update = jax.jit(eng.fns.update)
-    spare = 0.5 * (neighbors.candidate_skin(config.skin, config.list_skin) - config.skin)
-    nudged = b.position.at[0, 2].add(0.5 * (0.5 * config.skin + spare))  # slots, not candidates
+    spec = eng.fns.spec
+    spare = 0.5 * (spec.candidate_skin - spec.skin)
+    nudged = b.position.at[0, 2].add(0.5 * (0.5 * spec.skin + spare))  # slots, not candidates
 
     f = jnp.ones((nb.i.shape[0], 3))
     separation = neighbors.periodic_x_displacement(config.box)(b.position[nb.j], b.position[nb.i])
