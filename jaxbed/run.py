@@ -38,6 +38,17 @@ from jaxbed.dem import DEMConfig, ExternalForce, ParticleState
 from jaxbed.gas import GasConfig, GasState
 from jaxbed.materials import Material
 
+# XLA:CPU compiles the engine's loops with its legacy loop emitters: on the per-slot contact
+# loops they run 10-20 % faster than its new fusion emitters (benchmarks/dem_throughput.py).
+# The fusions are the same; the arithmetic differs in rounding only.
+CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+
+
+def _jit(fn, **kwargs):
+    """`jax.jit` with `CPU_COMPILER_OPTIONS` when the default backend is the CPU."""
+    options = CPU_COMPILER_OPTIONS if jax.default_backend() == "cpu" else None
+    return jax.jit(fn, compiler_options=options, **kwargs)
+
 
 class SimulationError(RuntimeError):
     """The run cannot continue; the message names the step and the particles."""
@@ -204,12 +215,12 @@ def engine(config: DEMConfig, fns: neighbors.NeighborFns, gas: GasConfig | None 
                            inlet_velocity=g.inlet_velocity / n_active)
             return state, gas_state, report, g
 
-        gas_fns = dict(gas=gas, coupled_chunk=jax.jit(coupled_chunk),
+        gas_fns = dict(gas=gas, coupled_chunk=_jit(coupled_chunk),
                        gas_update=jax.jit(update),
                        gas_frame=jax.jit(lambda g: coupled.grid_fields(gas, g)))
 
-    eng = Engine(config, fns, step, jax.jit(dem.make_prime(config)),
-                 jax.jit(particle_steps), jax.jit(probe, static_argnames="length"),
+    eng = Engine(config, fns, step, _jit(dem.make_prime(config)),
+                 _jit(particle_steps), _jit(probe, static_argnames="length"),
                  jax.jit(lambda s, m, w: dem.stable_timestep(config, s, m, w)),
                  jax.jit(lambda s, m, w: dem.measurements(config, s, m, w)),
                  jax.jit(lambda s, m, w: dem.contacts(config, s, m, w)), jax.jit(frame),

@@ -144,7 +144,8 @@ def test_bad_coupled_set_ups_are_refused_and_a_failing_gas_solve_stops_the_run(b
 
 def test_the_scan_form_of_a_coupled_step_is_the_driven_one(bed):
     """`coupled.make_coupled_step` (one gas step and its sub-steps in a lax.scan: the jit/grad
-    form) advances a bed as the driver's chunk does."""
+    form) advances a bed as the driver's chunk does, to rounding (the driver compiles with
+    `run.CPU_COMPILER_OPTIONS`)."""
     config, gas = simulate.dem_config(SCENE), simulate.gas_config(SCENE)
     state = simulate.load_state(bed["checkpoint"])
     gas_state = simulate.load_gas_state(bed["gas_checkpoint"], gas)
@@ -159,5 +160,5 @@ def test_the_scan_form_of_a_coupled_step_is_the_driven_one(bed):
                                np.asarray(driven.state.bodies.position), rtol=0, atol=1e-15)
     np.testing.assert_allclose(np.asarray(scanned.bodies.velocity),
                                np.asarray(driven.state.bodies.velocity), rtol=1e-9, atol=1e-15)
-    np.testing.assert_array_equal(np.asarray(scanned_gas.pressure),
-                                  np.asarray(driven.gas_state.pressure))
+    np.testing.assert_allclose(np.asarray(scanned_gas.pressure),
+                               np.asarray(driven.gas_state.pressure), rtol=1e-12, atol=0)
