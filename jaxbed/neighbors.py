@@ -4,8 +4,10 @@
 Two tiers. The *candidates* are a jax-md cell-list neighbour list in the OrderedSparse format
 (each pair once) with one scalar cutoff, 2 r_max + reach + list_skin. The *pair slots*, the list
 the force loop runs over, are the candidates closer than their own r_i + r_j + reach + skin,
-sorted by the key (i, j), i > j, in a flat half list: each pair is evaluated once and its force
-applied to both particles with two `segment_sum`s. Every slot, full or empty, costs a full
+sorted by the key (i, j), i > j, in a flat half list: each pair is evaluated once, and each
+particle sums the terms of its own slots, which a per-particle table names (`partner_table`,
+`particle_sums`: gathers, which XLA:CPU runs on all cores, where a scatter-add runs on one; the
+step at 35k particles is ≈ 10 % faster). Every slot, full or empty, costs a full
 contact-force evaluation, so slots are what matters: in a 4400-particle Table 1 bed one force
 evaluation costs ≈ 1200–1450 ns per particle on jax-md's Dense rows (18 slots per particle, each
 pair twice), ≈ 780 on its OrderedSparse list (6 slots) and ≈ 540 on a filtered half list (4.2
@@ -26,8 +28,9 @@ farther apart than 2 r_max + reach + list_skin then, so it is still farther than
 r_i + r_j + reach + skin and no slot is lost: the slots are those a cell-list rebuild would give.
 Contact memory (tangential springs) lives in slots aligned with the lists and is carried to the
 new slots by matching keys: both lists are sorted, so a binary search finds every surviving
-contact. Because the lists are sorted by key and pairs out of contact contribute exact zeros, the
-force sums do not depend on when the lists were rebuilt or how large they are.
+contact. Because each particle adds its partners' terms in key order and pairs out of contact
+contribute exact zeros, the force sums do not depend on when the lists were rebuilt or how large
+they are.
 """
 
 from __future__ import annotations
@@ -89,12 +92,14 @@ class Capacities(NamedTuple):
     candidates: int = 0  # jax-md's list (pairs within the scalar cutoff, with list_skin)
     cells: int = 0  # jax-md's cell-list capacity
     walls: int = 0  # wall slots
+    partners: int = 0  # pair slots of the busiest particle (the width of its row of sums)
 
 
 # Which error bit reports which buffer: jax-md's own bits for its buffers, ours next to them.
 OVERFLOW = Capacities(pairs=1 << 4,
                       candidates=int(partition.PartitionErrorCode.NEIGHBOR_LIST_OVERFLOW),
-                      cells=int(partition.PartitionErrorCode.CELL_LIST_OVERFLOW), walls=1 << 5)
+                      cells=int(partition.PartitionErrorCode.CELL_LIST_OVERFLOW), walls=1 << 5,
+                      partners=1 << 6)
 OVERFLOW_BITS = functools.reduce(int.__or__, OVERFLOW)
 
 
@@ -139,6 +144,7 @@ class Neighbors(NamedTuple):
     j: Any  # (P,) int32, the smaller index
     wall_particle: Any  # (W,) int32, sorted by (particle, wall)
     wall: Any  # (W,) int32 in 0..3 (y = 0, y = Ly, z = 0, z = Lz)
+    partner_slots: Any  # (N, K) int32, each particle's pair slots (`partner_table`)
     reference_position: Any  # (N, 3) positions at the last slot rebuild
     candidate_i: Any  # (C,) int32, jax-md's list: the larger index of each candidate pair
     candidate_j: Any  # (C,) int32, the smaller index
@@ -147,6 +153,41 @@ class Neighbors(NamedTuple):
     rebuilds: Any  # int32, slot rebuilds so far
     cell_list_builds: Any  # int32, candidate (cell-list) builds so far
     cell_capacity: Any  # int32, jax-md's cell-list capacity (kept so a restart rebuilds alike)
+
+
+def partner_table(i, j, n: int, width: int):
+    """Each particle's pair slots as a row of a (N, width) table: slot s where the particle is
+    i, P + s where it is j, in ascending order; 2P pads (`particle_sums` reads it as zero).
+    Returns (table, whether some particle has more than `width` slots).
+
+    The sums of a particle then take its partners in the same order whatever the empty slots
+    around them, so they do not depend on the list's size or on when it was rebuilt."""
+    p = i.shape[0]
+    owner = jnp.concatenate([i, j])
+    order = jnp.argsort(owner, stable=True).astype(jnp.int32)
+    start = jnp.searchsorted(owner[order], jnp.arange(n + 1, dtype=owner.dtype)).astype(jnp.int32)
+    count = start[1:] - start[:-1]
+    column = jnp.arange(width, dtype=jnp.int32)
+    at = jnp.minimum(start[:-1, None] + column, 2 * p - 1)
+    table = jnp.where(column < count[:, None], order[at], 2 * p)
+    return table, jnp.max(count, initial=0) > width
+
+
+def particle_sums(slot_terms, table, antisymmetric: bool):
+    """Per particle, the sum of the rows of `slot_terms` (P, ...) at its slots in `table`
+    (`partner_table`), added left to right; with `antisymmetric` a particle receives the negated
+    term where it is j (a force), else the term itself. One fused loop of gathers, in place of two
+    scatter-adds over the slots (XLA:CPU runs a scatter on one thread)."""
+    p = slot_terms.shape[0]
+    total = jnp.zeros(table.shape[:1] + slot_terms.shape[1:], slot_terms.dtype)
+    for k in range(table.shape[1]):
+        entry = table[:, k]
+        as_j = entry >= p
+        term = slot_terms.at[jnp.where(as_j, entry - p, entry)].get(mode="fill", fill_value=0)
+        if antisymmetric:
+            term = jnp.where(as_j.reshape(as_j.shape + (1,) * (term.ndim - 1)), -term, term)
+        total = total + term
+    return total
 
 
 def pair_keys(nb: Neighbors, n: int):
@@ -294,13 +335,15 @@ def _build_functions(spec: NeighborSpec, n: int, template) -> NeighborFns:
         if keys.shape[0] < caps.pairs:
             keys = jnp.pad(keys, (0, caps.pairs - keys.shape[0]), constant_values=empty_pair)
         keys = keys[:caps.pairs]
+        i, j = (keys // (n + 1)).astype(jnp.int32), (keys % (n + 1)).astype(jnp.int32)
+        table, partner_overflow = partner_table(i, j, n, caps.partners)
         wall_particle, wall, wall_overflow = walls(position, radius)
         error = (nb.error
                  | jnp.where(jnp.sum(keep) > caps.pairs, jnp.uint8(OVERFLOW.pairs), jnp.uint8(0))
-                 | jnp.where(wall_overflow, jnp.uint8(OVERFLOW.walls), jnp.uint8(0)))
-        return nb._replace(i=(keys // (n + 1)).astype(jnp.int32),
-                           j=(keys % (n + 1)).astype(jnp.int32), wall_particle=wall_particle,
-                           wall=wall, reference_position=position, error=error,
+                 | jnp.where(wall_overflow, jnp.uint8(OVERFLOW.walls), jnp.uint8(0))
+                 | jnp.where(partner_overflow, jnp.uint8(OVERFLOW.partners), jnp.uint8(0)))
+        return nb._replace(i=i, j=j, wall_particle=wall_particle, wall=wall,
+                           partner_slots=table, reference_position=position, error=error,
                            rebuilds=nb.rebuilds + 1)
 
     def rebuild(nb: Neighbors, position, radius) -> Neighbors:
@@ -344,24 +387,29 @@ def _measure(spec: NeighborSpec, position, radius):
     radius = jnp.asarray(radius)
     nl = lists.allocate(position)  # capacity multiplier 1: the occupancies themselves
     receiver, sender = nl.idx
-    close = int(jnp.sum(_close_pairs(spec, position, radius, receiver, sender)))
-    candidates = int(jnp.sum(receiver < position.shape[0]))
+    n = position.shape[0]
+    keep = _close_pairs(spec, position, radius, receiver, sender)
+    close = int(jnp.sum(keep))
+    degree = np.bincount(np.concatenate([np.asarray(receiver)[np.asarray(keep)],
+                                         np.asarray(sender)[np.asarray(keep)]]), minlength=1)
+    candidates = int(jnp.sum(receiver < n))
     cells = 0 if nl.cell_list_capacity is None else int(nl.cell_list_capacity)
     walls = 0
     if spec.walls:
         points, normals = wall_planes(spec.box)
         gap = position @ normals.T - np.sum(points * normals, -1) - radius[:, None]
         walls = int(jnp.sum(gap < spec.skin + spec.reach))
-    return Capacities(close, candidates, cells, walls), nl
+    return Capacities(close, candidates, cells, walls, int(degree.max())), nl
 
 
 def packed_capacities(spec: NeighborSpec, radius, packing_fraction: float = 0.64) -> Capacities:
     """Occupancies of a random close packing of these spheres (volume fraction 0.64), from the
     mean number density of centres between the smallest diameter and the reach of a pair:
-    close pairs, candidates, particles per cell, wall candidates. Reserving them lets a loose
-    packing settle into a bed with few re-allocations. A cell holds a few particles on average
-    and its fullest one more: the cell capacity is the mean + 2 √mean (a fluidized bed's clusters
-    filled 6 where the mean was 4)."""
+    close pairs, candidates, particles per cell, wall candidates, the busiest particle's pairs.
+    Reserving them lets a loose packing settle into a bed with few re-allocations. A cell holds
+    a few particles on average and its fullest one more: the cell capacity is the mean + 2 √mean
+    (a fluidized bed's clusters filled 6 where the mean was 4); the busiest particle has the mean
+    + 3 √mean partners (settled Table 1 beds: 12–14 where the mean is 6.8)."""
     n = int(radius.shape[0])
     density = packing_fraction / float(jnp.mean(4.0 / 3.0 * math.pi * radius**3))
     core = (2 * float(jnp.min(radius))) ** 3
@@ -375,9 +423,10 @@ def packed_capacities(spec: NeighborSpec, radius, packing_fraction: float = 0.64
     walls = min(n, density * layer * 2 * lx * (ly + lz)) if spec.walls else 0
     close = 2 * float(jnp.mean(radius)) + spec.reach + spec.skin
     per_cell = density * cell
+    partners = 2.0 * pairs(close) / max(n, 1)
     return Capacities(pairs(close), pairs(spec.cutoff),
                       int(math.ceil(per_cell + 2 * math.sqrt(per_cell))),
-                      int(math.ceil(walls)))
+                      int(math.ceil(walls)), int(math.ceil(partners + 3 * math.sqrt(partners))))
 
 
 def bucket(size: int) -> int:
@@ -410,7 +459,9 @@ def allocate(spec: NeighborSpec, position, radius, factor: float,
 
     zero = jnp.zeros((), jnp.int32)
     empty = Neighbors(filled(caps.pairs), filled(caps.pairs), filled(caps.walls),
-                      jnp.zeros((caps.walls,), jnp.int32), jnp.asarray(position),
+                      jnp.zeros((caps.walls,), jnp.int32),
+                      jnp.full((n, caps.partners), 2 * caps.pairs, jnp.int32),
+                      jnp.asarray(position),
                       filled(caps.candidates), filled(caps.candidates), jnp.asarray(position),
                       jnp.zeros((), jnp.uint8), zero, zero, jnp.asarray(caps.cells, jnp.int32))
     position = wrap_x(jnp.asarray(position), spec.box)
@@ -421,7 +472,7 @@ def allocate(spec: NeighborSpec, position, radius, factor: float,
 def spec_of(spec: NeighborSpec, nb: Neighbors) -> NeighborSpec:
     """`spec` with the capacities that the arrays of `nb` were built with (for restarts)."""
     caps = Capacities(int(nb.i.shape[0]), int(nb.candidate_i.shape[0]), int(nb.cell_capacity),
-                      int(nb.wall_particle.shape[0]))
+                      int(nb.wall_particle.shape[0]), int(nb.partner_slots.shape[1]))
     return dataclasses.replace(spec, capacities=caps)
 
 

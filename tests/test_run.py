@@ -99,9 +99,8 @@ def test_overflow_reallocates_and_reruns_without_dropping_contacts():
     """Buffers sized to a very loose packing overflow as it piles onto the floor; the driver grows
     them and reruns the chunk: the trajectory equals one with ample buffers from the start.
 
-    The first chunk is long enough for every buffer (pairs, candidates, cells, walls) to
-    overflow in it: the single re-allocation then lands on the packed-bed buffers of `ample`
-    (and `pile`), whose engine is compiled already."""
+    The first chunk is long enough for the pair slots, candidates, cells and partner rows to
+    overflow in it, so there is a single re-allocation, onto the packed-bed sizes of `ample`."""
     position, velocity = _falling()
     small = particles.make_state(BED, MATERIAL, position, RADIUS, velocity, expect_packed=False)
     ample = particles.make_state(BED, MATERIAL, position, RADIUS, velocity)
@@ -110,7 +109,7 @@ def test_overflow_reallocates_and_reruns_without_dropping_contacts():
     ref = run.run(BED, ample, MATERIAL, t_end=1e-3, chunk_steps=3500, progress=False)
     assert got.series["reallocations"][-1] >= 1 and ref.series["reallocations"][-1] == 0
     assert got.state.neighbors.i.shape[0] > small.neighbors.i.shape[0]
-    assert got.state.neighbors.wall_particle.shape[0] > small.neighbors.wall_particle.shape[0]
+    assert got.state.neighbors.partner_slots.shape[1] > small.neighbors.partner_slots.shape[1]
     assert got.series["contacts"].max() > 0
     for name in ("contacts", "wall_contacts", "rebuilds"):
         np.testing.assert_array_equal(got.series[name], ref.series[name])
