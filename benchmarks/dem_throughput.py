@@ -41,7 +41,7 @@ window, CPU use, and the 1-minute load average before and after (the machine is 
 At the first size (4400 by default) it also times each physics switch (adhesion, friction —
 which also drops torques and spring history —, walls) off, in jaxbed and where LAMMPS can in
 LAMMPS, a breakdown of the jaxbed step into separately compiled parts (force evaluation, its
-gathers, contact law and scatters, pairs without walls, the Verlet step, the rebuild test, a
+gathers, contact law and per-particle sums, pairs without walls, the Verlet step, the rebuild test, a
 slot rebuild from the candidates, a cell-list rebuild), and the top XLA:CPU operations of a
 traced 100-step chunk (jax.profiler).
 
@@ -69,7 +69,6 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.ops import segment_sum
 from scipy.spatial import cKDTree
 
 import jaxbed  # noqa: F401  (float64)
@@ -345,27 +344,27 @@ def breakdown(config, state, material, repeats: int = 10) -> list[dict]:
     b, nb = state.bodies, state.neighbors
     n = int(b.radius.shape[0])
     histories = (state.pair_history, state.wall_history)
-    forces = jax.jit(dem.make_forces(config))
-    pair_forces = jax.jit(dem.make_forces(dataclasses.replace(config, walls=False, gravity=0.0)))
-    advance = jax.jit(dem.make_advance(config))
-    needs = jax.jit(dem.make_refresh(config, eng.fns)[1])
+    forces = run.jit(dem.make_forces(config))
+    pair_forces = run.jit(dem.make_forces(dataclasses.replace(config, walls=False, gravity=0.0)))
+    advance = run.jit(dem.make_advance(config))
+    needs = run.jit(dem.make_refresh(config, eng.fns)[1])
 
-    @jax.jit
+    @run.jit
     def gather(b, nb):
         return [x[k] for x in (b.position, b.velocity, b.spin, b.radius, b.mass)
                 for k in (nb.i, nb.j)]
 
-    @jax.jit
-    def scatter(f, t, nb):
-        return (segment_sum(f, nb.i, n, indices_are_sorted=True) - segment_sum(f, nb.j, n),
-                segment_sum(t, nb.i, n, indices_are_sorted=True) + segment_sum(t, nb.j, n))
+    @run.jit
+    def sums(f, arm, nb):
+        return (neighbors.particle_sums(f, nb.partner_slots, antisymmetric=True),
+                b.radius[:, None] * neighbors.particle_sums(arm, nb.partner_slots, False))
 
-    @jax.jit
+    @run.jit
     def rebuild(nb, position, radius, pair_history, wall_history):
         new = eng.fns.rebuild(nb, position, radius)
         return new, neighbors.remap_memories(nb, new, pair_history, wall_history, n)
 
-    update = jax.jit(eng.fns.update)
+    update = run.jit(eng.fns.update)
     spec = eng.fns.spec
     spare = 0.5 * (spec.candidate_skin - spec.skin)
     nudged = b.position.at[0, 2].add(0.5 * (0.5 * spec.skin + spare))  # slots, not candidates
@@ -375,7 +374,7 @@ def breakdown(config, state, material, repeats: int = 10) -> list[dict]:
     geometry = pair_geometry(separation, b.velocity[nb.i], b.velocity[nb.j], b.spin[nb.i],
                              b.spin[nb.j], b.radius[nb.i], b.radius[nb.j], nb.j < n)
     constants = materials.pair_constants(material, b.radius[nb.i], b.radius[nb.j])
-    laws = {friction: jax.jit(make_contact_force(dataclasses.replace(config.model,
+    laws = {friction: run.jit(make_contact_force(dataclasses.replace(config.model,
                                                                       friction=friction)))
             for friction in (True, False)}
     parts = {
@@ -388,7 +387,7 @@ def breakdown(config, state, material, repeats: int = 10) -> list[dict]:
             constants, geometry, state.pair_history, state.dt),
         "  pair contact law alone, without friction": lambda: laws[False](
             constants, geometry, state.pair_history, state.dt),
-        "  scatters (2 segment_sums of force and torque)": lambda: scatter(f, f, nb),
+        "  per-particle sums of force and torque (partner table)": lambda: sums(f, f, nb),
         "one Verlet step (forces + kicks, drift, wrap)": lambda: advance(state, material, None),
         "rebuild test (moved > skin/2?)": lambda: needs(state),
         "one slot rebuild from the candidates, with spring remap": lambda: update(

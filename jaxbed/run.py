@@ -44,8 +44,9 @@ from jaxbed.materials import Material
 CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
 
 
-def _jit(fn, **kwargs):
-    """`jax.jit` with `CPU_COMPILER_OPTIONS` when the default backend is the CPU."""
+def jit(fn, **kwargs):
+    """`jax.jit` with `CPU_COMPILER_OPTIONS` when the default backend is the CPU (the engine's
+    compiled functions use it; so can loops built on `make_rollout` or the step makers)."""
     options = CPU_COMPILER_OPTIONS if jax.default_backend() == "cpu" else None
     return jax.jit(fn, compiler_options=options, **kwargs)
 
@@ -215,12 +216,12 @@ def engine(config: DEMConfig, fns: neighbors.NeighborFns, gas: GasConfig | None 
                            inlet_velocity=g.inlet_velocity / n_active)
             return state, gas_state, report, g
 
-        gas_fns = dict(gas=gas, coupled_chunk=_jit(coupled_chunk),
+        gas_fns = dict(gas=gas, coupled_chunk=jit(coupled_chunk),
                        gas_update=jax.jit(update),
                        gas_frame=jax.jit(lambda g: coupled.grid_fields(gas, g)))
 
-    eng = Engine(config, fns, step, _jit(dem.make_prime(config)),
-                 _jit(particle_steps), _jit(probe, static_argnames="length"),
+    eng = Engine(config, fns, step, jit(dem.make_prime(config)),
+                 jit(particle_steps), jit(probe, static_argnames="length"),
                  jax.jit(lambda s, m, w: dem.stable_timestep(config, s, m, w)),
                  jax.jit(lambda s, m, w: dem.measurements(config, s, m, w)),
                  jax.jit(lambda s, m, w: dem.contacts(config, s, m, w)), jax.jit(frame),
