@@ -430,11 +430,11 @@ def packed_capacities(spec: NeighborSpec, radius, packing_fraction: float = 0.64
 
 
 def bucket(size: int) -> int:
-    """`size` rounded up to 8…15 × 2^k (at most 12.5 % more), so that scenes of similar size
-    share buffer shapes and compiled code."""
-    if size <= 16:
+    """`size` rounded up to 16…31 × 2^k (at most 6.25 % more), so that scenes of similar size
+    share buffer shapes and compiled code (every padding slot costs a contact-law evaluation)."""
+    if size <= 32:
         return max(0, int(size))
-    k = 1 << (int(size).bit_length() - 4)
+    k = 1 << (int(size).bit_length() - 5)
     return int(math.ceil(size / k)) * k
 
 
