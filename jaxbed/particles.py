@@ -42,7 +42,7 @@ def truncated_gaussian_diameters(key, n: int, mean: float = DIAMETER_MEAN,
 
 def spatial_order(position, cell: float):
     """The permutation that lists particles cell by cell of a grid of spacing `cell` (m): by z,
-    then y, then x. Neighbours then sit close in memory, so the force loop's gathers and scatters
+    then y, then x. Neighbours then sit close in memory, so the force loop's gathers
     hit the cache (`benchmarks/dem_throughput.py` orders its beds so)."""
     index = np.floor(np.asarray(position) / cell).astype(np.int64)
     return np.lexsort((index[:, 0], index[:, 1], index[:, 2]))
