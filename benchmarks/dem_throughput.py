@@ -356,8 +356,8 @@ def breakdown(config, state, material, repeats: int = 10) -> list[dict]:
 
     @run.jit
     def sums(f, arm, nb):
-        return (neighbors.particle_sums(f, nb, antisymmetric=True),
-                b.radius[:, None] * neighbors.particle_sums(arm, nb, antisymmetric=False))
+        return (neighbors.particle_sums(f, nb.partner_slots, antisymmetric=True),
+                b.radius[:, None] * neighbors.particle_sums(arm, nb.partner_slots, False))
 
     @run.jit
     def rebuild(nb, position, radius, pair_history, wall_history):

@@ -178,11 +178,12 @@ def make_forces(config: DEMConfig):
         g, r_i, r_j = _pair_geometry(config, b, nb)
         c = materials.pair_constants(material, r_i, r_j)
         f = contact_force(c, g, pair_history, dt)
-        force = neighbors.particle_sums(f.force, nb, antisymmetric=True)
+        force = neighbors.particle_sums(f.force, nb.partner_slots, antisymmetric=True)
         torque = jnp.zeros_like(force)
         if friction:  # T = r n̂ × f_t on both particles (§5)
             arm = torques(f, g, jnp.ones_like(r_i))
-            torque = b.radius[:, None] * neighbors.particle_sums(arm, nb, antisymmetric=False)
+            torque = b.radius[:, None] * neighbors.particle_sums(arm, nb.partner_slots,
+                                                                 antisymmetric=False)
         ratio = _max(g.overlap / c.r_eff)
         stiffness = _max(omega_squared(g.overlap, c))
         pair_history = f.history

@@ -6,11 +6,10 @@ Two tiers. The *candidates* are a jax-md cell-list neighbour list in the Ordered
 the force loop runs over, are the candidates closer than their own r_i + r_j + reach + skin,
 sorted by the key (i, j), i > j, in a flat half list: each pair is evaluated once, and each
 particle sums the terms of its own slots, which a per-particle table names (`partner_table`,
-`particle_sums`): a row of ≈ the mean number of slots per particle, gathered in one loop that
-XLA:CPU runs on both cores, and a short spill of the rest, scatter-added. (Scatter-adds of all
-slots, which XLA:CPU runs on one core, made the step at 35k particles ≈ 10 % slower.) Every
-slot, full or empty, costs a full contact-force evaluation, so slots are what matters: in a
-4400-particle Table 1 bed one force evaluation costs ≈ 1200–1450 ns per particle on jax-md's Dense rows (18 slots per particle, each
+`particle_sums`: gathers, which XLA:CPU runs on all cores, where a scatter-add runs on one; the
+step at 35k particles is ≈ 10 % faster). Every slot, full or empty, costs a full
+contact-force evaluation, so slots are what matters: in a 4400-particle Table 1 bed one force
+evaluation costs ≈ 1200–1450 ns per particle on jax-md's Dense rows (18 slots per particle, each
 pair twice), ≈ 780 on its OrderedSparse list (6 slots) and ≈ 540 on a filtered half list (4.2
 slots at a 10 µm skin) (benchmarks/dem_step.py; NOTES.md measured OrderedSparse 9–28 % faster than
 Dense for the normal force alone). Dense rows would only have made the history slots simpler;
@@ -93,15 +92,14 @@ class Capacities(NamedTuple):
     candidates: int = 0  # jax-md's list (pairs within the scalar cutoff, with list_skin)
     cells: int = 0  # jax-md's cell-list capacity
     walls: int = 0  # wall slots
-    partners: int = 0  # width of each particle's row of pair slots (≈ the mean count)
-    spill: int = 0  # pair slots beyond their particle's row, all particles together
+    partners: int = 0  # pair slots of the busiest particle (the width of its row of sums)
 
 
 # Which error bit reports which buffer: jax-md's own bits for its buffers, ours next to them.
 OVERFLOW = Capacities(pairs=1 << 4,
                       candidates=int(partition.PartitionErrorCode.NEIGHBOR_LIST_OVERFLOW),
                       cells=int(partition.PartitionErrorCode.CELL_LIST_OVERFLOW), walls=1 << 5,
-                      partners=0, spill=1 << 6)  # rows never overflow: they spill
+                      partners=1 << 6)
 OVERFLOW_BITS = functools.reduce(int.__or__, OVERFLOW)
 
 
@@ -146,9 +144,7 @@ class Neighbors(NamedTuple):
     j: Any  # (P,) int32, the smaller index
     wall_particle: Any  # (W,) int32, sorted by (particle, wall)
     wall: Any  # (W,) int32 in 0..3 (y = 0, y = Ly, z = 0, z = Lz)
-    partner_slots: Any  # (N, K) int32, each particle's first K pair slots (`partner_table`)
-    spill_particle: Any  # (S,) int32, the particle of each further slot, ascending; N pads
-    spill_slot: Any  # (S,) int32, that slot, coded as in `partner_slots`
+    partner_slots: Any  # (N, K) int32, each particle's pair slots (`partner_table`)
     reference_position: Any  # (N, 3) positions at the last slot rebuild
     candidate_i: Any  # (C,) int32, jax-md's list: the larger index of each candidate pair
     candidate_j: Any  # (C,) int32, the smaller index
@@ -159,74 +155,42 @@ class Neighbors(NamedTuple):
     cell_capacity: Any  # int32, jax-md's cell-list capacity (kept so a restart rebuilds alike)
 
 
-class PartnerTable(NamedTuple):
-    """Where each particle's pair terms are: slot s where it is i, P + s where it is j, 2P
-    (read as zero) pads; its first `width` slots in a row of `slots`, the rest in the spill."""
+def partner_table(i, j, n: int, width: int):
+    """Each particle's pair slots as a row of a (N, width) table: slot s where the particle is
+    i, then P + s where it is j, each in slot order; 2P pads (`particle_sums` reads it as zero).
+    `(i, j)` are sorted by (i, j), padding i = j = n. Built by gathers from searchsorted starts
+    and one argsort of the j's. Returns (table, whether some particle has more than `width`).
 
-    slots: Any  # (N, width) int32
-    spill_particle: Any  # (S,) int32, ascending; N pads
-    spill_slot: Any  # (S,) int32
-    overflow: Any  # bool: more slots beyond the rows than S
-
-
-def partner_table(i, j, n: int, width: int, spill: int) -> PartnerTable:
-    """The partner table of the pair slots (i, j) (sorted by (i, j); padding i = j = n): each
-    particle's slots where it is i, then those where it is j, each in slot order. Gathers and
-    one argsort of the j's.
-
-    A particle then adds its partners' terms in the same order whatever the empty slots around
-    them, so its sums do not depend on the list's size or on when it was rebuilt."""
+    The sums of a particle then take its partners in the same order whatever the empty slots
+    around them, so they do not depend on the list's size or on when it was rebuilt."""
     p = i.shape[0]
     particles = jnp.arange(n + 1, dtype=i.dtype)
     start_i = jnp.searchsorted(i, particles).astype(jnp.int32)
     order_j = jnp.argsort(j, stable=True).astype(jnp.int32)
     start_j = jnp.searchsorted(j[order_j], particles).astype(jnp.int32)
-    count_i, count_j = start_i[1:] - start_i[:-1], start_j[1:] - start_j[:-1]
-
-    def entry(particle, k):
-        """The k-th slot of `particle` (< n), coded; 2P past its last."""
-        ci = count_i[particle]
-        as_i = start_i[particle] + k
-        as_j = order_j[jnp.clip(start_j[particle] + k - ci, 0, p - 1)] + p
-        return jnp.where(k < ci, as_i, jnp.where(k < ci + count_j[particle], as_j, 2 * p))
-
-    everyone = jnp.arange(n, dtype=jnp.int32)
-    slots = entry(everyone[:, None], jnp.arange(width, dtype=jnp.int32))
-    beyond = jnp.maximum(count_i + count_j - width, 0)
-    first = jnp.cumsum(beyond) - beyond  # each particle's first place in the spill
-    place = jnp.arange(spill, dtype=jnp.int32)
-    owner = jnp.searchsorted(first + beyond, place, side="right").astype(jnp.int32)
-    used = owner < n
-    owner_ = jnp.minimum(owner, n - 1)
-    spill_slot = jnp.where(used, entry(owner_, width + place - first[owner_]), 2 * p)
-    return PartnerTable(slots, jnp.where(used, owner, n).astype(jnp.int32), spill_slot,
-                        jnp.sum(beyond) > spill)
+    count_i = (start_i[1:] - start_i[:-1])[:, None]
+    count = count_i + (start_j[1:] - start_j[:-1])[:, None]
+    k = jnp.arange(width, dtype=jnp.int32)
+    as_j = order_j[jnp.clip(start_j[:-1, None] + k - count_i, 0, p - 1)] + p
+    table = jnp.where(k < count_i, start_i[:-1, None] + k, jnp.where(k < count, as_j, 2 * p))
+    return table, jnp.max(count, initial=0) > width
 
 
-def _coded_terms(slot_terms, coded, antisymmetric: bool):
-    """The rows of `slot_terms` (P, ...) named by `coded` slots, negated where the particle is
-    j if `antisymmetric`, zero for padding."""
+def particle_sums(slot_terms, table, antisymmetric: bool):
+    """Per particle, the sum of the rows of `slot_terms` (P, ...) at its slots in `table`
+    (`partner_table`), added left to right; with `antisymmetric` a particle receives the negated
+    term where it is j (a force), else the term itself. One fused loop of gathers, in place of two
+    scatter-adds over the slots (XLA:CPU runs a scatter on one thread)."""
     p = slot_terms.shape[0]
-    as_j = coded >= p
-    term = slot_terms.at[jnp.where(as_j, coded - p, coded)].get(mode="fill", fill_value=0)
-    if antisymmetric:
-        term = jnp.where(as_j.reshape(as_j.shape + (1,) * (term.ndim - 1)), -term, term)
-    return term
-
-
-def particle_sums(slot_terms, nb: "Neighbors", antisymmetric: bool):
-    """Per particle, the sum of the rows of `slot_terms` (P, ...) at its slots (`partner_table`),
-    added left to right: its row as one fused loop of gathers (XLA:CPU runs it on all cores,
-    where a scatter-add over all slots runs on one), then its spilled slots by a scatter-add,
-    which applies them in order. With `antisymmetric` a particle receives the negated term where
-    it is j (a force), else the term itself (a torque arm)."""
-    table = nb.partner_slots
     total = jnp.zeros(table.shape[:1] + slot_terms.shape[1:], slot_terms.dtype)
     for k in range(table.shape[1]):
-        total = total + _coded_terms(slot_terms, table[:, k], antisymmetric)
-    return total.at[nb.spill_particle].add(
-        _coded_terms(slot_terms, nb.spill_slot, antisymmetric), mode="drop",
-        indices_are_sorted=True)
+        entry = table[:, k]
+        as_j = entry >= p
+        term = slot_terms.at[jnp.where(as_j, entry - p, entry)].get(mode="fill", fill_value=0)
+        if antisymmetric:
+            term = jnp.where(as_j.reshape(as_j.shape + (1,) * (term.ndim - 1)), -term, term)
+        total = total + term
+    return total
 
 
 def pair_keys(nb: Neighbors, n: int):
@@ -375,16 +339,15 @@ def _build_functions(spec: NeighborSpec, n: int, template) -> NeighborFns:
             keys = jnp.pad(keys, (0, caps.pairs - keys.shape[0]), constant_values=empty_pair)
         keys = keys[:caps.pairs]
         i, j = (keys // (n + 1)).astype(jnp.int32), (keys % (n + 1)).astype(jnp.int32)
-        table = partner_table(i, j, n, caps.partners, caps.spill)
+        table, partner_overflow = partner_table(i, j, n, caps.partners)
         wall_particle, wall, wall_overflow = walls(position, radius)
         error = (nb.error
                  | jnp.where(jnp.sum(keep) > caps.pairs, jnp.uint8(OVERFLOW.pairs), jnp.uint8(0))
                  | jnp.where(wall_overflow, jnp.uint8(OVERFLOW.walls), jnp.uint8(0))
-                 | jnp.where(table.overflow, jnp.uint8(OVERFLOW.spill), jnp.uint8(0)))
+                 | jnp.where(partner_overflow, jnp.uint8(OVERFLOW.partners), jnp.uint8(0)))
         return nb._replace(i=i, j=j, wall_particle=wall_particle, wall=wall,
-                           partner_slots=table.slots, spill_particle=table.spill_particle,
-                           spill_slot=table.spill_slot, reference_position=position,
-                           error=error, rebuilds=nb.rebuilds + 1)
+                           partner_slots=table, reference_position=position, error=error,
+                           rebuilds=nb.rebuilds + 1)
 
     def rebuild(nb: Neighbors, position, radius) -> Neighbors:
         """Fresh candidates and slots at `position` (x already wrapped)."""
@@ -431,7 +394,7 @@ def _measure(spec: NeighborSpec, position, radius):
     keep = _close_pairs(spec, position, radius, receiver, sender)
     close = int(jnp.sum(keep))
     degree = np.bincount(np.concatenate([np.asarray(receiver)[np.asarray(keep)],
-                                         np.asarray(sender)[np.asarray(keep)]]), minlength=n)
+                                         np.asarray(sender)[np.asarray(keep)]]), minlength=1)
     candidates = int(jnp.sum(receiver < n))
     cells = 0 if nl.cell_list_capacity is None else int(nl.cell_list_capacity)
     walls = 0
@@ -439,20 +402,17 @@ def _measure(spec: NeighborSpec, position, radius):
         points, normals = wall_planes(spec.box)
         gap = position @ normals.T - np.sum(points * normals, -1) - radius[:, None]
         walls = int(jnp.sum(gap < spec.skin + spec.reach))
-    partners = int(math.ceil(degree.mean())) if n else 0
-    spill = int(np.sum(np.maximum(degree - partners, 0)))
-    return Capacities(close, candidates, cells, walls, partners, spill), nl
+    return Capacities(close, candidates, cells, walls, int(degree.max())), nl
 
 
 def packed_capacities(spec: NeighborSpec, radius, packing_fraction: float = 0.64) -> Capacities:
     """Occupancies of a random close packing of these spheres (volume fraction 0.64), from the
     mean number density of centres between the smallest diameter and the reach of a pair:
-    close pairs, candidates, particles per cell, wall candidates, partners per particle (the
-    mean) and the pair slots beyond it. Reserving them lets a loose packing settle into a bed
-    with few re-allocations. A cell holds a few particles on average and its fullest one more:
-    the cell capacity is the mean + 2 √mean (a fluidized bed's clusters filled 6 where the mean
-    was 4). Beyond its row of ⌈mean⌉ partners a particle has ≈ √mean/2 more on average (settled
-    Table 1 beds: 0.5 beyond 7, where the mean is 6.8)."""
+    close pairs, candidates, particles per cell, wall candidates, the busiest particle's pairs.
+    Reserving them lets a loose packing settle into a bed with few re-allocations. A cell holds
+    a few particles on average and its fullest one more: the cell capacity is the mean + 2 √mean
+    (a fluidized bed's clusters filled 6 where the mean was 4); the busiest particle has the mean
+    + 3 √mean partners (settled Table 1 beds: 12–14 where the mean is 6.8)."""
     n = int(radius.shape[0])
     density = packing_fraction / float(jnp.mean(4.0 / 3.0 * math.pi * radius**3))
     core = (2 * float(jnp.min(radius))) ** 3
@@ -466,11 +426,10 @@ def packed_capacities(spec: NeighborSpec, radius, packing_fraction: float = 0.64
     walls = min(n, density * layer * 2 * lx * (ly + lz)) if spec.walls else 0
     close = 2 * float(jnp.mean(radius)) + spec.reach + spec.skin
     per_cell = density * cell
-    partners = 2.0 * pairs(close) / max(n, 1)  # the mean
+    partners = 2.0 * pairs(close) / max(n, 1)
     return Capacities(pairs(close), pairs(spec.cutoff),
                       int(math.ceil(per_cell + 2 * math.sqrt(per_cell))),
-                      int(math.ceil(walls)), int(math.ceil(partners)),
-                      int(math.ceil(0.5 * n * math.sqrt(partners))))
+                      int(math.ceil(walls)), int(math.ceil(partners + 3 * math.sqrt(partners))))
 
 
 def bucket(size: int) -> int:
@@ -505,7 +464,6 @@ def allocate(spec: NeighborSpec, position, radius, factor: float,
     empty = Neighbors(filled(caps.pairs), filled(caps.pairs), filled(caps.walls),
                       jnp.zeros((caps.walls,), jnp.int32),
                       jnp.full((n, caps.partners), 2 * caps.pairs, jnp.int32),
-                      filled(caps.spill), jnp.full((caps.spill,), 2 * caps.pairs, jnp.int32),
                       jnp.asarray(position),
                       filled(caps.candidates), filled(caps.candidates), jnp.asarray(position),
                       jnp.zeros((), jnp.uint8), zero, zero, jnp.asarray(caps.cells, jnp.int32))
@@ -517,8 +475,7 @@ def allocate(spec: NeighborSpec, position, radius, factor: float,
 def spec_of(spec: NeighborSpec, nb: Neighbors) -> NeighborSpec:
     """`spec` with the capacities that the arrays of `nb` were built with (for restarts)."""
     caps = Capacities(int(nb.i.shape[0]), int(nb.candidate_i.shape[0]), int(nb.cell_capacity),
-                      int(nb.wall_particle.shape[0]), int(nb.partner_slots.shape[1]),
-                      int(nb.spill_particle.shape[0]))
+                      int(nb.wall_particle.shape[0]), int(nb.partner_slots.shape[1]))
     return dataclasses.replace(spec, capacities=caps)
 
 

@@ -177,8 +177,7 @@ def state_like(n: int, capacities: neighbors.Capacities) -> ParticleState:
         f64 = lambda *shape: jnp.zeros(shape)  # noqa: E731
         i32 = lambda *shape: jnp.zeros(shape, jnp.int32)  # noqa: E731
         v, p, w, c = f64(n, 3), capacities.pairs, capacities.walls, capacities.candidates
-        nb = neighbors.Neighbors(i32(p), i32(p), i32(w), i32(w), i32(n, capacities.partners),
-                                 i32(capacities.spill), i32(capacities.spill), v,
+        nb = neighbors.Neighbors(i32(p), i32(p), i32(w), i32(w), i32(n, capacities.partners), v,
                                  i32(c), i32(c), v,
                                  jnp.zeros((), jnp.uint8), i32(), i32(), i32())
         return ParticleState(Bodies(v, v, v, f64(n), f64(n), v, v), nb,

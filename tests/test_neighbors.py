@@ -153,39 +153,30 @@ def test_overflow_is_flagged_not_silent(lists):
     new = jax.jit(neighbors.neighbor_functions(few, position).rebuild)(nb._replace(
         i=nb.i[:8], j=nb.j[:8]), position, radius)
     assert int(new.error) == neighbors.OVERFLOW.pairs  # only the pair slots were short
-    # rows of 2 slots per particle: the spill, sized for rows of ⌈mean⌉ slots, is too short
     narrow = dataclasses.replace(fns.spec, capacities=fns.spec.capacities._replace(partners=2))
     new = jax.jit(neighbors.neighbor_functions(narrow, position).rebuild)(nb._replace(
         partner_slots=nb.partner_slots[:, :2]), position, radius)
-    assert int(new.error) == neighbors.OVERFLOW.spill
-    assert "spill" in neighbors.overflow_message(int(new.error))
+    assert int(new.error) == neighbors.OVERFLOW.partners
+    assert "partners" in neighbors.overflow_message(int(new.error))
 
 
 def test_each_particle_sums_the_terms_of_its_own_slots(lists):
-    """The partner table (rows and spill) names every slot of a particle once: its sums equal
-    scatter-adds over the slots (a force: + where it is i, − where it is j; a torque arm: + on
-    both), with rows of the mean width and with rows so narrow that most slots spill."""
-    position, radius, fns, nb = lists
+    """The partner table names every slot of a particle once: its sums equal scatter-adds over
+    the slots (a force: + where it is i, − where it is j; a torque arm: + on both)."""
+    position, radius, _, nb = lists
     n, p = len(radius), nb.i.shape[0]
     terms = jax.random.normal(jax.random.PRNGKey(3), (p, 3))
     terms = jnp.where((nb.j < n)[:, None], terms, 0.0)  # empty slots contribute zeros
     i_side = jax.ops.segment_sum(terms, nb.i, n)
     j_side = jax.ops.segment_sum(terms, nb.j, n)
-    caps = fns.spec.capacities
-    assert 0 < caps.spill < p and 0 < caps.partners
-    narrow = neighbors.partner_table(nb.i, nb.j, n, 1, 2 * p)
-    for table in (nb, nb._replace(partner_slots=narrow.slots, spill_particle=narrow.spill_particle,
-                                  spill_slot=narrow.spill_slot)):
-        np.testing.assert_allclose(neighbors.particle_sums(terms, table, True), i_side - j_side,
-                                   rtol=1e-13, atol=1e-13)
-        np.testing.assert_allclose(neighbors.particle_sums(terms, table, False), i_side + j_side,
-                                   rtol=1e-13, atol=1e-13)
-        named = np.concatenate([np.asarray(table.partner_slots).ravel(),
-                                np.asarray(table.spill_slot)])
-        valid = np.flatnonzero(np.asarray(nb.j) < n)
-        np.testing.assert_array_equal(np.sort(named[named < 2 * p]),
-                                      np.sort(np.concatenate([valid, p + valid])))
-    assert not bool(narrow.overflow)
+    np.testing.assert_allclose(neighbors.particle_sums(terms, nb.partner_slots, True),
+                               i_side - j_side, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(neighbors.particle_sums(terms, nb.partner_slots, False),
+                               i_side + j_side, rtol=1e-13, atol=1e-13)
+    table = np.asarray(nb.partner_slots)
+    named = np.sort(table[table < 2 * p])
+    np.testing.assert_array_equal(named, np.sort(np.concatenate(
+        [np.flatnonzero(np.asarray(nb.j) < n), p + np.flatnonzero(np.asarray(nb.j) < n)])))
 
 
 @pytest.mark.filterwarnings("ignore:scatter inputs have incompatible types")  # inside jax-md
