@@ -26,6 +26,7 @@ from jaxbed import materials, neighbors, timestep
 from jaxbed.contact import (ContactHistory, ContactModel, adhesion, make_contact_force,
                             pair_geometry, plane_geometry, torques)
 from jaxbed.contact.normal import hertz_energy
+from jaxbed.contact.vector import cross
 from jaxbed.integrate import Bodies, half_kick, kinetic_energy, make_velocity_verlet
 from jaxbed.materials import GRAVITY, Material
 
@@ -181,7 +182,7 @@ def make_forces(config: DEMConfig):
         force = neighbors.particle_sums(f.force, nb.partner_slots, antisymmetric=True)
         torque = jnp.zeros_like(force)
         if friction:  # T = r n̂ × f_t on both particles (§5)
-            arm = torques(f, g, jnp.ones_like(r_i))
+            arm = cross(g.normal, f.tangential)
             torque = b.radius[:, None] * neighbors.particle_sums(arm, nb.partner_slots,
                                                                  antisymmetric=False)
         ratio = _max(g.overlap / c.r_eff)

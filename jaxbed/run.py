@@ -40,7 +40,8 @@ from jaxbed.materials import Material
 
 # XLA:CPU compiles the engine's loops with its legacy loop emitters: on the per-slot contact
 # loops they run 10-20 % faster than its new fusion emitters (benchmarks/dem_throughput.py).
-# The fusions are the same; the arithmetic differs in rounding only.
+# Results differ from a default compilation by rounding only (≈ 1e-12 relative in the velocities
+# after 300 steps of a 4400-particle bed).
 CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
 
 
