@@ -315,10 +315,8 @@ def contacts(config: DEMConfig, state: ParticleState, material: Material,
 
 def coordination(state: ParticleState, c: Contacts):
     """Particle–particle contacts (δ > 0) of each particle, (N,) int (§10)."""
-    n = state.bodies.position.shape[0]
     touching = (c.pair_overlap > 0).astype(jnp.int32)
-    nb = state.neighbors
-    return segment_sum(touching, nb.i, n, indices_are_sorted=True) + segment_sum(touching, nb.j, n)
+    return neighbors.particle_sums(touching, state.neighbors.partner_slots, antisymmetric=False)
 
 
 def measurements(config: DEMConfig, state: ParticleState, material: Material,
