@@ -14,11 +14,11 @@ under gravity is too slow here, so each bed is *packed and relaxed*, not settled
    particle, like a settled bed, unlike `lammps_peer.packed_bed`'s lattice (coordination ≈ 2.8);
 2. relaxed: 2000 jaxbed steps (`run.run`) of 2e-7 s with gravity, walls and the full model,
    velocities and spins zeroed every 250 steps (a quench, which damps the elastic waves) and
-   at the end; then the buffers are compacted to occupancy × capacity_factor (`run.compact`;
-   DEMConfig's 1.25 unless `--capacity-factor` says otherwise). The contacts
-   come to their adhesive equilibrium, but 0.4 ms is too short for the weight of a deep bed to
-   load them (the compression wave from the floor crosses ≈ 7 layers per 250 steps), so the
-   timed window starts at rest and the bed's upper part falls freely by < 1 µm during it.
+   at the end; then the buffers are compacted to their occupancy with `neighbors.headroom`
+   (`run.compact`; DEMConfig's capacity_factor unless `--capacity-factor` says otherwise). The
+   contacts come to their adhesive equilibrium, but 0.4 ms is too short for the weight of a deep
+   bed to load them (the compression wave from the floor crosses ≈ 7 layers per 250 steps), so
+   the timed window starts at rest and the bed's upper part falls freely by < 1 µm during it.
 The relaxed state (lists and springs included) is what both codes time.
 
 Timing, at Δt = 1e-7 s, float64, full model (Hertz–Tsuji §3, constant adhesion §4, friction with
@@ -197,7 +197,8 @@ def build_bed(n: int, material: materials.Material, seed: int = SEED):
 def load_or_build_bed(n: int, material: materials.Material, skin: float = SKIN,
                       capacity_factor: float = dem.DEMConfig.capacity_factor):
     """The cached bed of n particles, or a new one (then cached), with pair slots for `skin`
-    and buffers at occupancy × `capacity_factor`. Returns (config, state, info)."""
+    and buffers sized with `capacity_factor` (`neighbors.headroom`). Returns
+    (config, state, info)."""
     BEDS_DIR.mkdir(parents=True, exist_ok=True)
     path = BEDS_DIR / (f"bed_N{n}_x{bed_box(n)[0] * 1e3:.2f}mm_fill{max(FILL_FRACTIONS)}_relax"
                        f"{RELAX_STEPS}x{RELAX_DT:g}_seed{SEED}_zyx.npz")
@@ -462,9 +463,9 @@ def main(argv=None):
                    help=f"neighbour skin of both codes (m; default {SKIN})")
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2], help="LAMMPS MPI ranks")
     p.add_argument("--capacity-factor", type=float, default=dem.DEMConfig.capacity_factor,
-                   help="jaxbed's list buffers = occupancy × this (default DEMConfig's, "
-                        f"{dem.DEMConfig.capacity_factor}); every empty pair slot costs a full "
-                        "contact-law evaluation")
+                   help="jaxbed's list buffers hold occupancy × this (+ 2 √occupancy; default "
+                        f"DEMConfig's, {dem.DEMConfig.capacity_factor}); every empty pair slot "
+                        "costs a full contact-law evaluation")
     p.add_argument("--no-switches", action="store_true",
                    help="skip the switch costs and the step breakdown at the first size")
     p.add_argument("--quick", action="store_true", help="smoke test: 4400 particles, 200 steps")

@@ -39,7 +39,8 @@ class DEMConfig:
     gravity: g along −z (m/s²); 0 leaves the term out.
     skin: that of the pair and wall slots the forces run over (m); list_skin: that of the
     cell-list candidates they are rebuilt from (m, >= skin; None: max(skin, 10 µm)); see
-    `jaxbed.neighbors`. capacity_factor: list buffers = occupancy × this.
+    `jaxbed.neighbors`. capacity_factor: list buffers hold occupancy × this (+ 2 √occupancy for
+    counts: `neighbors.headroom`).
     steps_per_period: N_c of §7; impact_speed: the largest relative speed expected before
     contacts exist (m/s; the paper's Δt corresponds to ≈ 10 m/s between mean-sized particles).
     min_steps_per_period: a contact resolved by fewer steps per equivalent-spring period is
@@ -55,7 +56,7 @@ class DEMConfig:
     gravity: float = GRAVITY
     skin: float = neighbors.DEFAULT_SKIN
     list_skin: float | None = None
-    capacity_factor: float = 1.25
+    capacity_factor: float = 1.1
     steps_per_period: int = timestep.DEFAULT_STEPS_PER_PERIOD
     impact_speed: float = 1.0
     min_steps_per_period: float = 10.0

@@ -48,6 +48,9 @@ from jax_md import partition
 N_WALLS = 4  # y = 0, y = Ly, z = 0, z = Lz
 DEFAULT_SKIN = 2e-6  # m, of the pair and wall slots
 DEFAULT_LIST_SKIN = 10e-6  # m, of the cell-list candidates (at least the slots' skin)
+# The narrowest partner table: with 15 columns or fewer XLA:CPU fuses the slot forces into
+# `particle_sums` and evaluates them once per column (see there).
+MIN_PARTNERS = 16
 
 
 def candidate_skin(skin: float, list_skin: float | None = None) -> float:
@@ -182,7 +185,8 @@ def particle_sums(slot_terms, table, antisymmetric: bool):
     term where it is j (a force), else the term itself. One fused loop of gathers, in place of two
     scatter-adds over the slots (XLA:CPU runs a scatter on one thread). With 15 columns or fewer
     XLA:CPU also fuses the expression of `slot_terms` into this loop and evaluates it once per
-    column (its code-duplication limit is 15; an optimization_barrier does not prevent it)."""
+    column (its code-duplication limit is 15; an optimization_barrier does not prevent it), so
+    tables are at least `MIN_PARTNERS` wide."""
     p = slot_terms.shape[0]
     total = jnp.zeros(table.shape[:1] + slot_terms.shape[1:], slot_terms.dtype)
     for k in range(table.shape[1]):
@@ -443,16 +447,34 @@ def bucket(size: int) -> int:
     return int(math.ceil(size / k)) * k
 
 
-def allocate(spec: NeighborSpec, position, radius, factor: float,
-             minimum: Capacities | None = None) -> tuple[NeighborFns, Neighbors]:
-    """Lists at `position` with capacities = max(occupancy × factor, minimum), bucketed, at
-    least 1 slot. `spec.capacities` is replaced; returns the functions and the lists."""
+def headroom(occupancy: Capacities, factor: float) -> Capacities:
+    """Buffer sizes for these occupancies. A count (pairs, candidates, walls) gets
+    factor × n + 2 √n: a margin proportional to n for drifts of the whole bed, and two standard
+    deviations of a Poisson count for its fluctuations, which dominate small lists. A maximum
+    (a cell's particles, a particle's partners) gets factor × n; the partner width is at least
+    `MIN_PARTNERS`."""
     if factor < 1.0:
         raise ValueError(f"capacity factor {factor}: must be >= 1")
+
+    def count(n):
+        return int(math.ceil(factor * n + 2.0 * math.sqrt(n)))
+
+    def maximum(n):
+        return int(math.ceil(factor * n))
+
+    return Capacities(count(occupancy.pairs), count(occupancy.candidates),
+                      maximum(occupancy.cells), count(occupancy.walls),
+                      max(MIN_PARTNERS, maximum(occupancy.partners)))
+
+
+def allocate(spec: NeighborSpec, position, radius, factor: float,
+             minimum: Capacities | None = None) -> tuple[NeighborFns, Neighbors]:
+    """Lists at `position` with capacities = max(`headroom`(occupancy, factor), minimum),
+    bucketed, at least 1 slot. `spec.capacities` is replaced; returns the functions and the
+    lists."""
     need, template = _measure(spec, position, radius)
     minimum = minimum or Capacities()
-    caps = Capacities(*(bucket(max(1, int(math.ceil(a * factor)), b))
-                        for a, b in zip(need, minimum)))
+    caps = Capacities(*(bucket(max(1, a, b)) for a, b in zip(headroom(need, factor), minimum)))
     if not spec.walls:
         caps = caps._replace(walls=0)
     spec = dataclasses.replace(spec, capacities=caps)

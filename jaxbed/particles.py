@@ -116,8 +116,7 @@ def make_state(config: DEMConfig, material: Material, position, radius, velocity
     minimum = None
     if expect_packed:
         packed = neighbors.packed_capacities(spec, radius)
-        minimum = neighbors.Capacities(*(int(math.ceil(config.capacity_factor * c))
-                                         for c in packed))
+        minimum = neighbors.headroom(packed, config.capacity_factor)
     fns, nb = neighbors.allocate(spec, position, radius, config.capacity_factor, minimum)
     bodies = Bodies(position, velocity, spin, radius, materials.sphere_mass(material, radius),
                     zeros, zeros)

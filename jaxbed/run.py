@@ -364,7 +364,7 @@ def _fail(eng, start, gas_start, material, wall_material, n_active, fallback: Si
 def _reallocate(config, state: ParticleState, end: ParticleState, material, gas=None):
     """Larger buffers for the chunk that starts at `state`, whose end `end` overflowed: each
     overflowed buffer grows to at least twice its size and to a packed bed's occupancy, and
-    every buffer holds the occupancy at both ends (× capacity_factor)."""
+    every buffer holds the occupancy at both ends with `neighbors.headroom`."""
     spec = dem.neighbor_spec(config, state.bodies.radius, material)
     old = neighbors.spec_of(spec, state.neighbors).capacities
     error = int(end.neighbors.error)
@@ -373,12 +373,11 @@ def _reallocate(config, state: ParticleState, end: ParticleState, material, gas=
     seen = [neighbors.measure(spec, s.bodies.position, s.bodies.radius) for s in (state, end)]
     packed = neighbors.packed_capacities(spec, state.bodies.radius)
     factor = config.capacity_factor
-    minimum = []
-    for k, bit in enumerate(neighbors.OVERFLOW):
-        grown = bool(error & bit)
-        need = max([s[k] for s in seen] + ([packed[k]] if grown else []))
-        minimum.append(max(int(math.ceil(factor * need)), 2 * old[k] if grown else old[k]))
-    minimum = neighbors.Capacities(*minimum)
+    grown = [bool(error & bit) for bit in neighbors.OVERFLOW]
+    need = neighbors.Capacities(*(max([s[k] for s in seen] + ([packed[k]] if grown[k] else []))
+                                  for k in range(len(grown))))
+    minimum = neighbors.Capacities(*(max(room, 2 * size if g else size) for room, size, g in
+                                     zip(neighbors.headroom(need, factor), old, grown)))
     return _allocate_like(config, state, material, minimum, factor, gas)
 
 

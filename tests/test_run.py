@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import jaxbed  # noqa: F401  (float64)
-from jaxbed import dem, materials, particles, run
+from jaxbed import dem, materials, neighbors, particles, run
 
 MATERIAL = materials.Material()
 BED = dem.DEMConfig(box=(0.36e-3, 0.6e-3, 0.9e-3), skin=40e-6)  # full model, walls, gravity
@@ -72,7 +72,7 @@ def test_history_survives_rebuilding_every_step(pile):
 
 
 def test_restart_from_numpy_arrays_or_a_checkpoint_is_bit_identical(pile, tmp_path):
-    from jaxbed import io, neighbors
+    from jaxbed import io
 
     whole = run.run(BED, pile, MATERIAL, n_steps=600, chunk_steps=300, progress=False).state
     half = run.run(BED, pile, MATERIAL, n_steps=300, chunk_steps=300, progress=False).state
@@ -99,8 +99,9 @@ def test_overflow_reallocates_and_reruns_without_dropping_contacts():
     """Buffers sized to a very loose packing overflow as it piles onto the floor; the driver grows
     them and reruns the chunk: the trajectory equals one with ample buffers from the start.
 
-    The first chunk is long enough for the pair slots, candidates, cells and partner rows to
-    overflow in it, so there is a single re-allocation, onto the packed-bed sizes of `ample`."""
+    The first chunk is long enough for the pair slots, candidates and cells to overflow in it, so
+    there is a single re-allocation, onto the packed-bed sizes of `ample` (the partner rows,
+    `neighbors.MIN_PARTNERS` wide, hold this pile's busiest particle from the start)."""
     position, velocity = _falling()
     small = particles.make_state(BED, MATERIAL, position, RADIUS, velocity, expect_packed=False)
     ample = particles.make_state(BED, MATERIAL, position, RADIUS, velocity)
@@ -108,8 +109,10 @@ def test_overflow_reallocates_and_reruns_without_dropping_contacts():
     got = run.run(BED, small, MATERIAL, t_end=1e-3, chunk_steps=3500, progress=False)
     ref = run.run(BED, ample, MATERIAL, t_end=1e-3, chunk_steps=3500, progress=False)
     assert got.series["reallocations"][-1] >= 1 and ref.series["reallocations"][-1] == 0
-    assert got.state.neighbors.i.shape[0] > small.neighbors.i.shape[0]
-    assert got.state.neighbors.partner_slots.shape[1] > small.neighbors.partner_slots.shape[1]
+    spec = dem.neighbor_spec(BED, RADIUS)
+    before, after = (neighbors.spec_of(spec, s.neighbors).capacities for s in (small, got.state))
+    assert (after.pairs > before.pairs and after.candidates > before.candidates
+            and after.cells > before.cells)
     assert got.series["contacts"].max() > 0
     for name in ("contacts", "wall_contacts", "rebuilds"):
         np.testing.assert_array_equal(got.series[name], ref.series[name])
