@@ -50,7 +50,7 @@ traced 100-step chunk (jax.profiler).
                                                          # building the beds once: ≈ 10 min more)
     python -m benchmarks.dem_throughput --n 34952 --steps 500
     python -m benchmarks.dem_throughput --quick          # 4400, 200 steps (≈ 1.5 min)
-    python -m benchmarks.dem_throughput --n 34952 139808 --capacity-factor 1.1 --no-switches
+    python -m benchmarks.dem_throughput --n 34952 139808 --capacity-factor 1.25 --no-switches
 """
 
 from __future__ import annotations
