@@ -411,35 +411,32 @@ def _measure(spec: NeighborSpec, position, radius):
     return Capacities(close, candidates, cells, walls, int(degree.max())), nl
 
 
-# Contacts per particle in a random close packing (isostatic frictionless spheres; the relaxed
-# Table 1 beds of benchmarks/dem_throughput have 4.6–5.3, and 6.8 pairs within a 2 µm skin).
-PACKED_CONTACTS = 6.0
-
-
 def packed_capacities(spec: NeighborSpec, radius, packing_fraction: float = 0.64) -> Capacities:
-    """Occupancies of a random close packing of these spheres (volume fraction 0.64): close
-    pairs, candidates, particles per cell, wall candidates, the busiest particle's pairs.
-    Reserving them lets a loose packing settle into a bed with few re-allocations. A particle
-    touches `PACKED_CONTACTS` others (the contact peak of the pair distribution) and sees the
-    mean number density of centres beyond the mean contact distance 2 r̄ (4400-particle bed:
-    14 340 pairs within 2 µm estimated, 14 954 measured). A cell holds a few particles on
-    average and its fullest one more: the cell capacity is the mean + 2 √mean (a fluidized bed's
-    clusters filled 6 where the mean was 4); the busiest particle has the mean + 3 √mean
-    partners (settled Table 1 beds: 12–14 where the mean is 6.8)."""
+    """Occupancies of a random close packing of these spheres (volume fraction 0.64), from the
+    mean number density of centres between the smallest diameter and the reach of a pair:
+    close pairs, candidates, particles per cell, wall candidates, the busiest particle's pairs.
+    Reserving them lets a loose packing settle into a bed with few re-allocations. A cell holds
+    a few particles on average and its fullest one more: the cell capacity is the mean + 2 √mean
+    (a fluidized bed's clusters filled 6 where the mean was 4); the busiest particle has the mean
+    + 3 √mean partners (settled Table 1 beds: 12–14 where the mean is 6.8).
+
+    The mean density leaves out the contact peak of the pair distribution, so the close pairs
+    are undercounted (4400-particle bed: 6 600 estimated, 14 954 within 2 µm) and a settling bed
+    overflows once, then runs on doubled buffers. Counting six contacts per particle fixes the
+    estimate (14 340), but a fluidized bed then carries twice the pair slots it uses while
+    buffers never shrink: the demo bed of benchmarks/coupled_cost ran 1.5–2× slower."""
     n = int(radius.shape[0])
-    mean_radius = float(jnp.mean(radius))
     density = packing_fraction / float(jnp.mean(4.0 / 3.0 * math.pi * radius**3))
-    contact = 2.0 * mean_radius
+    core = (2 * float(jnp.min(radius))) ** 3
 
     def pairs(distance):
-        shell = density * 4.0 / 3.0 * math.pi * max(distance**3 - contact**3, 0.0)
-        return int(math.ceil(0.5 * n * (PACKED_CONTACTS + shell)))
+        return int(math.ceil(0.5 * n * density * 4.0 / 3.0 * math.pi * (distance**3 - core)))
 
     cell = math.prod(length / max(1, math.floor(length / spec.cutoff)) for length in spec.box)
     lx, ly, lz = spec.box
-    layer = mean_radius + spec.skin  # centres this close to a wall are candidates
+    layer = float(jnp.mean(radius)) + spec.skin  # centres this close to a wall are candidates
     walls = min(n, density * layer * 2 * lx * (ly + lz)) if spec.walls else 0
-    close = contact + spec.reach + spec.skin
+    close = 2 * float(jnp.mean(radius)) + spec.reach + spec.skin
     per_cell = density * cell
     partners = 2.0 * pairs(close) / max(n, 1)
     return Capacities(pairs(close), pairs(spec.cutoff),
