@@ -374,8 +374,8 @@ def _reallocate(config, state: ParticleState, end: ParticleState, material, gas=
     packed = neighbors.packed_capacities(spec, state.bodies.radius)
     factor = config.capacity_factor
     grown = [bool(error & bit) for bit in neighbors.OVERFLOW]
-    need = neighbors.Capacities(*(max([s[k] for s in seen] + ([packed[k]] if grown[k] else []))
-                                  for k in range(len(grown))))
+    need = neighbors.Capacities(*(max(a, b, p if g else 0)
+                                  for a, b, p, g in zip(*seen, packed, grown)))
     minimum = neighbors.Capacities(*(max(room, 2 * size if g else size) for room, size, g in
                                      zip(neighbors.headroom(need, factor), old, grown)))
     return _allocate_like(config, state, material, minimum, factor, gas)
