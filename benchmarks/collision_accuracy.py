@@ -1,7 +1,7 @@
 """Run time against error of the two-body collision, per steps per contact period N_c (§7).
 
 For each N_c and precision (float64, float32) this measures, for the Table 1 pair of 60 µm
-spheres (PHYSICS.md §1):
+spheres (docs/model.md §1):
 - the restitution without adhesion, rebound/speed − e (the α(e) table is the truth, §3);
 - the rebound speed of adhesive head-on impacts (constant adhesion, §4) at multiples of v_c;
 - the critical sticking velocity v_c (`collision.critical_velocity`, §10);
@@ -12,7 +12,7 @@ N_c, Richardson-extrapolated where the ladder shows a steady order, else its fin
 
 Each precision runs in its own process (JAXBED_PRECISION=float32 switches jax's x64 off; float32
 is meaningful only because a two-body collision sits near the origin: the bed needs float64
-positions, NOTES.md 'Precision'). Usage, from the repository root:
+positions, docs/facts.md 'Precision'). Usage, from the repository root:
 
     python -m benchmarks.collision_accuracy [--quick]
 """

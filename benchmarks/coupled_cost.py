@@ -1,4 +1,4 @@
-"""Cost of the coupled gas–particle step (PHYSICS.md §7–§9, issue 4) and the wall time per
+"""Cost of the coupled gas–particle step (docs/model.md §7–§9, issue 4) and the wall time per
 simulated second against Young's modulus (the paper's Fig. 10).
 
 The reduced bed is the `demo` scene (300 Table 1 particles, 2×2×12 gas cells, U = 20 mm/s,

@@ -1,4 +1,4 @@
-"""Throughput of the DEM step on a packed bed: ns per particle-step (issue 3; NOTES.md 'Kernel
+"""Throughput of the DEM step on a packed bed: ns per particle-step (issue 3; docs/facts.md 'Kernel
 speed on XLA:CPU', 'LAMMPS as the CPU peer').
 
 The bed is `benchmarks.lammps_peer.packed_bed` (4400 Table 1 particles on a jittered lattice in the

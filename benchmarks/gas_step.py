@@ -1,4 +1,4 @@
-"""Cost of the gas phase on this machine (PHYSICS.md §9): one gas step on the Table 1 grid
+"""Cost of the gas phase on this machine (docs/model.md §9): one gas step on the Table 1 grid
 (2×20×50) with a packed bed of 34 952 particles, the particle-to-grid deposition alone, and
 the per-particle gas forces the DEM sub-steps need; and the CG iterations per step. Each row is
 the median and best of `--repeats` calls after one compiling call (the machine is shared).

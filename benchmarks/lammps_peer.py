@@ -1,9 +1,9 @@
 """LAMMPS as the CPU peer of jaxbed's DEM: the same physics, timed by LAMMPS (issue 3, item 11).
 
-`run_lammps` runs jaxbed's full particle model (PHYSICS.md §1–§6) in LAMMPS, SI units, on the
+`run_lammps` runs jaxbed's full particle model (docs/model.md §1–§6) in LAMMPS, SI units, on the
 same box: periodic in x, granular walls at y = 0, Ly and z = 0, Lz. It writes the input and a
 data file to a temporary folder, runs `mpirun -np R lmp` (the `lammps[mpi]` wheel; the plain
-`lammps` wheel lacks libmpi, NOTES.md) and parses LAMMPS's own loop time, which excludes setup.
+`lammps` wheel lacks libmpi, docs/facts.md) and parses LAMMPS's own loop time, which excludes setup.
 
 How each piece of the model maps onto LAMMPS 2025.7 (`pair_style granular`, `fix wall/gran`):
 - §3 normal: `hertz/material E e ν` + `damping coeff_restitution`. LAMMPS's damping is
@@ -11,12 +11,12 @@ How each piece of the model maps onto LAMMPS 2025.7 (`pair_style granular`, `fix
   α_L = √5 (−ln e)/√(π² + ln² e). That closed form equals jaxbed's tabulated α(e) to the table's
   precision, so `_lammps_restitution` passes the e whose α_L is `material.damping_constant()` (an
   explicit `alpha` works too). `damping tsuji` is not used: its polynomial fit gives e = 0.891 for
-  a requested 0.85 (NOTES.md). LAMMPS does not clip f_n at zero either (no `limit_damping`).
+  a requested 0.85 (docs/facts.md). LAMMPS does not clip f_n at zero either (no `limit_damping`).
 - §4 constant adhesion F_a = 2π r* Δγ while δ > 0: LAMMPS refuses its cohesive normal models with
   these dampings, so it is a `lepton/sphere` term overlaid with `pair_style hybrid/overlay`, with
   energy F_a (r − r_i − r_j) for r < r_i + r_j (force −F_a along r, i.e. attractive); against the
   walls (r* = r_i) it is a `fix addforce` with per-atom variables. Lepton's /omp variant fails
-  when the expression names a variable, and `pair granular` has no OpenMP variant (NOTES.md), so
+  when the expression names a variable, and `pair granular` has no OpenMP variant (docs/facts.md), so
   ranks are MPI ranks and OMP_NUM_THREADS=1.
 - §5 tangential: `tangential mindlin NULL x_γt μ_f`: k_t = 8 G* a (NULL: Mindlin's no-slip
   stiffness from E, ν), the spring a displacement kept over the contact's life, the Coulomb limit
@@ -60,8 +60,8 @@ from jaxbed import materials  # noqa: E402
 from jaxbed.materials import GRAVITY, Material  # noqa: E402
 from jaxbed.neighbors import DEFAULT_SKIN  # noqa: E402
 
-TABLE1_BOX = (0.36e-3, 3.6e-3, 9e-3)  # m, PHYSICS.md §1
-TABLE1_DIAMETER = (60e-6, 6e-6, 47.6e-6, 72.4e-6)  # mean, sd, min, max (m), PHYSICS.md §1
+TABLE1_BOX = (0.36e-3, 3.6e-3, 9e-3)  # m, docs/model.md §1
+TABLE1_DIAMETER = (60e-6, 6e-6, 47.6e-6, 72.4e-6)  # mean, sd, min, max (m), docs/model.md §1
 SKIN = DEFAULT_SKIN  # neighbour skin (m): that of jaxbed's pair slots
 LOG_TAIL_LINES = 40
 

@@ -1,6 +1,6 @@
 """jaxbed: differentiable, vectorized CFD-DEM for gas-fluidized beds of adhesive powders.
 
-float64 is the reference precision (PHYSICS.md; NOTES.md 'Precision'), so importing jaxbed
+float64 is the reference precision (docs/model.md; docs/facts.md 'Precision'), so importing jaxbed
 enables JAX's 64-bit mode, unless the environment sets JAXBED_PRECISION=float32 (benchmarks and
 two-body studies only: bed positions need float64).
 """

@@ -1,4 +1,4 @@
-"""Calibration of contact parameters through the library's own collision (PHYSICS.md §3, §4).
+"""Calibration of contact parameters through the library's own collision (docs/model.md §3, §4).
 
 `fit_alpha` finds the Tsuji damping constant α that gives a target restitution e (§3), by
 gradient descent through `collision.head_on` without adhesion: an independent route to the table
@@ -6,7 +6,7 @@ of `damping.alpha_from_restitution`. `fit_adhesion` finds (α, Δγ) that reprod
 curve, or Δγ that reproduces a target critical velocity v_c (§4, §10). Every fit minimises in
 log variables with optax L-BFGS inside one jitted `lax.while_loop` (`minimize`).
 
-The discrete collision is a rough function of its parameters (NOTES.md 'Gradients'): contact
+The discrete collision is a rough function of its parameters (docs/facts.md 'Gradients'): contact
 exit falls between steps, so the rebound carries a step-phase error that changes as a parameter
 moves. Without adhesion the forces vanish at δ = 0 and the error is small (for e = 0.85 up to
 1.4e-5 at N_c = 5000, 9e-7 at 40 000, 3.5e-7 at 80 000); AD gradients are sound (de/dα within

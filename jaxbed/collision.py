@@ -1,4 +1,4 @@
-"""Two-body collision studies (paper 'Individual contacts'; PHYSICS.md §2–§7, §10).
+"""Two-body collision studies (paper 'Individual contacts'; docs/model.md §2–§7, §10).
 
 Each study integrates a sphere–sphere (or sphere–wall, `d2=None`) pair with the same contact
 function and integrator the bed uses. The frame: the projectile (1) starts at the origin, its

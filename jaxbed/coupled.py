@@ -1,4 +1,4 @@
-"""Gas and particles, two-way coupled (PHYSICS.md §8, §9): one gas step per Δt_f, with the DEM
+"""Gas and particles, two-way coupled (docs/model.md §8, §9): one gas step per Δt_f, with the DEM
 sub-steps of that interval inside it and the gas fields frozen during them.
 
 A coupled step, in order:

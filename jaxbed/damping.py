@@ -1,4 +1,4 @@
-"""The Tsuji damping constant α and the restitution it gives (PHYSICS.md §3).
+"""The Tsuji damping constant α and the restitution it gives (docs/model.md §3).
 
 Scaling δ by L = (m* v²/K_n)^{2/5} and time by √(m*/K_n) L^{-1/4} turns a head-on Hertz–Tsuji
 collision without adhesion into x'' + α x^{1/4} x' + x^{3/2} = 0, x(0) = 0, x'(0) = 1, so the

@@ -1,5 +1,5 @@
 """The particle phase: state, contact forces on the neighbour lists, one velocity-Verlet step
-(PHYSICS.md §1–§7).
+(docs/model.md §1–§7).
 
 `make_dem_step(config, fns)` builds `step(state, material, wall_material=None, external=None)`,
 two stages:
@@ -33,7 +33,7 @@ from jaxbed.materials import GRAVITY, Material
 
 @dataclasses.dataclass(frozen=True)
 class DEMConfig:
-    """Static description of a particle scene (hashable; SI units; defaults: PHYSICS.md §1, §7).
+    """Static description of a particle scene (hashable; SI units; defaults: docs/model.md §1, §7).
 
     box: (Lx, Ly, Lz), periodic in x, walls at the y and z faces when `walls`.
     gravity: g along −z (m/s²); 0 leaves the term out.

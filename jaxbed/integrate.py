@@ -1,4 +1,4 @@
-"""Velocity Verlet with rotation (PHYSICS.md §6): half kick, drift, force, half kick."""
+"""Velocity Verlet with rotation (docs/model.md §6): half kick, drift, force, half kick."""
 
 from __future__ import annotations
 

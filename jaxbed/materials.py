@@ -1,4 +1,4 @@
-"""Particle materials and the pair constants derived from them (PHYSICS.md §1, §2).
+"""Particle materials and the pair constants derived from them (docs/model.md §1, §2).
 
 `Material` is a pytree whose every field is a leaf, so `jax.vmap` and `jax.grad` act on any field.
 It validates concrete values on construction; traced values (inside `jit`/`vmap`) pass through.
@@ -16,7 +16,7 @@ import numpy as np
 
 from jaxbed import damping
 
-GRAVITY = 9.81  # m/s², PHYSICS.md §1
+GRAVITY = 9.81  # m/s², docs/model.md §1
 
 
 def _is_concrete(x: Any) -> bool:
@@ -34,7 +34,7 @@ def _check(name: str, value: Any, ok, requirement: str) -> None:
 @jax.tree_util.register_pytree_node_class
 @dataclasses.dataclass(frozen=True)
 class Material:
-    """A particle (or wall) material, SI units. Defaults: the paper's Table 1 (PHYSICS.md §1).
+    """A particle (or wall) material, SI units. Defaults: the paper's Table 1 (docs/model.md §1).
 
     `alpha` (the Tsuji damping constant of §3) is derived from `restitution` unless given
     explicitly, which is what calibration does.
@@ -89,7 +89,7 @@ class Material:
 
 
 class PairConstants(NamedTuple):
-    """Constants of one contact (PHYSICS.md §2–§5); arrays broadcast over a batch of contacts."""
+    """Constants of one contact (docs/model.md §2–§5); arrays broadcast over a batch of contacts."""
 
     r_eff: Any  # r* (m)
     m_eff: Any  # m* (kg)

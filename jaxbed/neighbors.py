@@ -1,5 +1,5 @@
 """Contact candidates in the x-periodic box and the remap of contact memory across rebuilds
-(PHYSICS.md §1, §2, §5; NOTES.md 'jax-md neighbour lists', 'Tangential history layout').
+(docs/model.md §1, §2, §5; docs/facts.md 'jax-md neighbour lists', 'Tangential history layout').
 
 Two tiers. The *candidates* are a jax-md cell-list neighbour list in the OrderedSparse format
 (each pair once) with one scalar cutoff, 2 r_max + reach + list_skin. The *pair slots*, the list
@@ -11,7 +11,7 @@ step at 35k particles is ≈ 10 % faster). Every slot, full or empty, costs a fu
 contact-force evaluation, so slots are what matters: in a 4400-particle Table 1 bed one force
 evaluation costs ≈ 1200–1450 ns per particle on jax-md's Dense rows (18 slots per particle, each
 pair twice), ≈ 780 on its OrderedSparse list (6 slots) and ≈ 540 on a filtered half list (4.2
-slots at a 10 µm skin) (benchmarks/dem_step.py; NOTES.md measured OrderedSparse 9–28 % faster than
+slots at a 10 µm skin) (benchmarks/dem_step.py; docs/facts.md measured OrderedSparse 9–28 % faster than
 Dense for the normal force alone). Dense rows would only have made the history slots simpler;
 sorted keys do that job. Particle–wall slots (walls y = 0, y = Ly, z = 0, z = Lz) form a second
 flat list, keyed by (particle, wall), within the same skin.
@@ -243,7 +243,7 @@ def cells_per_axis(box, cutoff: float):
 
 def check_cell_list(box, cutoff: float) -> None:
     """Refuse geometries where jax-md silently falls back to an O(N²) all-pairs candidate list
-    (it uses cells only when every axis holds >= 3 of them; NOTES.md, jax-md issue 195)."""
+    (it uses cells only when every axis holds >= 3 of them; docs/facts.md, jax-md issue 195)."""
     cells = cells_per_axis(box, cutoff)
     if min(cells) < 3:
         axis = "xyz"[int(np.argmin(cells))]
@@ -289,7 +289,7 @@ def _jax_md_lists(box: tuple, cutoff: float, all_pairs: bool):
         check_cell_list(box, cutoff)
     return partition.neighbor_list(
         periodic_x_displacement(box), np.asarray(box, dtype=float),
-        r_cutoff=float(cutoff), dr_threshold=0.0,  # Python floats: NOTES.md (jax-md bug)
+        r_cutoff=float(cutoff), dr_threshold=0.0,  # Python floats: docs/facts.md (jax-md bug)
         capacity_multiplier=1.0, disable_cell_list=all_pairs,
         format=partition.NeighborListFormat.OrderedSparse)
 

@@ -1,4 +1,4 @@
-"""Particle sizes, loose packings, initial states and their arrays (PHYSICS.md §1, §6, §7).
+"""Particle sizes, loose packings, initial states and their arrays (docs/model.md §1, §6, §7).
 
     radius = 0.5 * truncated_gaussian_diameters(key, n)
     position = lattice_packing(key, radius, config.box)

@@ -62,7 +62,7 @@ def plot_side_view(frame: dict, path: Path) -> Path:
 
 
 def plot_coordination_pdf(counts, time: float, path: Path) -> Path:
-    """Coordination-number PDF (PHYSICS.md §10, Fig. 6a) of one frame."""
+    """Coordination-number PDF (docs/model.md §10, Fig. 6a) of one frame."""
     k, p = coordination_pdf(counts)
     fig = Figure(figsize=(5, 3.5))
     ax = fig.subplots()
@@ -74,7 +74,7 @@ def plot_coordination_pdf(counts, time: float, path: Path) -> Path:
 
 
 def plot_gas_fraction(eps, cell_size, path: Path, times=None) -> Path:
-    """Gas-fraction maps averaged over x (y across, z up; PHYSICS.md §10, Figs. 2, 7), one panel
+    """Gas-fraction maps averaged over x (y across, z up; docs/model.md §10, Figs. 2, 7), one panel
     per frame, colour scale 0.3–1. `eps`: (nx, ny, nz) or (frames, nx, ny, nz); `cell_size`: h
     (m), or (hx, hy, hz); `times` (s), one per frame, title the panels."""
     maps = np.asarray(eps, dtype=float)

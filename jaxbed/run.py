@@ -1,5 +1,5 @@
 """The chunked driver: compiled loops over DEM steps, host checks and callbacks between chunks
-(PHYSICS.md §6, §7, §10).
+(docs/model.md §6, §7, §10).
 
 Between chunks the host checks what the chunk reported (non-finite values, list overflow,
 under-resolved or interpenetrating contacts, particles outside the box), refreshes Δt (§7) when it

@@ -1,6 +1,6 @@
 """A scene, run end to end: particles drawn and packed, the bed run — coupled to its gas when the
 scene has one — and recorded (HDF5 + XDMF), the final state checkpointed for reuse
-(PHYSICS.md §1, §7, §9, §10)."""
+(docs/model.md §1, §7, §9, §10)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The particle timestep from the equivalent linear spring (PHYSICS.md §7)."""
+"""The particle timestep from the equivalent linear spring (docs/model.md §7)."""
 
 from __future__ import annotations
 

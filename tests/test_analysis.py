@@ -1,4 +1,4 @@
-"""Measurements (PHYSICS.md §10) on hand-computed, analytic and synthetic inputs: coordination
+"""Measurements (docs/model.md §10) on hand-computed, analytic and synthetic inputs: coordination
 numbers, tangential force ratios, fluidization (Fig. 9), bed height, ε(z), and their plots."""
 
 import math

@@ -1,4 +1,4 @@
-"""Calibration by gradient descent through the collision (jaxbed.calibrate; PHYSICS.md §3, §4)."""
+"""Calibration by gradient descent through the collision (jaxbed.calibrate; docs/model.md §3, §4)."""
 
 import jax
 import jax.numpy as jnp

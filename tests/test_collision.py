@@ -1,4 +1,4 @@
-"""Two-body collisions through the library's contact force and integrator (PHYSICS.md §2–§7):
+"""Two-body collisions through the library's contact force and integrator (docs/model.md §2–§7):
 restitution, conservation laws, the sticking velocity and its scaling, gradients, vmap.
 
 Compiled functions are built once at module level and shared; each study batches its speeds,
@@ -86,7 +86,7 @@ def _hertz_duration():
 
 
 def test_hertz_collision_regression(fine_runs):
-    """CPU-miscompilation guard (NOTES.md: jax 0.10.2): α = 0 head-on impacts against the DOP853
+    """CPU-miscompilation guard (docs/facts.md: jax 0.10.2): α = 0 head-on impacts against the DOP853
     reference (restitution 1), the Hertz contact time t_c = 3.2180654597 (m*²/(K_n² v))^{1/5}
     (to one step: contact starts on a step and ends inside one) and the largest overlap
     δ_max = (15 m* v²/(16 E* √r*))^{2/5} (§7; sampled on steps, so to O(Δt²))."""

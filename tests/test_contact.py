@@ -1,4 +1,4 @@
-"""Contact sub-models on single force evaluations (PHYSICS.md §2–§5): Hertz–Tsuji, the Coulomb
+"""Contact sub-models on single force evaluations (docs/model.md §2–§5): Hertz–Tsuji, the Coulomb
 conventions, the tangential spring, the DMT table, Newton's third law, finite gradients."""
 
 import math
@@ -251,7 +251,7 @@ def test_dmt_grows_with_overlap():
     assert float(adhesion.dmt(1e-8, PAIR)) > float(adhesion.constant(1e-8, PAIR))
 
 
-# --- finite values and gradients at the edges of contact (§3–§5, NOTES 'Gradients') ------------
+# --- finite values and gradients at the edges of contact (§3–§5, docs/facts.md 'Gradients') ------------
 
 MODELS = [ContactModel(adhesion=a, friction=fr) for a in adhesion.MODELS for fr in (True, False)]
 RADIUS = 30e-6

@@ -1,4 +1,4 @@
-"""The coupled gas–particle driver (PHYSICS.md §8–§10): a fluidized bed carried by its gas, its
+"""The coupled gas–particle driver (docs/model.md §8–§10): a fluidized bed carried by its gas, its
 records (gas frames in the HDF5/XDMF, series), a bit-identical restart, and bad set-ups refused.
 
 One bed is run once (module fixture) through `simulate.run_scene`, the path `jaxbed run` takes:

@@ -1,6 +1,6 @@
 """The particle phase against independent truths: brute-force forces and Newton's third law,
 momentum conservation, the Hertz static overlap, energy conservation without damping, and the
-stress cases (PHYSICS.md §2–§7).
+stress cases (docs/model.md §2–§7).
 
 Two scenes, each compiled once: CLUSTER (x-periodic, no walls, no gravity, full contact model)
 and FLOOR (walls, gravity, frictionless, no adhesion).

@@ -1,4 +1,4 @@
-"""Gas phase (PHYSICS.md §8, §9): kernels, drag laws, discrete operators, and the projection
+"""Gas phase (docs/model.md §8, §9): kernels, drag laws, discrete operators, and the projection
 step against analytic steady states, conservation laws and published correlations.
 
 The step tests share compilations: every run on the Table 1 grid uses one configuration and

@@ -1,4 +1,4 @@
-"""Materials, pair constants and the α(e) table (PHYSICS.md §1–§4), against hand formulas and
+"""Materials, pair constants and the α(e) table (docs/model.md §1–§4), against hand formulas and
 an independent solution of the dimensionless collision."""
 
 import math

@@ -1,5 +1,5 @@
 """Neighbour lists of the x-periodic box against brute force; history remap; overflow; the
-all-pairs fallback (PHYSICS.md §1, §2, §5; NOTES.md 'jax-md neighbour lists')."""
+all-pairs fallback (docs/model.md §1, §2, §5; docs/facts.md 'jax-md neighbour lists')."""
 
 import dataclasses
 

@@ -1,4 +1,4 @@
-"""Scenes: the built-ins match the paper (PHYSICS.md §1), and bad TOML gets one clear error."""
+"""Scenes: the built-ins match the paper (docs/model.md §1), and bad TOML gets one clear error."""
 
 import dataclasses
 import math
@@ -67,7 +67,7 @@ def test_gas_scenes_of_the_paper():
 
 @pytest.mark.parametrize("name", BUILTINS)
 def test_builtins_keep_the_jax_md_cell_list(name):
-    """NOTES.md: jax-md uses its cell list only with >= 3 cells of cutoff + skin on every axis."""
+    """docs/facts.md: jax-md uses its cell list only with >= 3 cells of cutoff + skin on every axis."""
     s = load_scene(name)
     cell = s.particles.max_diameter + neighbors.candidate_skin(s.run.skin, s.run.list_skin)
     assert min(math.floor(length / cell) for length in (s.box.lx, s.box.ly, s.box.lz)) >= 3

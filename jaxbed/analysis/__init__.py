@@ -1,4 +1,4 @@
-"""Measurements of the paper's figures (PHYSICS.md §10): pure functions of arrays."""
+"""Measurements of the paper's figures (docs/model.md §10): pure functions of arrays."""
 
 from jaxbed.analysis.coordination import coordination_pdf, mean_coordination
 from jaxbed.analysis.fluidization import (FluidizationFit, bed_expansion, bed_height,

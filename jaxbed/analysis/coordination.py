@@ -1,4 +1,4 @@
-"""Coordination numbers: particle–particle contacts (δ > 0) per particle (PHYSICS.md §10, Figs. 6, 11, 12)."""
+"""Coordination numbers: particle–particle contacts (δ > 0) per particle (docs/model.md §10, Figs. 6, 11, 12)."""
 
 from __future__ import annotations
 

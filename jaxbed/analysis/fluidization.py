@@ -1,4 +1,4 @@
-"""Fluidization measurements (PHYSICS.md §10, Fig. 9): bed weight, Ergun's fixed-bed pressure
+"""Fluidization measurements (docs/model.md §10, Fig. 9): bed weight, Ergun's fixed-bed pressure
 gradient, minimum fluidization and bubbling onset from a ΔP(U) ramp, bed height and expansion,
 and the x–y averaged gas fraction ε(z)."""
 

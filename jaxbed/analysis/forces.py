@@ -1,4 +1,4 @@
-"""Tangential force ratio |f_t|/(μ_f F_pull-off) per contact (PHYSICS.md §10, Fig. 13)."""
+"""Tangential force ratio |f_t|/(μ_f F_pull-off) per contact (docs/model.md §10, Fig. 13)."""
 
 from __future__ import annotations
 

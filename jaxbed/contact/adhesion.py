@@ -1,4 +1,4 @@
-"""Adhesion models: constant (default), DMT (tabulated), none (PHYSICS.md §4).
+"""Adhesion models: constant (default), DMT (tabulated), none (docs/model.md §4).
 
 Each returns the attractive magnitude F_adh (N) that opposes the repulsive normal force.
 """

@@ -1,4 +1,4 @@
-"""Hertz normal force with Tsuji damping (PHYSICS.md §3)."""
+"""Hertz normal force with Tsuji damping (docs/model.md §3)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ def hertz_tsuji(overlap, approach_speed, c: PairConstants):
     """Repulsive normal magnitude f_n = K_n δ^{3/2} + α √(m* K_n) δ^{1/4} v_n (N), for δ > 0.
 
     Not clipped at zero (§3). Zero for δ <= 0, with finite gradients there: the powers are
-    taken of a safe substitute outside contact (δ^{3/2} as δ√δ, δ^{1/4} as √√δ, NOTES.md).
+    taken of a safe substitute outside contact (δ^{3/2} as δ√δ, δ^{1/4} as √√δ, docs/facts.md).
     """
     touching = overlap > 0
     d = jnp.where(touching, overlap, 1.0)

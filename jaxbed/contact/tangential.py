@@ -1,4 +1,4 @@
-"""Tangential spring with rotation remap and Coulomb slip (PHYSICS.md §5)."""
+"""Tangential spring with rotation remap and Coulomb slip (docs/model.md §5)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Small vector helpers with finite gradients at zero (NOTES.md: the double-where form)."""
+"""Small vector helpers with finite gradients at zero (docs/facts.md: the double-where form)."""
 
 from __future__ import annotations
 

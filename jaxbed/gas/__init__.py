@@ -1,4 +1,4 @@
-"""The gas phase (PHYSICS.md §8, §9): MAC grid and boundary conditions, particle–grid coupling,
+"""The gas phase (docs/model.md §8, §9): MAC grid and boundary conditions, particle–grid coupling,
 drag laws, and the pressure-projection gas step.
 
     config = GasConfig()                                     # Table 1 box, 2×20×50 cells

@@ -1,4 +1,4 @@
-"""Particle–grid coupling: gas fraction, interpolation to particles, drag sources (PHYSICS.md §8, §9).
+"""Particle–grid coupling: gas fraction, interpolation to particles, drag sources (docs/model.md §8, §9).
 
 One separable kernel (trilinear cloud-in-cell, or the quadratic B-spline "tsc") spreads particle
 quantities onto grid nodes and interpolates grid fields back; deposition is the exact transpose

@@ -1,4 +1,4 @@
-"""Gas–particle drag laws (PHYSICS.md §8).
+"""Gas–particle drag laws (docs/model.md §8).
 
 The drag on a particle of volume V_p is F_d = β V_p/(1 − ε) (u − v_p). Every law here returns
 the per-particle-volume coefficient k = β/(1 − ε) (kg m⁻³ s⁻¹), finite as ε → 1 (a lone sphere),

@@ -1,5 +1,5 @@
 """The gas-phase grid: a MAC (staggered) grid of cubic cells, its boundary conditions and
-configuration (PHYSICS.md §1, §9).
+configuration (docs/model.md §1, §9).
 
 Cells are cubes of side h, `shape` = (nx, ny, nz). Pressure and the gas fraction ε live at cell
 centres, shape (nx, ny, nz). Each velocity component lives on the faces normal to it:

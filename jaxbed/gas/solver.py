@@ -1,5 +1,5 @@
 """One gas step: implicit momentum predictor, variable-coefficient pressure equation, correction
-(PHYSICS.md §9).
+(docs/model.md §9).
 
 With face gas fractions ε (new) and ε⁰ (old), β̄ the deposited drag coefficient and S = Σ_k W
 γ_k v_k / V_cell the particles' side of the drag (`coupling.drag_sources`), the predictor solves

@@ -27,7 +27,7 @@ from jaxbed.neighbors import DEFAULT_SKIN, candidate_skin
 from jaxbed.timestep import DEFAULT_STEPS_PER_PERIOD
 
 RANDOM_CLOSE_PACKING = 0.64  # the densest random packing of spheres; a box needs more room
-MIN_CELLS = 3  # jax-md uses its cell list only with >= 3 cells per axis (NOTES.md)
+MIN_CELLS = 3  # jax-md uses its cell list only with >= 3 cells per axis (docs/facts.md)
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
 
@@ -201,7 +201,7 @@ class Scene:
         if min(b.lx, b.ly, b.lz) < MIN_CELLS * cutoff:
             warnings.warn(f"scene {self.name!r}: the box has fewer than {MIN_CELLS} neighbour cells "
                           f"of max_diameter + list skin = {cutoff:.4g} m along an axis, so jax-md "
-                          "falls back to an all-pairs candidate list (NOTES.md); reduce "
+                          "falls back to an all-pairs candidate list (docs/facts.md); reduce "
                           "run.list_skin",
                           stacklevel=2)
 
