@@ -1,5 +1,6 @@
 """Measurements of the paper's figures (docs/model.md §10): pure functions of arrays."""
 
+from jaxbed.analysis import bubbles
 from jaxbed.analysis.coordination import coordination_pdf, mean_coordination
 from jaxbed.analysis.fluidization import (FluidizationFit, bed_expansion, bed_height,
                                           bed_weight_per_area, ergun_pressure_gradient,
@@ -7,6 +8,6 @@ from jaxbed.analysis.fluidization import (FluidizationFit, bed_expansion, bed_he
 from jaxbed.analysis.forces import force_ratio_pdf, tangential_force_ratio
 
 __all__ = ["FluidizationFit", "bed_expansion", "bed_height", "bed_weight_per_area",
-           "coordination_pdf", "ergun_pressure_gradient", "force_ratio_pdf",
+           "bubbles", "coordination_pdf", "ergun_pressure_gradient", "force_ratio_pdf",
            "gas_fraction_profile", "mean_coordination", "minimum_fluidization",
            "tangential_force_ratio"]
