@@ -59,6 +59,17 @@ class Particles:
         _check("particles.mean_diameter", self.mean_diameter,
                self.min_diameter <= self.mean_diameter <= self.max_diameter,
                f"must lie in [min_diameter, max_diameter] = [{self.min_diameter}, {self.max_diameter}]")
+        # Grains of a powder, with room to spare: far outside, the volumes (the particles' and
+        # the box's) over- or underflow a float.
+        _check("particles.min_diameter", self.min_diameter, self.min_diameter >= 1e-9,
+               "must be >= 1e-9 m")
+        _check("particles.max_diameter", self.max_diameter, self.max_diameter <= 1.0, "must be <= 1 m")
+        # `mean_volume`'s 2001-point quadrature resolves a Gaussian this wide; a narrower one's
+        # weights all underflow (0/0).
+        narrowest = (self.max_diameter - self.min_diameter) / 1e5
+        _check("particles.sd_diameter", self.sd_diameter,
+               self.sd_diameter == 0 or self.sd_diameter >= narrowest,
+               f"must be 0 (one diameter) or >= (max_diameter - min_diameter) / 1e5 = {narrowest:.3g} m")
 
     def mean_volume(self) -> float:
         """Mean sphere volume of the truncated Gaussian (m³), by quadrature."""
@@ -209,7 +220,8 @@ class Scene:
         g, b = self.gas, self.box
         for axis in ("lx", "ly", "lz"):
             cells = getattr(b, axis) / g.cell_size
-            _check(f"box.{axis}", getattr(b, axis), abs(cells - round(cells)) < 1e-6 * cells,
+            whole = math.isfinite(cells) and abs(cells - round(cells)) < 1e-6 * cells
+            _check(f"box.{axis}", getattr(b, axis), whole,
                    f"must be a whole number of gas cells (gas.cell_size = {g.cell_size} m)")
         _check("gas.jet_width", g.jet_width, g.jet_width <= b.ly, f"must be <= box.ly = {b.ly} m")
 
@@ -242,6 +254,9 @@ def _convert(key: str, value: Any, hint: Any) -> Any:
     kinds = [k for k in typing.get_args(hint) or (hint,) if k is not type(None)]
     kind = float if kinds[0] is Any else kinds[0]  # Material's fields (`Any`) are numbers
     is_number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if is_number and isinstance(value, int) and not -2**63 <= value < 2**63:  # tomllib reads any size
+        raise SceneError(f"{key} = <an integer of {value.bit_length()} bits>: must fit in 64 bits, "
+                         "as TOML integers do")
     if kind is float and is_number:
         _check(key, value, math.isfinite(value), "must be finite")
         return float(value)
@@ -300,7 +315,7 @@ def _builtin_files() -> dict[str, Any]:
 def _parse(text: str, source: str, name: str) -> Scene:
     try:
         data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
+    except (ValueError, RecursionError) as err:  # TOMLDecodeError, a huge integer, deep nesting
         raise SceneError(f"{source}: not valid TOML: {err}") from None
     try:
         return scene_from_dict(data, name=name)
@@ -311,7 +326,11 @@ def _parse(text: str, source: str, name: str) -> Scene:
 def load_scene(name_or_path: str | Path) -> Scene:
     """A built-in scene by name, or a scene TOML file by path (its name defaults to the stem)."""
     path = Path(name_or_path)
-    if path.is_file():
+    try:
+        is_file = path.is_file()
+    except OSError:  # e.g. a name longer than the file system allows: no such file
+        is_file = False
+    if is_file:
         try:
             text = path.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as err:
