@@ -6,14 +6,14 @@ fluidized), first run for `--settle` s at E = 3.16e6 Pa; then, for each E in asc
 continuing the same bed with the modulus changed:
 
 (b) `--warmup` gas steps (the bed re-equilibrates its contacts and the §7 Δt adapts), then
-    `--steps` gas steps in one chunk of `run.run`, timed on the host: the production path,
+    `--steps` gas steps in one chunk of `jaxbed.run`, timed on the host: the production path,
     compiled chunk, host checks and Δt refresh included. Wall time per simulated second =
     wall / (steps × Δt_f). All moduli share one compiled engine (the material is dynamic).
 (a) on the bed at the end of (b): one gas step alone (`coupled.make_gas_update`, jitted: ε,
     drag and sources, the momentum and pressure solves, the frozen `dem.ExternalForce`), the
-    n_sub = Δt_f/Δt DEM steps it carries (`run.Engine.chunk` under that force) and the whole
-    coupled step (`Engine.coupled_chunk`, one gas step); best of `--repeats` after one untimed
-    call. The gas share is gas / coupled.
+    n_sub = Δt_f/Δt DEM steps it carries (`dem.make_dem_steps` under that force, compiled as the
+    engine compiles it) and the whole coupled step (`jaxbed.engine.Engine.chunk`, one gas step);
+    best of `--repeats` after one untimed call. The gas share is gas / coupled.
 
 The Table 1 bed (34 952 particles, 2×20×50 cells, `wilson2016` scene's gas) has its gas step
 timed alone, on `gas_step.packed_bed` positions (random, lower 60 % of the column, ε ≈ 0.47).
@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import time
 
@@ -46,9 +47,12 @@ import numpy as np
 import jaxbed  # noqa: F401  (float64)
 from benchmarks.common import RESULTS_DIR, best_time, format_table, machine_info, write_results
 from benchmarks.gas_step import packed_bed
-from jaxbed import coupled, run, simulate
+from jaxbed import coupled, dem, engine
+from jaxbed.driver import run
+from jaxbed.engine import Materials
 from jaxbed.gas import initial_state
 from jaxbed.integrate import Bodies
+from jaxbed.model import build, gas_config
 from jaxbed.scenes import load_scene
 
 MODULI = (3.162e6, 3.162e7, 3.162e8)  # Pa, the paper's study (§1, Fig. 10)
@@ -56,13 +60,12 @@ TARGET_GAS_SHARE = 0.05
 
 
 def reduced_bed(count: int | None):
-    """The demo scene's config, material, gas and initial state (`count` particles if given)."""
+    """The demo scene's model and initial state, gas at rest (`count` particles if given)."""
     scene = load_scene("demo")
     if count is not None:
         scene = dataclasses.replace(scene, particles=dataclasses.replace(scene.particles,
                                                                          count=count))
-    config = simulate.dem_config(scene)
-    return config, scene.material, simulate.gas_config(scene), simulate.initial_state(scene, config)
+    return build(scene)
 
 
 def table1_dem_ns_per_particle_step(path=RESULTS_DIR / "dem_throughput.json", n: int = 34952):
@@ -74,25 +77,36 @@ def table1_dem_ns_per_particle_step(path=RESULTS_DIR / "dem_throughput.json", n:
     return float(match[0]["ns_per_particle_step"])
 
 
-def time_modulus(config, gas, material, state, gas_state, warmup: int, steps: int, repeats: int):
-    """(b) and (a) at one modulus, continuing `state`; returns (row, state, gas_state)."""
-    n = int(state.bodies.radius.shape[0])
-    warm = run.run(config, state, material, n_steps=warmup, gas=gas, gas_state=gas_state,
-                   chunk_steps=warmup, progress=False)
+@functools.cache
+def dem_substeps(config, fns):
+    """steps(particles, material, wall_material, n, external): the particle steps of the
+    engine's chunk (`dem.make_dem_steps`, compiled as the engine compiles it), to time a gas
+    step's n_sub sub-steps alone under its frozen force (`Engine.chunk` solves the gas too)."""
+    return engine.jit(dem.make_dem_steps(config, fns))
+
+
+def time_modulus(model, state, materials: Materials, warmup: int, steps: int, repeats: int):
+    """(b) and (a) at one modulus (`materials`), continuing `state`; returns (row, model,
+    state)."""
+    gas, n = model.gas, int(state.particles.bodies.radius.shape[0])
+    warm = run(model, state, n_steps=warmup, chunk_steps=warmup, materials=materials,
+               progress=False)
     tic = time.perf_counter()
-    timed = run.run(config, warm.state, material, n_steps=steps, gas=gas,
-                    gas_state=warm.gas_state, chunk_steps=steps, progress=False)
+    timed = run(warm.model, warm.state, n_steps=steps, chunk_steps=steps, materials=materials,
+                progress=False)
     wall = time.perf_counter() - tic
-    state, gas_state, eng = timed.state, timed.gas_state, timed.engine
-    dt = float(state.dt)
+    model, state = timed.model, timed.state
+    eng, p = model.engine, state.particles
+    dt = float(p.dt)
     n_sub = coupled.sub_steps(gas, dt)
-    external = eng.gas_update(gas_state, state.bodies)[1]
-    gas_s = best_time(lambda: eng.gas_update(gas_state, state.bodies), repeats)
-    dem_s = best_time(lambda: eng.chunk(state, material, None, n_sub, external), repeats)
-    coupled_s = best_time(lambda: eng.coupled_chunk(state, gas_state, material, None, 1),
-                          repeats)
+    external = eng.gas_update(state.gas, p.bodies)[1]
+    substeps = dem_substeps(model.config, model.fns)
+    gas_s = best_time(lambda: eng.gas_update(state.gas, p.bodies), repeats)
+    dem_s = best_time(lambda: substeps(p, materials.particle, materials.wall, n_sub, external),
+                      repeats)
+    coupled_s = best_time(lambda: eng.chunk(state, materials, 1), repeats)
     s = timed.series
-    row = dict(youngs_modulus=material.youngs_modulus, n=n, dt=dt, n_sub=n_sub,
+    row = dict(youngs_modulus=materials.particle.youngs_modulus, n=n, dt=dt, n_sub=n_sub,
                timed_gas_steps=steps, wall_s=wall,
                wall_per_simulated_s=wall / (steps * gas.dt),
                ns_per_particle_step=1e9 * wall / (n * n_sub * steps),
@@ -101,13 +115,13 @@ def time_modulus(config, gas, material, state, gas_state, warmup: int, steps: in
                coupled_step_ms=1e3 * coupled_s, gas_share=gas_s / coupled_s,
                contacts=int(s["contacts"][-1]), mean_coordination=float(s["mean_coordination"][-1]),
                retries=int(s["retries"][-1]), pressure_drop_pa=float(np.mean(s["pressure_drop"])))
-    return row, state, gas_state
+    return row, model, state
 
 
 def time_table1_gas_step(n: int, repeats: int):
     """Best time (s) of one jitted gas update on the Table 1 grid with `n` particles, and the
     grid shape."""
-    gas = simulate.gas_config(load_scene("wilson2016"))
+    gas = gas_config(load_scene("wilson2016"))
     pos, vel, vol, d = packed_bed(gas, n)
     radius = 0.5 * d
     zeros = jnp.zeros_like(pos)
@@ -134,19 +148,19 @@ def main(argv=None):
         count, settle, warmup, steps, repeats, n_t1 = (None, args.settle, args.warmup, args.steps,
                                                        args.repeats, args.table1_n)
     print(machine_info()["cpu"], "| jax", jax.__version__, jax.devices()[0].device_kind)
-    config, material, gas, state = reduced_bed(count)
-    n = int(state.bodies.radius.shape[0])
+    model, state = reduced_bed(count)
+    config, gas, material = model.config, model.gas, model.materials.particle
+    n = int(state.particles.bodies.radius.shape[0])
     tic = time.perf_counter()
-    settled = run.run(config, state, material, t_end=settle, gas=gas, chunk_steps=10,
-                      progress=False)
+    settled = run(model, state, t_end=settle, chunk_steps=10, progress=False)
     settle_s = time.perf_counter() - tic
     print(f"reduced bed: {n} particles, {gas.shape} cells, U = {gas.inlet.velocity} m/s; "
           f"settled {settle} s in {settle_s:.0f} s (compilation included)")
-    state, gas_state = settled.state, settled.gas_state
+    model, state = settled.model, settled.state
     rows = []
     for modulus in MODULI:
-        row, state, gas_state = time_modulus(config, gas, material.replace(youngs_modulus=modulus),
-                                             state, gas_state, warmup, steps, repeats)
+        materials = model.materials._replace(particle=material.replace(youngs_modulus=modulus))
+        row, model, state = time_modulus(model, state, materials, warmup, steps, repeats)
         rows.append(row)
         print(f"E = {modulus:.3g} Pa: {row['wall_s']:.1f} s for {steps} gas steps", flush=True)
     table1_gas_s, table1_gas = time_table1_gas_step(n_t1, repeats)

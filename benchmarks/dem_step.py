@@ -1,10 +1,11 @@
 """Throughput of the DEM step on a packed bed: ns per particle-step (issue 3; docs/facts.md 'Kernel
 speed on XLA:CPU', 'LAMMPS as the CPU peer').
 
-The bed is `benchmarks.lammps_peer.packed_bed` (4400 Table 1 particles on a jittered lattice in the
-Table 1 box, no overlaps), the one `lammps_peer` times LAMMPS on, run under gravity with walls at
+The bed is `benchmarks.lammps_peer.packed_bed` (4400 Table 1 particles in a dense random packing,
+`particles.random_packing`, from the floor of the Table 1 box; the lattice of results recorded
+before this change had coordination ≈ 2.8), the one `lammps_peer` times LAMMPS on, run under gravity with walls at
 Δt = 1e-7 s in float64, as LAMMPS does. Rows: the full model (constant adhesion + friction), no
-adhesion, normal force only; each times chunks of `jaxbed.run.Engine.chunk` (the production
+adhesion, normal force only; each times chunks of `jaxbed.engine.Engine.chunk` (the production
 path) after one compiling call, in rounds interleaved between the models (the best chunk is
 reported: the machine is shared). A second table times one force evaluation in three neighbour
 layouts on the same bed: jax-md's Dense rows (every pair twice, row sums, no scatter), jax-md's
@@ -26,39 +27,39 @@ import numpy as np
 import jaxbed  # noqa: F401  (float64)
 from benchmarks.common import format_table, machine_info, write_results
 from benchmarks.lammps_peer import SKIN, TABLE1_BOX, packed_bed
-from jaxbed import dem, materials, neighbors, particles, run
+from jaxbed import dem, materials, neighbors
 from jaxbed.contact import ContactHistory, ContactModel, make_contact_force, pair_geometry
+from jaxbed.model import make_state
 
 MODELS = {"full (adhesion + friction)": ContactModel(),
           "no adhesion (friction)": ContactModel(adhesion="none"),
           "normal only": ContactModel(adhesion="none", friction=False)}
 
 
-def prepare(model, positions, radii, chunk, dt=1e-7):
-    """The bed's state and engine for `model`, compiled by one chunk."""
-    config = dem.DEMConfig(box=TABLE1_BOX, model=model, skin=SKIN)
-    material = materials.Material()
-    state = particles.make_state(config, material, positions, radii, dt=dt, expect_packed=False)
-    eng = run.engine_for(config, state, material)
+def prepare(contact_model, positions, radii, chunk, dt=1e-7):
+    """The bed's model and state for `contact_model`, compiled by one chunk."""
+    config = dem.DEMConfig(box=TABLE1_BOX, model=contact_model, skin=SKIN)
+    model, state = make_state(config, materials.Material(), positions, radii, dt=dt,
+                              expect_packed=False)
     tic = time.perf_counter()
-    warm, _ = jax.block_until_ready(eng.chunk(state, material, None, chunk))
-    return dict(eng=eng, state=warm, material=material, times=[],
+    warm, _ = jax.block_until_ready(model.engine.chunk(state, model.materials, chunk))
+    return dict(model=model, state=warm, times=[],
                 compile_and_first_chunk_s=time.perf_counter() - tic)
 
 
 def time_chunks(case, chunks, chunk):
     """Time `chunks` chunks of `chunk` steps, continuing the case's trajectory."""
-    eng, s, material = case["eng"], case["state"], case["material"]
+    model, s = case["model"], case["state"]
     for _ in range(chunks):
         tic = time.perf_counter()
-        s, _ = jax.block_until_ready(eng.chunk(s, material, None, chunk))
+        s, _ = jax.block_until_ready(model.engine.chunk(s, model.materials, chunk))
         case["times"].append(time.perf_counter() - tic)
     case["state"] = s
 
 
 def summary(case, n, chunk):
-    s, times = case["state"], case["times"]
-    m = jax.device_get(case["eng"].measure(s, case["material"], None))
+    model, s, times = case["model"], case["state"].particles, case["times"]
+    m = jax.device_get(model.engine.measure(s, model.materials))
     return dict(ns_per_particle_step=1e9 * min(times) / (n * chunk),
                 ns_median=1e9 * float(np.median(times)) / (n * chunk),
                 compile_and_first_chunk_s=case["compile_and_first_chunk_s"],
@@ -147,7 +148,8 @@ def main(argv=None):
     n, steps, chunk = (600, 300, 100) if args.quick else (args.n, args.steps, args.chunk)
     positions, radii = packed_bed(n)
     print(machine_info()["cpu"], "| jax", jax.__version__, "| N =", n, "| float64, Δt = 1e-7 s")
-    cases = {name: prepare(model, positions, radii, chunk) for name, model in MODELS.items()}
+    cases = {name: prepare(contact_model, positions, radii, chunk)
+             for name, contact_model in MODELS.items()}
     for _ in range(args.rounds):  # interleaved, so that every model meets the quiet moments
         for case in cases.values():
             time_chunks(case, max(1, steps // chunk // args.rounds), chunk)

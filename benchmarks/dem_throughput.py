@@ -9,13 +9,13 @@ Lx (139 808 = 4 × 34 952 in Lx = 1.44 mm, x periodic, 17 neighbour cells), so e
 under gravity is too slow here, so each bed is *packed and relaxed*, not settled:
 1. packed: centres uniform at random up to the height H where the spheres fill 62 % of [0, H]
    (61.5 %, 61 % if that does not converge: shallow beds lose more to the floor and lid), pushed
-   apart under a lid at H (`random_packing`) until no overlap exceeds 10 nm. Near jamming this
+   apart under a lid at H (`particles.random_packing`) until no overlap exceeds 10 nm. Near jamming this
    leaves a random dense packing (bulk φ ≈ 0.62) with ≈ 5 contacts and ≈ 9.4 list partners per
-   particle, like a settled bed, unlike `lammps_peer.packed_bed`'s lattice (coordination ≈ 2.8);
-2. relaxed: 2000 jaxbed steps (`run.run`) of 2e-7 s with gravity, walls and the full model,
+   particle, like a settled bed, unlike a lattice packing (coordination ≈ 2.8);
+2. relaxed: 2000 jaxbed steps (`jaxbed.run`) of 2e-7 s with gravity, walls and the full model,
    velocities and spins zeroed every 250 steps (a quench, which damps the elastic waves) and
    at the end; then the buffers are compacted to their occupancy with `neighbors.headroom`
-   (`run.compact`; DEMConfig's capacity_factor unless `--capacity-factor` says otherwise). The
+   (`Model.compact`; DEMConfig's capacity_factor unless `--capacity-factor` says otherwise). The
    contacts come to their adhesive equilibrium, but 0.4 ms is too short for the weight of a deep
    bed to load them (the compression wave from the floor crosses ≈ 7 layers per 250 steps), so
    the timed window starts at rest and the bed's upper part falls freely by < 1 µm during it.
@@ -23,8 +23,8 @@ The relaxed state (lists and springs included) is what both codes time.
 
 Timing, at Δt = 1e-7 s, float64, full model (Hertz–Tsuji §3, constant adhesion §4, friction with
 history §5, walls and gravity §6):
-- jaxbed: `run.Engine.chunk` (the driver's compiled loop) on the relaxed state, once to compile
-  (a short chunk), then best of `--repeats` chunks of `--steps` steps, each from the relaxed state,
+- jaxbed: `jaxbed.engine.Engine.chunk` (the driver's compiled loop) on the relaxed state, once to
+  compile (a short chunk), then best of `--repeats` chunks of `--steps` steps, each from the relaxed state,
   waited for with block_until_ready. One process; XLA:CPU decides how many threads it uses
   (reported as CPU time / wall time).
 - LAMMPS: `lammps_peer.run_lammps` on the same positions, radii and velocities (all zero after
@@ -71,12 +71,14 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-from scipy.spatial import cKDTree
 
 import jaxbed  # noqa: F401  (float64)
 from benchmarks.common import RESULTS_DIR, best_time, format_table, machine_info, write_results
 from benchmarks.lammps_peer import SKIN, TABLE1_BOX, run_lammps
-from jaxbed import dem, materials, neighbors, particles, run
+from jaxbed import dem, io, materials, neighbors, particles
+from jaxbed.driver import run
+from jaxbed.engine import Materials, State, jit
+from jaxbed.model import load_state, make_state, model_for, save_state
 from jaxbed.contact import ContactModel, make_contact_force, pair_geometry
 
 SIZES = (4400, 34952, 139808)
@@ -105,55 +107,6 @@ def bed_box(n: int) -> tuple:
     return (lx * max(1, math.ceil(n / TABLE1_N)), ly, lz)
 
 
-def random_packing(radius, box, fill_fraction: float, seed: int = SEED,
-                   tolerance: float = PACKING_TOLERANCE, max_iterations: int = 6000):
-    """A random dense packing in the x-periodic box (§1): centres uniform in the cross-section and
-    in z up to the height H where the spheres fill `fill_fraction` of [0, H], then every
-    overlapping pair pushed apart by its overlap (half to each; heavy-ball momentum 0.9 for speed)
-    between the walls, the floor and a lid at H, until no overlap exceeds `tolerance` (m).
-    Returns positions (N, 3), m, x in [0, Lx). Raises RuntimeError if it does not converge
-    (fill_fraction at or above jamming). Near jamming most particles end touching (δ in
-    (0, tolerance)): ≈ 5 contacts per particle at a bulk φ ≈ 0.625."""
-    radius = np.asarray(radius, dtype=float)
-    lx, ly, lz = box
-    n = radius.size
-    height = np.sum(4 / 3 * np.pi * radius**3) / (lx * ly * fill_fraction)
-    if height > lz:
-        raise ValueError(f"{n} particles at fill fraction {fill_fraction} need H = {height:.4g} m "
-                         f"> Lz = {lz} m")
-    rng = np.random.default_rng(seed)
-    pos = np.column_stack([rng.uniform(0, lx, n), rng.uniform(radius, ly - radius),
-                           rng.uniform(radius, height - radius)])
-    lo = np.column_stack([np.full(n, -np.inf), radius, radius])
-    hi = np.column_stack([np.full(n, np.inf), ly - radius, height - radius])
-    skin = 0.4 * radius.max()
-    size = np.array([lx, 4 * ly, 4 * lz])  # periodic in x only
-    velocity = np.zeros_like(pos)
-    reference = None
-    for _ in range(max_iterations):
-        if reference is None or np.max(np.sum((pos - reference) ** 2, 1)) > (0.45 * skin) ** 2:
-            reference = pos.copy()
-            wrapped = pos.copy()
-            wrapped[:, 0] %= lx
-            i, j = cKDTree(wrapped, boxsize=size).query_pairs(
-                2 * radius.max() + skin, output_type="ndarray").T
-            contact = radius[i] + radius[j]
-        sep = pos[j] - pos[i]
-        sep[:, 0] -= lx * np.round(sep[:, 0] / lx)
-        dist = np.sqrt(np.einsum("pk,pk->p", sep, sep))
-        excess = contact - dist
-        if excess.max(initial=0.0) < tolerance:
-            pos[:, 0] %= lx
-            return pos
-        push = (np.where(excess > 0, 0.5 * excess / dist, 0.0)[:, None] * sep)
-        step = np.stack([np.bincount(j, push[:, k], n) - np.bincount(i, push[:, k], n)
-                         for k in range(3)], -1)
-        new = np.clip(pos + 0.9 * velocity + step, lo, hi)
-        velocity, pos = new - pos, new
-    raise RuntimeError(f"random_packing: overlaps above {tolerance} m after {max_iterations} "
-                       f"iterations (fill_fraction {fill_fraction} too high?)")
-
-
 def _quenched(state):
     b = state.bodies
     return state._replace(bodies=b._replace(velocity=jnp.zeros_like(b.velocity),
@@ -161,14 +114,16 @@ def _quenched(state):
 
 
 def build_bed(n: int, material: materials.Material, seed: int = SEED):
-    """Packed and relaxed bed of n Table 1 particles (module docstring). Returns (state, info)."""
+    """Packed and relaxed bed of n Table 1 particles (module docstring). Returns
+    (model, state, info)."""
     box = bed_box(n)
     config = dem.DEMConfig(box=box, skin=SKIN)
     tic = time.perf_counter()
     radius = 0.5 * np.asarray(particles.truncated_gaussian_diameters(jax.random.PRNGKey(seed), n))
     for fill in FILL_FRACTIONS:
         try:
-            position = random_packing(radius, box, fill, seed=seed)
+            position = particles.random_packing(radius, box, fill, seed=seed,
+                                                tolerance=PACKING_TOLERANCE)
             break
         except RuntimeError as err:
             print(f"  {err}; trying a lower fill fraction", flush=True)
@@ -177,21 +132,21 @@ def build_bed(n: int, material: materials.Material, seed: int = SEED):
     order = particles.spatial_order(position, 2.0 * radius.max())  # neighbours close in memory
     position, radius = position[order], radius[order]
     packed_s = time.perf_counter() - tic
-    state = particles.make_state(config, material, position, radius, dt=RELAX_DT,
-                                 expect_packed=False)
+    model, state = make_state(config, material, position, radius, dt=RELAX_DT,
+                              expect_packed=False)
     kinetic = []
     for _ in range(RELAX_STEPS // QUENCH_EVERY):
-        result = run.run(config, state, material, n_steps=QUENCH_EVERY, dt=RELAX_DT,
-                         chunk_steps=QUENCH_EVERY, progress=False)
-        kinetic.append(float(result.series["kinetic_energy"][-1]) / n)
-        state = result.engine.prime(_quenched(result.state), material, None)
-    state = run.compact(config, state, material)
+        model, state, series = run(model, state, n_steps=QUENCH_EVERY, dt=RELAX_DT,
+                                   chunk_steps=QUENCH_EVERY, progress=False)
+        kinetic.append(float(series["kinetic_energy"][-1]) / n)
+        state = State(model.engine.prime(_quenched(state.particles), model.materials))
+    model, state = model.compact(state)
     info = dict(n=n, box=list(box), seed=seed, fill_fraction=fill,
                 packing_tolerance_m=PACKING_TOLERANCE, relax_dt_s=RELAX_DT,
                 relax_steps=RELAX_STEPS, quench_every=QUENCH_EVERY, packing_s=packed_s,
                 build_s=time.perf_counter() - tic,
                 kinetic_energy_per_particle_J_per_quench=kinetic)
-    return state, info
+    return model, state, info
 
 
 def load_or_build_bed(n: int, material: materials.Material, skin: float = SKIN,
@@ -201,30 +156,33 @@ def load_or_build_bed(n: int, material: materials.Material, skin: float = SKIN,
     (config, state, info)."""
     BEDS_DIR.mkdir(parents=True, exist_ok=True)
     path = BEDS_DIR / (f"bed_N{n}_x{bed_box(n)[0] * 1e3:.2f}mm_fill{max(FILL_FRACTIONS)}_relax"
-                       f"{RELAX_STEPS}x{RELAX_DT:g}_seed{SEED}_zyx.npz")
+                       f"{RELAX_STEPS}x{RELAX_DT:g}_seed{SEED}_zyx.h5")
     config = dem.DEMConfig(box=bed_box(n), skin=skin, capacity_factor=capacity_factor)
     if path.exists():
-        with np.load(path) as data:
-            arrays = {k: data[k] for k in data.files}
-        info = json.loads(str(arrays.pop("info")))
         try:
-            state = particles.state_from_arrays(arrays)
+            state = load_state(path).particles
+            info = json.loads(io.read_metadata(path)["info"])
             info["cache"] = str(path.relative_to(RESULTS_DIR.parents[1]))
-            return config, run.compact(config, state, material), info
+            return config, compact(config, state, material), info
         except (KeyError, ValueError) as err:  # the state layout changed: rebuild
             print(f"cached bed {path.name} unreadable ({err!r}); rebuilding")
     print(f"building the packed-and-relaxed bed of {n} particles (cached in {path.name}) ...",
           flush=True)
-    state, info = build_bed(n, material)
-    np.savez(path, info=json.dumps(info), **particles.state_to_arrays(state))
+    model, state, info = build_bed(n, material)
+    save_state(path, model, state, {"info": json.dumps(info)})
     info["cache"] = str(path.relative_to(RESULTS_DIR.parents[1]))
-    return config, run.compact(config, state, material), info
+    return config, compact(config, state.particles, material), info
+
+
+def compact(config, state, material):
+    """The particle state `state` with buffers fitted to its occupancy (`Model.compact`)."""
+    return model_for(config, state, material).compact(State(state))[1].particles
 
 
 def bed_description(config, state, material) -> dict:
     """Height, bulk packing fraction, contacts, list partners, kinetic energy of a bed."""
-    eng = run.engine_for(config, state, material)
-    m = jax.device_get(eng.measure(state, material, None))
+    eng = model_for(config, state, material).engine
+    m = jax.device_get(eng.measure(state, Materials(material)))
     b = state.bodies
     n = int(b.radius.shape[0])
     z, r = np.asarray(b.position[:, 2]), np.asarray(b.radius)
@@ -233,7 +191,7 @@ def bed_description(config, state, material) -> dict:
     lx, ly, _ = config.box
     spec = dem.neighbor_spec(config, b.radius, material)
     close = neighbors.measure(spec, b.position, b.radius).pairs
-    overlap = eng.contacts(state, material, None)
+    overlap = eng.contacts(state, Materials(material))
     return dict(bed_top_mm=1e3 * top,
                 bulk_packing_fraction=float(np.sum(4 / 3 * np.pi * r[slab] ** 3)
                                             / (lx * ly * 0.5 * top)),
@@ -256,15 +214,16 @@ def _peak_rss_mb() -> float:
 
 def time_jaxbed(config, state, material, steps: int, repeats: int) -> dict:
     """Best of `repeats` chunks of `steps` steps from `state`, after a compiling chunk."""
-    eng = run.engine_for(config, state, material)
-    state = eng.prime(state._replace(dt=jnp.asarray(DT)), material, None)
+    eng, m = model_for(config, state, material).engine, Materials(material)
+    state = eng.prime(state._replace(dt=jnp.asarray(DT)), m)
     tic = time.perf_counter()
-    jax.block_until_ready(eng.chunk(state, material, None, min(steps, WARM_STEPS)))
+    jax.block_until_ready(eng.chunk(State(state), m, min(steps, WARM_STEPS)))
     compile_s = time.perf_counter() - tic
     load_before, best, best_cpu = _load(), math.inf, 0.0
     for _ in range(repeats):
         cpu, tic = os.times(), time.perf_counter()
-        end, _ = jax.block_until_ready(eng.chunk(state, material, None, steps))
+        end, _ = jax.block_until_ready(eng.chunk(State(state), m, steps))
+        end = end.particles
         wall = time.perf_counter() - tic
         now = os.times()
         if wall < best:
@@ -273,7 +232,7 @@ def time_jaxbed(config, state, material, steps: int, repeats: int) -> dict:
         raise RuntimeError(f"list overflow in the timed window: "
                            f"{neighbors.overflow_message(int(end.neighbors.error))}")
     n = int(state.bodies.radius.shape[0])
-    contacts = int(jax.device_get(eng.measure(end, material, None))["contacts"])
+    contacts = int(jax.device_get(eng.measure(end, m))["contacts"])
     return dict(code="jaxbed", ranks=1, steps=steps, wall_s=best,
                 ns_per_particle_step=1e9 * best / (n * steps),
                 ns_per_contact_step=1e9 * best / (max(contacts, 1) * steps),
@@ -322,9 +281,9 @@ def time_switches(full_config, state, material, steps: int, repeats: int, lammps
         if name == "full model":
             jb = full
         else:
-            s = particles.make_state(config, material, b.position, b.radius, b.velocity, b.spin,
-                                     dt=DT, expect_packed=False)
-            jb = time_jaxbed(config, run.compact(config, s, material), material, steps, repeats)
+            s = make_state(config, material, b.position, b.radius, b.velocity, b.spin, dt=DT,
+                           expect_packed=False)[1].particles
+            jb = time_jaxbed(config, compact(config, s, material), material, steps, repeats)
         row = dict(switch=name, jaxbed_ns=jb["ns_per_particle_step"],
                    saves_ns=full["ns_per_particle_step"] - jb["ns_per_particle_step"],
                    saves_percent=100 * (1 - jb["ns_per_particle_step"]
@@ -334,7 +293,7 @@ def time_switches(full_config, state, material, steps: int, repeats: int, lammps
             lm = None
             if walls:  # run_lammps always has walls
                 lm = time_lammps(state, box, steps, r, lammps_repeats,
-                                 adhesion=model.adhesion != "none", friction=model.friction,
+                                 adhesion=model.adhesion_model.adhesive, friction=model.friction,
                                  skin=config.skin)
             row[f"lammps_{r}_ranks_ns"] = None if lm is None else lm["ns_per_particle_step"]
         rows.append(row)
@@ -343,32 +302,32 @@ def time_switches(full_config, state, material, steps: int, repeats: int, lammps
 
 def breakdown(config, state, material, repeats: int = 10) -> list[dict]:
     """ns per particle of separately compiled parts of the jaxbed step on this bed."""
-    eng = run.engine_for(config, state, material)
-    state = eng.prime(state._replace(dt=jnp.asarray(DT)), material, None)
+    eng = model_for(config, state, material).engine
+    state = eng.prime(state._replace(dt=jnp.asarray(DT)), Materials(material))
     b, nb = state.bodies, state.neighbors
     n = int(b.radius.shape[0])
     histories = (state.pair_history, state.wall_history)
-    forces = run.jit(dem.make_forces(config))
-    pair_forces = run.jit(dem.make_forces(dataclasses.replace(config, walls=False, gravity=0.0)))
-    advance = run.jit(dem.make_advance(config))
-    needs = run.jit(dem.make_refresh(config, eng.fns)[1])
+    forces = jit(dem.make_forces(config))
+    pair_forces = jit(dem.make_forces(dataclasses.replace(config, walls=False, gravity=0.0)))
+    advance = jit(dem.make_advance(config))
+    needs = jit(dem.make_refresh(config, eng.fns)[1])
 
-    @run.jit
+    @jit
     def gather(b, nb):
         return [x[k] for x in (b.position, b.velocity, b.spin, b.radius, b.mass)
                 for k in (nb.i, nb.j)]
 
-    @run.jit
+    @jit
     def sums(f, arm, nb):
         return (neighbors.particle_sums(f, nb.partner_slots, antisymmetric=True),
                 b.radius[:, None] * neighbors.particle_sums(arm, nb.partner_slots, False))
 
-    @run.jit
+    @jit
     def rebuild(nb, position, radius, pair_history, wall_history):
         new = eng.fns.rebuild(nb, position, radius)
         return new, neighbors.remap_memories(nb, new, pair_history, wall_history, n)
 
-    update = run.jit(eng.fns.update)
+    update = jit(eng.fns.update)
     spec = eng.fns.spec
     spare = 0.5 * (spec.candidate_skin - spec.skin)
     nudged = b.position.at[0, 2].add(0.5 * (0.5 * spec.skin + spare))  # slots, not candidates
@@ -378,7 +337,7 @@ def breakdown(config, state, material, repeats: int = 10) -> list[dict]:
     geometry = pair_geometry(separation, b.velocity[nb.i], b.velocity[nb.j], b.spin[nb.i],
                              b.spin[nb.j], b.radius[nb.i], b.radius[nb.j], nb.j < n)
     constants = materials.pair_constants(material, b.radius[nb.i], b.radius[nb.j])
-    laws = {friction: run.jit(make_contact_force(dataclasses.replace(config.model,
+    laws = {friction: jit(make_contact_force(dataclasses.replace(config.model,
                                                                       friction=friction)))
             for friction in (True, False)}
     parts = {
@@ -407,17 +366,17 @@ def trace_chunk(config, state, material, steps: int, top: int = 15) -> list[dict
     """Where a chunk's time goes: the XLA:CPU operations of one traced chunk of `steps` steps
     (jax.profiler, Perfetto trace), by total time; µs per step and share of all operation time
     (operations on XLA's threads overlap, so the total exceeds the wall time when both run)."""
-    eng = run.engine_for(config, state, material)
-    state = eng.prime(state._replace(dt=jnp.asarray(DT)), material, None)
-    jax.block_until_ready(eng.chunk(state, material, None, min(steps, WARM_STEPS)))
+    eng, m = model_for(config, state, material).engine, Materials(material)
+    state = State(eng.prime(state._replace(dt=jnp.asarray(DT)), m))
+    jax.block_until_ready(eng.chunk(state, m, min(steps, WARM_STEPS)))
     with tempfile.TemporaryDirectory(prefix="dem_throughput_trace_") as folder:
         with jax.profiler.trace(folder, create_perfetto_trace=True):
-            jax.block_until_ready(eng.chunk(state, material, None, steps))
+            jax.block_until_ready(eng.chunk(state, m, steps))
         with gzip.open(next(pathlib.Path(folder).rglob("*.trace.json.gz"))) as f:
             events = json.load(f)["traceEvents"]
     spent = collections.Counter()
     for e in events:
-        if e.get("ph") == "X" and e.get("args", {}).get("hlo_module") in ("jit_chunk", "jit_particle_steps"):
+        if e.get("ph") == "X" and e.get("args", {}).get("hlo_module") == "jit_chunk":
             spent[e["args"].get("hlo_op", e["name"])] += e["dur"]
     total = sum(spent.values())
     return [dict(operation=name, us_per_step=us / steps, percent=100.0 * us / total)

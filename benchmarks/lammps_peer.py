@@ -28,14 +28,15 @@ How each piece of the model maps onto LAMMPS 2025.7 (`pair_style granular`, `fix
   length); its pair torques use the lever arm r_i − δ/2 instead of r_i (walls: r_i).
   `rolling none`, `twisting none`.
 - §6: `fix nve/sphere` (velocity Verlet, I = 2/5 m r²), `fix gravity`, walls of infinite mass
-  with r* = r_i and the particle's E, ν (LAMMPS's `wall` mixing; `--check` verifies K_n).
+  with r* = r_i and the particle's E, ν (LAMMPS's `wall` mixing; the parity tests verify K_n).
 The domain is split among ranks along y only (`processors 1 * 1`): a bed fills the bottom of the
 tall box, so LAMMPS's default split along z would leave one rank with every particle.
 
-`python benchmarks/lammps_peer.py --check` verifies the mapping: static pair and wall forces
-against `jaxbed.materials` (to 1e-9), head-on restitution = e, and pair and wall impacts against
-`jaxbed.collision` at the same Δt (to 1e-9; oblique only where the slip resets cannot differ).
-`--n 4400 --steps 2000` times a packed lattice bed on 1 and 2 ranks, with and without adhesion.
+`tests/test_lammps_parity.py` verifies the mapping (it skips where LAMMPS is not installed):
+static pair and wall forces against `jaxbed.materials` (to 1e-9), head-on restitution = e, and
+pair and wall impacts against `jaxbed.collision` at the same Δt (to 1e-9; oblique only where the
+slip resets cannot differ). `--n 4400 --steps 2000` times a packed bed on 1 and 2 ranks, with and
+without adhesion.
 """
 
 from __future__ import annotations
@@ -51,17 +52,17 @@ import sys
 import tempfile
 import time
 
+import jax
 import numpy as np
 
 if __package__ in (None, ""):  # run as a script: the repository root holds jaxbed
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from jaxbed import materials  # noqa: E402
+from jaxbed import materials, particles  # noqa: E402
 from jaxbed.materials import GRAVITY, Material  # noqa: E402
 from jaxbed.neighbors import DEFAULT_SKIN  # noqa: E402
 
 TABLE1_BOX = (0.36e-3, 3.6e-3, 9e-3)  # m, docs/model.md §1
-TABLE1_DIAMETER = (60e-6, 6e-6, 47.6e-6, 72.4e-6)  # mean, sd, min, max (m), docs/model.md §1
 SKIN = DEFAULT_SKIN  # neighbour skin (m): that of jaxbed's pair slots
 LOG_TAIL_LINES = 40
 
@@ -259,58 +260,7 @@ def run_lammps(positions, radii, box, material: Material = Material(), steps: in
                 log_tail="\n".join(log.splitlines()[-LOG_TAIL_LINES:]))
 
 
-def table1_diameters(n: int, rng: np.random.Generator):
-    """n diameters from Table 1's truncated Gaussian (§1), by rejection, m."""
-    mean, sd, lo, hi = TABLE1_DIAMETER
-    out = np.empty(0)
-    while out.size < n:
-        d = rng.normal(mean, sd, 2 * n)
-        out = np.concatenate([out, d[(d >= lo) & (d <= hi)]])
-    return out[:n]
-
-
-def packed_bed(n: int = 4400, box=TABLE1_BOX, seed: int = 0, max_overlap: float = 1e-9,
-               iterations: int = 5000):
-    """A packed test bed: Table 1 sizes (§1) on a jittered simple-cubic lattice of the mean
-    diameter filling the box from the bottom, pushed apart until no overlap exceeds `max_overlap`
-    (m). Returns (positions (N, 3), radii (N,)), m. Development stand-in for a settled bed."""
-    from scipy.spatial import cKDTree
-
-    lx, ly, lz = box
-    rng = np.random.default_rng(seed)
-    radii = 0.5 * table1_diameters(n, rng)
-    r_max, a = radii.max(), TABLE1_DIAMETER[0]
-    nx, ny = max(int(lx // a), 1), int((ly - 2 * r_max) // a) + 1
-    nz = -(-n // (nx * ny))
-    if r_max + (nz - 1) * a > lz - r_max:
-        raise ValueError(f"n = {n}: more particles than the box {box} holds on the lattice")
-    k = np.arange(n)
-    pos = np.column_stack([(k % nx + 0.5) * lx / nx, r_max + (k // nx % ny) * a, r_max + k // (nx * ny) * a])
-    pos += rng.uniform(-0.02 * a, 0.02 * a, pos.shape)
-    lo = np.column_stack([np.zeros(n), radii, radii])
-    hi = np.column_stack([np.full(n, np.inf), ly - radii, lz - radii])
-    size = np.array([lx, 2 * ly, 2 * lz])  # periodic in x only: y, z never wrap
-    for _ in range(iterations):
-        pos[:, 0] %= lx
-        pos = np.clip(pos, lo, hi)
-        i, j = cKDTree(pos, boxsize=size).query_pairs(2 * r_max, output_type="ndarray").T
-        sep = pos[j] - pos[i]
-        sep[:, 0] -= lx * np.round(sep[:, 0] / lx)
-        dist = np.linalg.norm(sep, axis=1)
-        excess = radii[i] + radii[j] - dist - 0.5 * max_overlap
-        push = excess > 0
-        if not np.any(excess > 0.5 * max_overlap):
-            break
-        shift = (0.5 * excess[push] / dist[push])[:, None] * sep[push]
-        np.add.at(pos, i[push], -shift)
-        np.add.at(pos, j[push], shift)
-    else:
-        raise RuntimeError(f"packed_bed: overlaps still above {max_overlap} m after {iterations} passes")
-    pos[:, 0] %= lx
-    return np.clip(pos, lo, hi), radii
-
-
-def _final_atoms(material, positions, radii, box, fields, *, velocities=None, steps=0, dt=1e-9,
+def final_atoms(material, positions, radii, box, fields, *, velocities=None, steps=0, dt=1e-9,
                  adhesion=False) -> np.ndarray:
     """Per-atom `fields` (LAMMPS dump names) after `steps` steps without gravity, (N, len(fields))."""
     cmds = _header() + _model_commands(
@@ -324,117 +274,24 @@ def _final_atoms(material, positions, radii, box, fields, *, velocities=None, st
     return np.array([[float(v) for v in row.split()[1:]] for row in rows])
 
 
-def check(material: Material = Material(), verbose: bool = True) -> bool:
-    """Compare LAMMPS with jaxbed: static forces (§3, §4), restitution (§3), oblique impacts (§5).
-
-    Prints each comparison; returns whether all agree.
-    """
-    from jaxbed import collision
-    from jaxbed.contact import ContactModel
-
-    box, c = (1e-3, 1e-3, 1e-3), 0.5e-3
-    ok = True
-
-    def report(name, got, want, rtol):
-        nonlocal ok
-        good = abs(got - want) <= rtol * abs(want)
-        ok &= good
-        if verbose:
-            print(f"{'ok  ' if good else 'FAIL'} {name}: LAMMPS {got:.10e}, expected {want:.10e} "
-                  f"(rel. diff {abs(got - want) / abs(want):.1e}, tol {rtol:.0e})")
-
-    # Static pair of unequal radii, δ = 0.2 µm along x: F on 1 = −(K_n δ^{3/2} − F_a) x̂ (§3, §4).
-    r1, r2, delta = 30e-6, 25e-6, 2e-7
-    radii = np.array([r1, r2])
-    pos = np.array([[c, c, c], [c + r1 + r2 - delta, c, c]])
-    pc = materials.pair_constants(material, r1, r2)
-    hertz, f_a = float(pc.k_n) * delta**1.5, float(materials.pull_off_force(pc))
-    force = {adh: _final_atoms(material, pos, radii, box, ("fx", "fy", "fz"), adhesion=adh)
-             for adh in (False, True)}
-    for adh, f in force.items():
-        want = -(hertz - (f_a if adh else 0.0))
-        report(f"pair force on atom 1 along x, adhesion {'on ' if adh else 'off'}", f[0, 0], want, 1e-9)
-        report(f"pair force on atom 2 along x, adhesion {'on ' if adh else 'off'}", f[1, 0], -want, 1e-9)
-    report("adhesion (lepton) force on atom 1 along +x = 2π r* Δγ", force[True][0, 0] - force[False][0, 0],
-           f_a, 1e-9)
-    apart = np.array([[c, c, c], [c + r1 + r2 + 1e-7, c, c]])
-    f_apart = _final_atoms(material, apart, radii, box, ("fx", "fy", "fz"), adhesion=True)
-    good = bool(np.all(f_apart == 0.0))
-    ok &= good
-    if verbose:
-        print(f"{'ok  ' if good else 'FAIL'} no force 0.1 µm out of contact, adhesion on: {f_apart[0]}")
-    # Static sphere on the bottom wall: F_z = K_n δ^{3/2} − F_a with r* = r_i (§2, §6).
-    wall = np.array([[c, c, r1 - delta]])
-    wc = materials.wall_constants(material, r1)
-    for adh in (False, True):
-        f = _final_atoms(material, wall, radii[:1], box, ("fz",), adhesion=adh)
-        want = float(wc.k_n) * delta**1.5 - (float(materials.pull_off_force(wc)) if adh else 0.0)
-        report(f"bottom-wall force along z, adhesion {'on ' if adh else 'off'}", f[0, 0], want, 1e-9)
-    # Head-on restitution without adhesion: rebound/impact speed = e (§3), pair and wall, 0.2 m/s.
-    # The pair starts 1e-12 (relative) apart: touching to round-off could switch the constant
-    # adhesion on a step early. Velocities in the centre-of-mass frame, as jaxbed's.
-    v, dt, steps = 0.2, 1e-9, 20000
-    pair = np.array([[c, c, c], [c + (r1 + r2) * (1 + 1e-12), c, c]])
-    share = radii[::-1] ** 3 / np.sum(radii**3)
-    pair_v = np.array([[share[0] * v, 0, 0], [-share[1] * v, 0, 0]])
-    out = _final_atoms(material, pair, radii, box, ("vx",), velocities=pair_v, steps=steps, dt=dt)
-    report("pair restitution", (out[1, 0] - out[0, 0]) / v, float(material.restitution), 1e-5)
-    # With adhesion (the lepton pair term; the wall's `fix addforce`) against jaxbed's collision.
-    out = _final_atoms(material, pair, radii, box, ("vx",), velocities=pair_v, steps=steps, dt=dt,
-                       adhesion=True)
-    ref = collision.head_on(material, 2 * r1, 2 * r2, v, dt=dt, n_steps=steps)
-    report("pair head-on impact with adhesion: rebound speed", out[1, 0] - out[0, 0], float(ref.rebound),
-           1e-9)
-    out = _final_atoms(material, np.array([[c, c, r1]]), radii[:1], box, ("vz",),
-                       velocities=np.array([[0, 0, -v]]), steps=steps, dt=dt, adhesion=True)
-    ref = collision.head_on(material, 2 * r1, None, v, dt=dt, n_steps=steps)
-    report("wall head-on impact with adhesion: rebound speed", out[0, 0], float(ref.rebound), 1e-9)
-    # Sphere–wall impacts against jaxbed's own two-body collision (same dt): normal rebound,
-    # tangential velocity and spin. Exact where §5's slip reset and LAMMPS's differ in nothing:
-    # no damping (e = 1), or no slip (μ_f = 100, 5°); the Table 1 case at 40° shows the reset.
-    cases = [("Table 1 material, head-on", material, 0.0, True),
-             ("e = 1, 40° (slips)", material.replace(restitution=1.0), 40.0, True),
-             ("μ_f = 100, 5° (sticks)", material.replace(friction=100.0), 5.0, True),
-             ("Table 1 material, 40° (LAMMPS's slip reset)", material, 40.0, False)]
-    for name, mat, degrees, exact in cases:
-        angle = math.radians(degrees)
-        vel = np.array([[v * math.tan(angle), 0.0, -v]])
-        got = _final_atoms(mat, np.array([[c, c, r1]]), radii[:1], box, ("vx", "vz", "omegay"),
-                           velocities=vel, steps=steps, dt=dt)[0]
-        ref = collision.oblique(mat, 2 * r1, None, v, angle, model=ContactModel(adhesion="none"), dt=dt,
-                                n_steps=steps)
-        report(f"wall impact, {name}: rebound speed", got[1], float(ref.rebound), 1e-9)
-        if degrees == 0.0:
-            report("wall restitution", got[1] / v, float(mat.restitution), 1e-5)
-            continue
-        # contact point: v + ω × (−r ẑ) = v − r ω_y x̂
-        if exact:
-            report(f"wall impact, {name}: tangential velocity", got[0], float(ref.tangential), 1e-9)
-            report(f"wall impact, {name}: contact-point velocity", got[0] - r1 * got[2],
-                   float(ref.tangential_contact), 1e-9)
-        elif verbose:
-            print(f"info {name}: tangential velocity LAMMPS {got[0]:.6e}, jaxbed {float(ref.tangential):.6e} "
-                  f"(rel. diff {abs(got[0] / float(ref.tangential) - 1):.1e}; known, not checked)")
-    if verbose:
-        print("all checks passed" if ok else "SOME CHECKS FAILED")
-    return bool(ok)
+def packed_bed(n: int = 4400, box=TABLE1_BOX, seed: int = 0, fill_fraction: float = 0.6):
+    """A random dense packing of n Table 1 particles (§1) from the floor of `box`
+    (`particles.random_packing`). Returns (positions (N, 3), radii (N,)), m."""
+    radii = 0.5 * np.asarray(particles.truncated_gaussian_diameters(jax.random.PRNGKey(seed), n))
+    return particles.random_packing(radii, box, fill_fraction, seed=seed), radii
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--check", action="store_true",
-                   help="compare LAMMPS's forces, restitution and impacts with jaxbed's")
-    p.add_argument("--n", type=int, default=4400, help="particles in the packed lattice bed")
+    p.add_argument("--n", type=int, default=4400, help="particles in the packed bed")
     p.add_argument("--steps", type=int, default=2000)
     p.add_argument("--dt", type=float, default=1e-7, help="s")
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     p.add_argument("--adhesion", choices=["on", "off", "both"], default="both")
     p.add_argument("--repeats", type=int, default=1, help="runs per setting; the fastest is shown")
     args = p.parse_args(argv)
-    if args.check:
-        return 0 if check() else 1
     positions, radii = packed_bed(args.n)
-    print(f"packed lattice bed: N = {len(radii)}, top z = {positions[:, 2].max() * 1e3:.2f} mm, "
+    print(f"packed bed: N = {len(radii)}, top z = {positions[:, 2].max() * 1e3:.2f} mm, "
           f"box {TABLE1_BOX} m, {args.steps} steps of {args.dt} s")
     for adh in {"on": [True], "off": [False], "both": [False, True]}[args.adhesion]:
         for ranks in args.ranks:

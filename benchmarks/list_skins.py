@@ -1,7 +1,7 @@
 """What the neighbour skins cost in a moving bed (issue 3; `jaxbed.neighbors`, two tiers).
 
 A built-in scene (default `settle`: 800 Table 1 particles falling onto the floor, no gas) runs for
-`--t-end` s from its initial state once per (skin, list_skin) pair, through `run.run` (the
+`--t-end` s from its initial state once per (skin, list_skin) pair, through `jaxbed.run` (the
 production path: compiled chunks, host checks, the §7 Δt), after a short untimed run that compiles
 the engine. Rows: wall time, particle steps, ns per particle-step, slot rebuilds, cell-list builds,
 pair slots at the end and the final kinetic energy, which must not depend on the skins (the force
@@ -21,7 +21,8 @@ import time
 
 import jaxbed  # noqa: F401  (float64)
 from benchmarks.common import format_table, machine_info, write_results
-from jaxbed import run, simulate
+from jaxbed.driver import run
+from jaxbed.model import build
 from jaxbed.scenes import load_scene
 
 PAIRS_UM = ((12.0, 12.0), (2.0, 12.0), (1.0, 12.0))  # (skin, list_skin), µm
@@ -34,17 +35,16 @@ COLUMNS = [("skin_um", "skin µm", ".1f"), ("list_skin_um", "list skin µm", ".1
 
 def time_scene(scene, t_end: float) -> dict:
     """Wall time and list statistics of `scene` run for `t_end` s (after a compiling run)."""
-    config = simulate.dem_config(scene)
-    state = simulate.initial_state(scene, config)
-    gas = simulate.gas_config(scene) if scene.physics.gas else None
-    options = dict(dt=scene.run.dt, progress=False, gas=gas)
-    warm = 2 * gas.dt if gas is not None else 20 * float(state.dt)
-    run.run(config, state, scene.material, t_end=warm, chunk_steps=1, **options)
+    model, state = build(scene)
+    gas = model.gas
+    options = dict(dt=scene.run.dt, progress=False)
+    warm = 2 * gas.dt if gas is not None else 20 * float(state.particles.dt)
+    run(model, state, t_end=warm, chunk_steps=1, **options)
     tic = time.perf_counter()
-    result = run.run(config, state, scene.material, t_end=t_end,
-                     chunk_steps=50 if gas is not None else 10**6, **options)
+    result = run(model, state, t_end=t_end, chunk_steps=50 if gas is not None else 10**6,
+                 **options)
     wall = time.perf_counter() - tic
-    end = result.state
+    end = result.state.particles
     n, steps = int(end.bodies.radius.shape[0]), int(end.step)
     return dict(wall_s=wall, steps=steps, ns_per_particle_step=1e9 * wall / (n * steps),
                 slot_rebuilds=int(end.neighbors.rebuilds),

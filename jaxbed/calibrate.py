@@ -196,7 +196,7 @@ def make_rebound_curve(material: Material = Material(), d=60e-6, speeds=0.01, *,
         m = material.replace(alpha=alpha, work_of_adhesion=work_of_adhesion)
         out = collision.head_on(m, d, d, speeds, model=model, steps_per_period=steps_per_period,
                                 n_steps=n_steps)
-        if model.adhesion != "constant":
+        if not model.adhesion_model.step_at_contact:
             return out
         c = materials.pair_constants(m, 0.5 * d, 0.5 * d)
         return exit_smoothed(out, materials.pull_off_force(c) / c.m_eff, n_steps)
@@ -251,7 +251,7 @@ def fit_adhesion(material: Material = Material(), d=60e-6, *, speeds=None, rebou
     curve = speeds is not None or rebounds is not None
     if curve == (critical_velocity is not None):
         raise ValueError("fit_adhesion: give either speeds and rebounds, or critical_velocity")
-    if model.adhesion == "none":
+    if not model.adhesion_model.adhesive:
         raise ValueError("model.adhesion = 'none': an adhesive fit needs an adhesion model")
     alpha0 = float(material.damping_constant() if alpha_init is None else alpha_init)
     gamma0 = float(material.work_of_adhesion if work_of_adhesion_init is None
@@ -270,9 +270,9 @@ def fit_adhesion(material: Material = Material(), d=60e-6, *, speeds=None, rebou
         alpha, gamma = (float(v) for v in jnp.exp(fit.params))
         return AdhesionFit(alpha, gamma, fit.loss_history, fit.iterations, fit.converged)
 
-    if model.adhesion != "constant":
+    if not model.adhesion_model.step_at_contact:
         raise ValueError(f"model.adhesion = {model.adhesion!r}: the v_c ∝ Δγ^(5/6) scaling is"
-                         " exact only for 'constant' adhesion")
+                         " exact only for an adhesion that is a step at contact ('constant')")
     if not critical_velocity > 0:
         raise ValueError(f"critical_velocity = {critical_velocity!r}: must be > 0 m/s")
     start = material.replace(alpha=alpha0, work_of_adhesion=gamma0)

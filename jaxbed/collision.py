@@ -19,9 +19,8 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxbed import materials, timestep
-from jaxbed.contact import (ContactHistory, ContactModel, adhesion, make_contact_force,
-                            pair_geometry, plane_geometry, torques)
+from jaxbed import assembly, materials, timestep
+from jaxbed.contact import ContactHistory, ContactModel
 from jaxbed.integrate import Bodies, make_velocity_verlet
 from jaxbed.materials import Material
 
@@ -48,7 +47,7 @@ class Collision(NamedTuple):
 
 def _setup(material, d1, d2, speed, angle, wall_material, model, steps_per_period, dt):
     r1 = 0.5 * d1
-    start = adhesion.interaction_start(model.adhesion, materials.wall_constants(material, r1))
+    start = model.adhesion_model.interaction_start(materials.wall_constants(material, r1))
     rel = jnp.stack([speed * jnp.tan(angle), 0.0 * speed, -speed])
     if d2 is None:
         c = materials.wall_constants(material, r1, wall_material)
@@ -66,30 +65,31 @@ def _setup(material, d1, d2, speed, angle, wall_material, model, steps_per_perio
         gap = r1 + r2 - start
         position = jnp.stack([jnp.zeros(3), jnp.stack([0.0 * gap, 0.0 * gap, -gap])])
     if dt is None:
-        f_adh = 0.0 if model.adhesion == "none" else materials.pull_off_force(c)
+        f_adh = model.adhesion_model.pull_off_force(c)
         dt = timestep.collision_timestep(speed, c, f_adh, steps_per_period)
     zeros = jnp.zeros_like(position)
     bodies = Bodies(position, velocity, zeros, radius, mass, zeros, zeros)
-    return bodies, c, start, dt
+    return bodies, start, dt
 
 
-def _make_forces(model: ContactModel, c, wall: bool, start):
-    contact_force = make_contact_force(model)
+def _make_forces(model: ContactModel, wall: bool, start):
+    """The two-body forces through `jaxbed.assembly`, on one slot: the pair (0, 1), or sphere 0
+    against the plane δ = 0 at `start` below it."""
+    one, other = jnp.zeros((1,), jnp.int32), jnp.ones((1,), jnp.int32)
+    pair_forces = assembly.make_pair_forces(model, lambda x_j, x_i: x_j - x_i)
+    wall_forces = assembly.make_wall_forces(model)
 
-    def forces(b: Bodies, history, dt):
+    def forces(b: Bodies, history, material, wall_material, dt):
         if wall:
-            point = jnp.stack([0.0, 0.0, -(b.radius[0] - start)])
-            g = plane_geometry(b.position[0], b.velocity[0], b.spin[0], b.radius[0], point,
-                               jnp.array([0.0, 0.0, 1.0]))
-            f = contact_force(c, g, history, dt)
-            force, torque = f.force[None], torques(f, g, b.radius[0])[None]
+            point = jnp.stack([0.0, 0.0, -(b.radius[0] - start)])[None]
+            s = wall_forces(b, one, point, jnp.array([[0.0, 0.0, 1.0]]), True, history,
+                            material, wall_material, dt)
+            force, torque = s.forces.force, b.radius[:1, None] * s.torque_arm
         else:
-            g = pair_geometry(b.position[1] - b.position[0], b.velocity[0], b.velocity[1],
-                              b.spin[0], b.spin[1], b.radius[0], b.radius[1])
-            f = contact_force(c, g, history, dt)
-            t_i, t_j = torques(f, g, b.radius[0], b.radius[1])
-            force, torque = jnp.stack([f.force, -f.force]), jnp.stack([t_i, t_j])
-        return force, torque, f.history, (g.overlap, f)
+            s = pair_forces(b, one, other, True, history, material, dt)
+            force = jnp.concatenate([s.forces.force, -s.forces.force])
+            torque = b.radius[:, None] * jnp.concatenate([s.torque_arm, s.torque_arm])
+        return force, torque, s.forces.history, (s.geometry.overlap[0], s.forces)
 
     return forces
 
@@ -99,10 +99,11 @@ def _make_forces(model: ContactModel, c, wall: bool, start):
 def _impact(material, d1, d2, speed, angle, wall_material, dt, model, steps_per_period, periods,
             n_steps, history):
     wall = d2 is None
-    bodies, c, start, dt = _setup(material, d1, d2, speed, angle, wall_material, model,
-                                  steps_per_period, dt)
+    bodies, start, dt = _setup(material, d1, d2, speed, angle, wall_material, model,
+                               steps_per_period, dt)
     n_steps = n_steps or int(math.ceil(periods * steps_per_period))
-    step = make_velocity_verlet(_make_forces(model, c, wall, start))
+    forces = _make_forces(model, wall, start)
+    step = make_velocity_verlet(lambda b, hist, dt: forces(b, hist, material, wall_material, dt))
 
     def body(carry, _):
         b, hist, t_contact, left, max_overlap = carry
@@ -110,10 +111,10 @@ def _impact(material, d1, d2, speed, angle, wall_material, dt, model, steps_per_
         touching = overlap > 0
         t_contact = t_contact + jnp.where(touching & ~left, dt, 0.0)
         left = left | (~touching & (t_contact > 0))
-        out = (overlap, f.normal_force, f.tangential) if history else None
+        out = (overlap, f.normal_force[0], f.tangential[0]) if history else None
         return (b, hist, t_contact, left, jnp.maximum(max_overlap, overlap)), out
 
-    init = (bodies, ContactHistory.zeros(), 0.0 * dt, jnp.array(False), -jnp.inf * dt)
+    init = (bodies, ContactHistory.zeros((1,)), 0.0 * dt, jnp.array(False), -jnp.inf * dt)
     (b, _, t_contact, _, max_overlap), out = jax.lax.scan(body, init, None, length=n_steps)
 
     if wall:
@@ -188,7 +189,7 @@ def critical_velocity(material: Material, d1, d2, *, model: ContactModel = Conta
     once and keeps the sub-interval where sticking turns into separating. `bracket` is in units
     of `velocity_scale`; the relative width after `rounds` is bracket ratio^(1/(points+1)^rounds).
     """
-    if model.adhesion == "none":
+    if not model.adhesion_model.adhesive:
         zero = jnp.zeros_like(jnp.asarray(d1, dtype=float))
         return CriticalVelocity(zero, zero, zero, jnp.ones_like(zero, dtype=bool))
     scale = velocity_scale(material, d1, d2)

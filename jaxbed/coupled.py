@@ -12,12 +12,14 @@ A coupled step, in order:
 3. the particles take n_sub = Δt_f/Δt DEM steps.
 
 `make_coupled_step` is the pure, scan-able form (jit, vmap and grad act on it);
-`jaxbed.run.run(..., gas=...)` drives the same update in compiled chunks with the host checks.
+`make_coupled_steps` the forward loop of the driver's compiled chunks (`jaxbed.engine`); both
+are built from the same stages.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -70,23 +72,82 @@ def check_domain(config: dem.DEMConfig, gas: GasConfig) -> None:
                          f"but the particles' box is {config.box} m: they must be the same")
 
 
-def make_coupled_step(config: dem.DEMConfig, gas: GasConfig, fns, n_sub: int):
-    """step(state, gas_state, material, wall_material=None) -> (state, gas_state, GasInfo): one
-    gas step of Δt_f and `n_sub` DEM steps of `state.dt` (= Δt_f/n_sub; a `lax.scan`)."""
+class GasReport(NamedTuple):
+    """What a run of coupled steps carried out of its gas steps."""
+
+    converged: Any  # every gas step's solves reached their tolerances
+    continuity: Any  # max |∇·(εu) + ∂ε/∂t| (1/s)
+    courant: Any  # max |u| Δt_f / h
+    iterations: Any  # most pressure CG iterations of a step
+    pressure_drop: Any  # mean over the gas steps (Pa, §10)
+    inlet_velocity: Any  # mean superficial inlet velocity over the gas steps (m/s)
+
+
+def _make_stages(config: dem.DEMConfig, gas: GasConfig, particle_steps):
+    """stages(state, gas_state, material, wall_material, n_sub) -> (state, gas_state, GasInfo,
+    pressure drop, particle info): stages 1–3 above, the particles advanced by
+    `particle_steps(state, material, wall_material, n_sub, external)`."""
     check_domain(config, gas)
     update = make_gas_update(gas)
+
+    def stages(state: dem.ParticleState, gas_state: GasState, material, wall_material, n_sub):
+        gas_state, external, info = update(gas_state, state.bodies)
+        drop = pressure_drop(gas, gas_state, state.bodies, external)
+        state, particle_info = particle_steps(state, material, wall_material, n_sub, external)
+        return state, gas_state, info, drop, particle_info
+
+    return stages
+
+
+def make_coupled_step(config: dem.DEMConfig, gas: GasConfig, fns, n_sub: int):
+    """step(state, gas_state, material, wall_material=None) -> (state, gas_state, GasInfo): one
+    gas step of Δt_f and `n_sub` DEM steps of `state.dt` (= Δt_f/n_sub; a `lax.scan`, so
+    reverse-mode AD works)."""
     dem_step = dem.make_dem_step(config, fns)
 
-    def step(state: dem.ParticleState, gas_state: GasState, material, wall_material=None):
-        gas_state, external, info = update(gas_state, state.bodies)
-
+    def scanned(state, material, wall_material, n, external):
         def body(s, _):
             return dem_step(s, material, wall_material, external)[0], None
 
-        state = jax.lax.scan(body, state, None, length=n_sub)[0]
+        return jax.lax.scan(body, state, None, length=n)[0], None
+
+    stages = _make_stages(config, gas, scanned)
+
+    def step(state: dem.ParticleState, gas_state: GasState, material, wall_material=None):
+        state, gas_state, info, _, _ = stages(state, gas_state, material, wall_material, n_sub)
         return state, gas_state, info
 
     return step
+
+
+def make_coupled_steps(config: dem.DEMConfig, gas: GasConfig, fns):
+    """steps(state, gas_state, material, wall_material, n) -> (state, gas_state, StepInfo,
+    GasReport): `n` (traced) coupled steps, each with its Δt_f/Δt particle steps of
+    `dem.make_dem_steps` (forward only; `make_coupled_step` is the differentiable form)."""
+    stages = _make_stages(config, gas, dem.make_dem_steps(config, fns))
+
+    def steps(state: dem.ParticleState, gas_state: GasState, material, wall_material, n):
+        n_sub = jnp.round(gas.dt / state.dt).astype(jnp.int32)
+
+        def body(_, carry):
+            state, gas_state, p, g = carry
+            state, gas_state, info, drop, particle_info = stages(state, gas_state, material,
+                                                                 wall_material, n_sub)
+            g = GasReport(g.converged & info.converged,
+                          jnp.maximum(g.continuity, info.continuity),
+                          jnp.maximum(g.courant, info.courant),
+                          jnp.maximum(g.iterations, info.pressure.iterations),
+                          g.pressure_drop + drop, g.inlet_velocity + info.inlet_velocity)
+            return state, gas_state, dem.merge_info(p, particle_info), g
+
+        zero = jnp.zeros(())
+        start = GasReport(jnp.array(True), zero, zero, jnp.zeros((), jnp.int32), zero, zero)
+        state, gas_state, p, g = jax.lax.fori_loop(0, n, body, (state, gas_state,
+                                                                dem.no_steps_info(), start))
+        g = g._replace(pressure_drop=g.pressure_drop / n, inlet_velocity=g.inlet_velocity / n)
+        return state, gas_state, p, g
+
+    return steps
 
 
 def pressure_drop(gas: GasConfig, gas_state: GasState, bodies: Bodies,

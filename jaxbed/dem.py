@@ -1,12 +1,13 @@
 """The particle phase: state, contact forces on the neighbour lists, one velocity-Verlet step
 (docs/model.md §1–§7).
 
-`make_dem_step(config, fns)` builds `step(state, material, wall_material=None, external=None)`,
-two stages:
+`make_dem_step(config, fns)` builds `step(state, material, wall_material=None, external=None)`
+and `make_dem_steps(config, fns)` a loop of them; they are the only places that know its two
+stages:
 `refresh` (rebuild the lists where the coming step will evaluate forces, if some particle has moved
 more than skin/2) and `advance` (one velocity-Verlet step on the lists as they are). The contact
-forces of pairs and walls come from `jaxbed.contact.make_contact_force`, the function the two-body
-studies verify, and the integrator is `jaxbed.integrate.make_velocity_verlet`. Everything that
+forces of pairs and walls come from `jaxbed.assembly`, the assembly the two-body studies verify,
+and the integrator is `jaxbed.integrate.make_velocity_verlet`. Everything that
 is off in `DEMConfig` (friction, adhesion, walls, gravity) is never traced. Materials are dynamic
 arguments (jit, vmap and grad act on their fields); the particle masses are the state's. An
 `ExternalForce` (the gas's drag and pressure force, frozen over a gas step, §8) is an optional
@@ -19,14 +20,13 @@ import dataclasses
 import math
 from typing import Any, NamedTuple
 
+import jax
 import jax.numpy as jnp
 from jax.ops import segment_sum
 
-from jaxbed import materials, neighbors, timestep
-from jaxbed.contact import (ContactHistory, ContactModel, adhesion, make_contact_force,
-                            pair_geometry, plane_geometry, torques)
+from jaxbed import assembly, materials, neighbors, timestep
+from jaxbed.contact import ContactHistory, ContactModel
 from jaxbed.contact.normal import hertz_energy
-from jaxbed.contact.vector import cross
 from jaxbed.integrate import Bodies, half_kick, kinetic_energy, make_velocity_verlet
 from jaxbed.materials import GRAVITY, Material
 
@@ -121,32 +121,19 @@ def neighbor_spec(config: DEMConfig, radius, material: Material | None = None,
     """The list spec of a scene with these radii (host side; capacities are filled by
     `neighbors.allocate`). The contact distance is 2 r_max plus the adhesion range (§4)."""
     r_max = float(jnp.max(radius))
-    reach = -float(adhesion.interaction_start(
-        config.model.adhesion, materials.pair_constants(material or Material(), r_max, r_max)))
+    reach = -float(config.model.adhesion_model.interaction_start(
+        materials.pair_constants(material or Material(), r_max, r_max)))
     return neighbors.NeighborSpec(
         box=config.box, contact_distance=2.0 * r_max + reach, reach=reach,
         skin=float(config.skin), walls=config.walls, capacities=capacities,
         all_pairs=config.all_pairs, list_skin=config.list_skin)
 
 
-def _pair_geometry(config: DEMConfig, b: Bodies, nb: neighbors.Neighbors):
-    n = b.position.shape[0]
-    i, j = nb.i, nb.j
-    separation = neighbors.periodic_x_displacement(config.box)(b.position[j], b.position[i])
-    r_i, r_j = b.radius[i], b.radius[j]
-    g = pair_geometry(separation, b.velocity[i], b.velocity[j], b.spin[i], b.spin[j], r_i, r_j,
-                      j < n)
-    return g, r_i, r_j
-
-
-def _wall_geometry(config: DEMConfig, b: Bodies, nb: neighbors.Neighbors):
-    n = b.position.shape[0]
-    p = nb.wall_particle
+def _wall_arrays(config: DEMConfig, b: Bodies, nb: neighbors.Neighbors):
+    """The wall slots' particles, planes and validity (padding slots hold particle N)."""
     points, normals = neighbors.wall_planes(config.box)
-    r = b.radius[p]
-    g = plane_geometry(b.position[p], b.velocity[p], b.spin[p], r, jnp.asarray(points)[nb.wall],
-                       jnp.asarray(normals)[nb.wall])
-    return g._replace(overlap=jnp.where(p < n, g.overlap, -1.0)), r
+    p = nb.wall_particle
+    return p, jnp.asarray(points)[nb.wall], jnp.asarray(normals)[nb.wall], p < b.position.shape[0]
 
 
 def omega_squared(overlap, c: materials.PairConstants):
@@ -170,36 +157,35 @@ def outside(config: DEMConfig, position):
 def make_forces(config: DEMConfig):
     """forces(bodies, nb, pair_history, wall_history, material, wall_material, dt) ->
     (force, torque, pair_history, wall_history, (max δ/r*, max ω²)): contact forces (§3–§5) on
-    the list slots, walls (§6) and gravity at `bodies.position`."""
-    contact_force = make_contact_force(config.model)
+    the list slots (`jaxbed.assembly`), walls (§6) and gravity at `bodies.position`."""
+    pair_forces = assembly.make_pair_forces(config.model,
+                                            neighbors.periodic_x_displacement(config.box))
+    wall_forces = assembly.make_wall_forces(config.model)
     friction = config.model.friction
     weight = jnp.array([0.0, 0.0, -config.gravity])
 
     def forces(b: Bodies, nb, pair_history, wall_history, material, wall_material, dt):
         n = b.position.shape[0]
-        g, r_i, r_j = _pair_geometry(config, b, nb)
-        c = materials.pair_constants(material, r_i, r_j)
-        f = contact_force(c, g, pair_history, dt)
-        force = neighbors.particle_sums(f.force, nb.partner_slots, antisymmetric=True)
+        s = pair_forces(b, nb.i, nb.j, nb.j < n, pair_history, material, dt)
+        force = neighbors.particle_sums(s.forces.force, nb.partner_slots, antisymmetric=True)
         torque = jnp.zeros_like(force)
         if friction:  # T = r n̂ × f_t on both particles (§5)
-            arm = cross(g.normal, f.tangential)
-            torque = b.radius[:, None] * neighbors.particle_sums(arm, nb.partner_slots,
+            torque = b.radius[:, None] * neighbors.particle_sums(s.torque_arm, nb.partner_slots,
                                                                  antisymmetric=False)
-        ratio = _max(g.overlap / c.r_eff)
-        stiffness = _max(omega_squared(g.overlap, c))
-        pair_history = f.history
+        ratio = _max(s.geometry.overlap / s.constants.r_eff)
+        stiffness = _max(omega_squared(s.geometry.overlap, s.constants))
+        pair_history = s.forces.history
         if config.walls:
-            gw, r = _wall_geometry(config, b, nb)
-            cw = materials.wall_constants(material, r, wall_material)
-            fw = contact_force(cw, gw, wall_history, dt)
-            force = force + segment_sum(fw.force, nb.wall_particle, n, indices_are_sorted=True)
+            p, *planes = _wall_arrays(config, b, nb)
+            w = wall_forces(b, p, *planes, wall_history, material, wall_material, dt)
+            force = force + segment_sum(w.forces.force, p, n, indices_are_sorted=True)
             if friction:
-                torque = torque + segment_sum(torques(fw, gw, r), nb.wall_particle, n,
+                torque = torque + segment_sum(b.radius[p][:, None] * w.torque_arm, p, n,
                                               indices_are_sorted=True)
-            ratio = jnp.maximum(ratio, _max(gw.overlap / r))
-            stiffness = jnp.maximum(stiffness, _max(omega_squared(gw.overlap, cw)))
-            wall_history = fw.history
+            ratio = jnp.maximum(ratio, _max(w.geometry.overlap / b.radius[p]))
+            stiffness = jnp.maximum(stiffness, _max(omega_squared(w.geometry.overlap,
+                                                                  w.constants)))
+            wall_history = w.forces.history
         if config.gravity:
             force = force + b.mass[:, None] * weight
         return force, torque, pair_history, wall_history, (ratio, stiffness)
@@ -260,11 +246,22 @@ def make_advance(config: DEMConfig):
     return advance
 
 
+def merge_info(a: StepInfo, b: StepInfo) -> StepInfo:
+    """The reductions of two runs of steps together (maxima; all finite)."""
+    return StepInfo(jnp.maximum(a.max_overlap_ratio, b.max_overlap_ratio),
+                    jnp.maximum(a.max_stiffness, b.max_stiffness), a.finite & b.finite)
+
+
+def no_steps_info() -> StepInfo:
+    """The reductions over no steps (the start of a merge)."""
+    return StepInfo(jnp.zeros(()), jnp.zeros(()), jnp.array(True))
+
+
 def make_dem_step(config: DEMConfig, fns: neighbors.NeighborFns):
     """step(state, material, wall_material=None, external=None) -> (state, StepInfo): refresh
     the lists if needed, then one velocity-Verlet step of length `state.dt` (§6). Scan it (jit
-    and grad work); `jaxbed.run` drives the same two stages with the rebuild test hoisted out of
-    the step loop."""
+    and grad work); `make_dem_steps` runs the same two stages with the rebuild test hoisted out
+    of the step loop."""
     refresh, _ = make_refresh(config, fns)
     advance = make_advance(config)
 
@@ -273,6 +270,35 @@ def make_dem_step(config: DEMConfig, fns: neighbors.NeighborFns):
         return advance(refresh(state), material, wall_material, external)
 
     return step
+
+
+def make_dem_steps(config: DEMConfig, fns: neighbors.NeighborFns):
+    """steps(state, material, wall_material, n, external=None) -> (state, StepInfo over the
+    steps): `n` (traced) steps of `make_dem_step`, the same rebuilds at the same steps. The
+    rebuild test is the condition of an inner `while_loop` whose body is the bare `advance`, and
+    `refresh` runs between inner loops: a `lax.cond` in every step would copy the lists and
+    springs each step (≈ 20 % of the step on XLA:CPU). Forward only (reverse-mode AD needs the
+    scan of `make_dem_step`)."""
+    refresh, needs = make_refresh(config, fns)
+    advance = make_advance(config)
+
+    def steps(state: ParticleState, material: Material, wall_material: Material | None, n,
+              external: ExternalForce | None = None):
+        def inner(carry):
+            state, k, info = carry
+            state, step_info = advance(state, material, wall_material, external)
+            return state, k + 1, merge_info(info, step_info)
+
+        def outer(carry):
+            state, k, info = carry
+            return jax.lax.while_loop(lambda c: (c[1] < n) & ~needs(c[0]), inner,
+                                      (refresh(state), k, info))
+
+        state, _, info = jax.lax.while_loop(lambda c: c[1] < n, outer,
+                                            (state, jnp.zeros((), jnp.int32), no_steps_info()))
+        return state, info
+
+    return steps
 
 
 def make_prime(config: DEMConfig):
@@ -304,12 +330,11 @@ def contacts(config: DEMConfig, state: ParticleState, material: Material,
              wall_material: Material | None = None) -> Contacts:
     """Overlaps δ and pair constants on the lists (§2)."""
     b, nb = state.bodies, state.neighbors
-    g, r_i, r_j = _pair_geometry(config, b, nb)
-    pc = materials.pair_constants(material, r_i, r_j)
+    pair_slots = assembly.make_pair_slots(neighbors.periodic_x_displacement(config.box))
+    g, pc = pair_slots(b, nb.i, nb.j, nb.j < b.position.shape[0], material)
     if config.walls:
-        gw, r = _wall_geometry(config, b, nb)
-        return Contacts(g.overlap, pc, gw.overlap, materials.wall_constants(material, r,
-                                                                            wall_material))
+        gw, cw = assembly.wall_slots(b, *_wall_arrays(config, b, nb), material, wall_material)
+        return Contacts(g.overlap, pc, gw.overlap, cw)
     empty = jnp.zeros((0,))
     return Contacts(g.overlap, pc, empty, materials.wall_constants(material, empty, wall_material))
 
@@ -318,6 +343,34 @@ def coordination(state: ParticleState, c: Contacts):
     """Particle–particle contacts (δ > 0) of each particle, (N,) int (§10)."""
     touching = (c.pair_overlap > 0).astype(jnp.int32)
     return neighbors.particle_sums(touching, state.neighbors.partner_slots, antisymmetric=False)
+
+
+def contact_list(config: DEMConfig, state: ParticleState, material: Material,
+                 wall_material: Material | None = None) -> dict:
+    """Every list slot's contact at the state's positions, as a record frame's `contacts`
+    (§3–§5, §10): i, j (a wall as j = −1 − its index: y = 0, y = Ly, z = 0, z = Lz), overlap δ
+    (m), the Tsuji repulsion f_n, the adhesive force F_adh and the pull-off force (N), the
+    tangential force f_t on i (N, 3-vector), and `touching` (δ > 0) to select the contacts. The
+    forces are those of the coming step's start: springs as stored, rotated to the current
+    normals, not advanced (Δt = 0)."""
+    b, nb, model = state.bodies, state.neighbors, config.model
+    n, zero_dt = b.position.shape[0], 0.0 * state.dt
+
+    def columns(i, j, s: assembly.SlotForces):
+        return dict(i=i, j=j, overlap=s.geometry.overlap, normal_force=s.forces.normal_force,
+                    adhesive_force=s.forces.adhesion, tangential_force=s.forces.tangential,
+                    pull_off_force=model.adhesion_model.pull_off_force(s.constants)
+                    * jnp.ones_like(s.geometry.overlap), touching=s.forces.touching)
+
+    pair_forces = assembly.make_pair_forces(model, neighbors.periodic_x_displacement(config.box))
+    parts = [columns(nb.i, nb.j, pair_forces(b, nb.i, nb.j, nb.j < n, state.pair_history,
+                                             material, zero_dt))]
+    if config.walls:
+        p, *planes = _wall_arrays(config, b, nb)
+        w = assembly.make_wall_forces(model)(b, p, *planes, state.wall_history, material,
+                                            wall_material, zero_dt)
+        parts.append(columns(p, -1 - nb.wall, w))
+    return {k: jnp.concatenate([part[k] for part in parts]) for k in parts[0]}
 
 
 def measurements(config: DEMConfig, state: ParticleState, material: Material,
@@ -363,6 +416,6 @@ def stable_timestep(config: DEMConfig, state: ParticleState, material: Material,
     n_c = config.steps_per_period
     dt = period / n_c
     for k in impacts:
-        f_adh = 0.0 if config.model.adhesion == "none" else materials.pull_off_force(k)
+        f_adh = config.model.adhesion_model.pull_off_force(k)
         dt = jnp.minimum(dt, timestep.collision_timestep(speed, k, f_adh, n_c))
     return dt

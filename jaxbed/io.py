@@ -30,7 +30,8 @@ UNITS = {
     "time": "s", "position": "m", "velocity": "m/s", "spin": "rad/s", "radius": "m",
     "mass": "kg", "force": "N", "torque": "N m", "coordination": "1", "kinetic_energy": "J",
     "mean_coordination": "1", "dt": "s", "gas_velocity": "m/s", "pressure": "Pa",
-    "voidage": "1", "pressure_drop": "Pa", "inlet_velocity": "m/s",
+    "gas_fraction": "1", "pressure_drop": "Pa", "inlet_velocity": "m/s", "overlap": "m",
+    "normal_force": "N", "adhesive_force": "N", "pull_off_force": "N", "tangential_force": "N",
 }
 _GROUPS = ("grid", "contacts")
 

@@ -1,10 +1,9 @@
-"""Particle sizes, loose packings, initial states and their arrays (docs/model.md §1, §6, §7).
+"""Particle sizes, loose packings and the arrays of a particle state (docs/model.md §1).
 
     radius = 0.5 * truncated_gaussian_diameters(key, n)
     position = lattice_packing(key, radius, config.box)
-    state = make_state(config, material, position, radius)
-    state = settle(config, material, state, duration=0.02)      # a packed bed under gravity
-    arrays = state_to_arrays(state)                               # checkpoint: numpy, by name
+    model, state = jaxbed.model.make_state(config, material, position, radius)
+    arrays = state_to_arrays(state.particles)                     # numpy, by name
 """
 
 from __future__ import annotations
@@ -15,11 +14,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxbed import dem, materials, neighbors, run
+from jaxbed import neighbors
 from jaxbed.contact import ContactHistory
-from jaxbed.dem import DEMConfig, ParticleState
+from jaxbed.dem import ParticleState
 from jaxbed.integrate import Bodies
-from jaxbed.materials import Material
 
 DIAMETER_MEAN = 60e-6  # m, §1
 DIAMETER_SD = 6e-6
@@ -85,87 +83,55 @@ def lattice_packing(key, radius, box, *, gap: float = 0.1, bottom: float = 0.0):
     return centres + jax.random.uniform(k_jitter, (n, 3), minval=-jitter, maxval=jitter)
 
 
-def make_state(config: DEMConfig, material: Material, position, radius, velocity=None, spin=None,
-               *, dt: float | None = None, wall_material: Material | None = None,
-               expect_packed: bool = True) -> ParticleState:
-    """A state at rest (or with the given velocities and spins, m/s and rad/s) with lists
-    allocated, forces primed, and Δt fixed or, when `dt` is None, from the §7 rule.
-    `expect_packed` reserves list buffers for a packed bed of these particles
-    (`neighbors.packed_capacities` × capacity_factor), so a loose packing settles without
-    re-allocating. Raises ValueError for spheres outside the box or interpenetrating
-    (δ/r* > config.max_overlap_ratio)."""
-    position = jnp.asarray(position, dtype=jnp.float64)
-    radius = jnp.asarray(radius, dtype=jnp.float64)
-    n = radius.shape[0]
-    if position.shape != (n, 3) or radius.ndim != 1:
-        raise ValueError(f"position {position.shape} and radius {radius.shape}: need (N, 3), (N,)")
-    if not (bool(jnp.all(jnp.isfinite(position))) and bool(jnp.all(radius > 0))):
-        raise ValueError("position must be finite and radius > 0 (m)")
-    zeros = jnp.zeros_like(position)
-    velocity = zeros if velocity is None else jnp.asarray(velocity, dtype=jnp.float64)
-    spin = zeros if spin is None else jnp.asarray(spin, dtype=jnp.float64)
-    for name, v in (("velocity", velocity), ("spin", spin)):
-        if v.shape != (n, 3) or not bool(jnp.all(jnp.isfinite(v))):
-            raise ValueError(f"{name}: need finite values of shape ({n}, 3)")
-    outside = np.flatnonzero(np.asarray(dem.outside(config, position)))
-    if len(outside):
-        raise ValueError(f"particles {outside[:10].tolist()} have centres outside the box "
-                         f"{config.box} in y or z (first at {np.asarray(position[outside[0]])})")
-    position = neighbors.wrap_x(position, config.box)
-    spec = dem.neighbor_spec(config, radius, material)
-    minimum = None
-    if expect_packed:
-        packed = neighbors.packed_capacities(spec, radius)
-        minimum = neighbors.headroom(packed, config.capacity_factor)
-    fns, nb = neighbors.allocate(spec, position, radius, config.capacity_factor, minimum)
-    bodies = Bodies(position, velocity, spin, radius, materials.sphere_mass(material, radius),
-                    zeros, zeros)
-    state = ParticleState(bodies, nb, ContactHistory.zeros(nb.i.shape),
-                          ContactHistory.zeros(nb.wall_particle.shape), jnp.zeros(()),
-                          jnp.asarray(1.0 if dt is None else dt, dtype=jnp.float64),
-                          jnp.zeros((), jnp.int64))
-    eng = run.engine(config, fns)
-    _check_overlaps(eng, state, material, wall_material)
-    if dt is None:
-        state = state._replace(dt=eng.timestep(state, material, wall_material))
-    elif not (dt > 0 and math.isfinite(dt)):
-        raise ValueError(f"dt = {dt!r}: must be a finite time step > 0 s")
-    return eng.prime(state, material, wall_material)
+def random_packing(radius, box, fill_fraction: float, seed: int = 0, tolerance: float = 1e-8,
+                   max_iterations: int = 6000):
+    """A random dense packing in the x-periodic box (§1, host side, numpy): centres uniform in the cross-section and
+    in z up to the height H where the spheres fill `fill_fraction` of [0, H], then every
+    overlapping pair pushed apart by its overlap (half to each; heavy-ball momentum 0.9 for speed)
+    between the walls, the floor and a lid at H, until no overlap exceeds `tolerance` (m).
+    Returns positions (N, 3), m, x in [0, Lx). Raises RuntimeError if it does not converge
+    (fill_fraction at or above jamming). Near jamming most particles end touching (δ in
+    (0, tolerance)): ≈ 5 contacts per particle at a bulk φ ≈ 0.625."""
+    from scipy.spatial import cKDTree
 
-
-def _check_overlaps(eng, state, material, wall_material):
-    config = eng.config
-    c = eng.contacts(state, material, wall_material)
-    nb = state.neighbors
-    for overlap, k, ids, what in (
-            (c.pair_overlap, c.pair_constants, (nb.i, nb.j), "particles {} and {}"),
-            (c.wall_overlap, c.wall_constants, (nb.wall_particle, nb.wall),
-             "particle {} and wall {}")):
-        ratio = np.asarray(overlap / k.r_eff)
-        if ratio.size and ratio.max() > config.max_overlap_ratio:
-            s = int(np.argmax(ratio))
-            raise ValueError(
-                f"initial packing: {what.format(int(ids[0][s]), int(ids[1][s]))} overlap by "
-                f"δ/r* = {ratio[s]:.3g} > max_overlap_ratio = {config.max_overlap_ratio}")
-
-
-def settle(config: DEMConfig, material: Material, state: ParticleState, *, duration: float,
-           kinetic_energy_per_particle: float = 0.0, **run_options) -> ParticleState:
-    """Let the particles fall and come to rest under gravity for up to `duration` (s), stopping
-    early once they touch (contacts + wall contacts >= N) and the mean kinetic energy per
-    particle is below `kinetic_energy_per_particle` (J). The bed's buffers are then compacted
-    to its occupancy (`run.compact`)."""
-    if config.gravity <= 0:
-        raise ValueError("settle: config.gravity must be > 0")
-    n = state.bodies.position.shape[0]
-
-    def stop(_, stats):
-        return (stats.kinetic_energy < kinetic_energy_per_particle * n
-                and stats.contacts + stats.wall_contacts >= n)
-
-    state = run.run(config, state, material, t_end=float(state.time) + duration, on_chunk=stop,
-                    **run_options).state
-    return run.compact(config, state, material)
+    radius = np.asarray(radius, dtype=float)
+    lx, ly, lz = box
+    n = radius.size
+    height = np.sum(4 / 3 * np.pi * radius**3) / (lx * ly * fill_fraction)
+    if height > lz:
+        raise ValueError(f"{n} particles at fill fraction {fill_fraction} need H = {height:.4g} m "
+                         f"> Lz = {lz} m")
+    rng = np.random.default_rng(seed)
+    pos = np.column_stack([rng.uniform(0, lx, n), rng.uniform(radius, ly - radius),
+                           rng.uniform(radius, height - radius)])
+    lo = np.column_stack([np.full(n, -np.inf), radius, radius])
+    hi = np.column_stack([np.full(n, np.inf), ly - radius, height - radius])
+    skin = 0.4 * radius.max()
+    size = np.array([lx, 4 * ly, 4 * lz])  # periodic in x only
+    velocity = np.zeros_like(pos)
+    reference = None
+    for _ in range(max_iterations):
+        if reference is None or np.max(np.sum((pos - reference) ** 2, 1)) > (0.45 * skin) ** 2:
+            reference = pos.copy()
+            wrapped = pos.copy()
+            wrapped[:, 0] %= lx
+            i, j = cKDTree(wrapped, boxsize=size).query_pairs(
+                2 * radius.max() + skin, output_type="ndarray").T
+            contact = radius[i] + radius[j]
+        sep = pos[j] - pos[i]
+        sep[:, 0] -= lx * np.round(sep[:, 0] / lx)
+        dist = np.sqrt(np.einsum("pk,pk->p", sep, sep))
+        excess = contact - dist
+        if excess.max(initial=0.0) < tolerance:
+            pos[:, 0] %= lx
+            return pos
+        push = (np.where(excess > 0, 0.5 * excess / dist, 0.0)[:, None] * sep)
+        step = np.stack([np.bincount(j, push[:, k], n) - np.bincount(i, push[:, k], n)
+                         for k in range(3)], -1)
+        new = np.clip(pos + 0.9 * velocity + step, lo, hi)
+        velocity, pos = new - pos, new
+    raise RuntimeError(f"random_packing: overlaps above {tolerance} m after {max_iterations} "
+                       f"iterations (fill_fraction {fill_fraction} too high?)")
 
 
 def state_like(n: int, capacities: neighbors.Capacities) -> ParticleState:

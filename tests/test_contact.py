@@ -95,7 +95,7 @@ def test_no_spring_and_no_friction_outside_contact(model):
     f = contact_force(PAIR, g, history, DT)
     assert np.all(np.asarray(f.history.spring) == 0) and np.all(np.asarray(f.tangential) == 0)
     assert not np.any(np.asarray(f.touching))
-    expected = adhesion.get(model)(g.overlap, PAIR)[:, None] * np.asarray(n)  # pull toward j
+    expected = adhesion.get(model).force(g.overlap, PAIR)[:, None] * np.asarray(n)  # pull toward j
     np.testing.assert_array_equal(f.force, expected)
     if model == "dmt":
         assert float(f.force[1, 2]) > 0 and float(f.force[2, 2]) == 0  # within/after DMT_RANGE ε₀

@@ -15,7 +15,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxbed import coupled, io, run, simulate
+from jaxbed import coupled, io, simulate
+from jaxbed.driver import run
+from jaxbed.guard import GasSolverError
+from jaxbed.model import build, dem_config, gas_config, load_state, model_for
 from jaxbed.gas import GasConfig
 from jaxbed.materials import GRAVITY
 from jaxbed.scenes import scene_from_dict
@@ -46,9 +49,8 @@ SCENE = _fluidized(300, COLUMN, 12, T_END)
 @pytest.fixture(scope="module")
 def bed(tmp_path_factory):
     out = tmp_path_factory.mktemp("fluidized")
-    h5, xdmf, checkpoint, gas_checkpoint = simulate.run_scene(SCENE, out, progress=False)
-    return dict(h5=h5, xdmf=xdmf, checkpoint=checkpoint, gas_checkpoint=gas_checkpoint,
-                series=io.read_series(h5))
+    h5, xdmf, checkpoint = simulate.run_scene(SCENE, out, progress=False)
+    return dict(h5=h5, xdmf=xdmf, checkpoint=checkpoint, series=io.read_series(h5))
 
 
 def _weight_per_area(state, gas: GasConfig):
@@ -58,10 +60,9 @@ def _weight_per_area(state, gas: GasConfig):
 
 
 def _mean_pressure_drop_and_weight(scene, series, t_average):
-    state = simulate.initial_state(scene, simulate.dem_config(scene))
+    model, state = build(scene)
     late = series["time"] > t_average
-    return (series["pressure_drop"][late].mean(),
-            _weight_per_area(state, simulate.gas_config(scene)))
+    return series["pressure_drop"][late].mean(), _weight_per_area(state.particles, model.gas)
 
 
 def test_fluidized_bed_pressure_drop_equals_its_weight_per_area(bed):
@@ -92,7 +93,7 @@ def test_a_deeper_wider_fluidized_bed_carries_its_weight_within_3_percent(tmp_pa
 
 def test_gas_frames_sit_beside_the_particles_in_the_record(bed):
     last = io.read_frame(bed["h5"], -1)
-    shape = simulate.gas_config(SCENE).shape
+    shape = gas_config(SCENE).shape
     grid = last["grid"]
     assert grid["gas_fraction"].shape == shape and grid["pressure"].shape == shape
     assert grid["gas_velocity"].shape == shape + (3,)
@@ -106,59 +107,57 @@ def test_gas_frames_sit_beside_the_particles_in_the_record(bed):
     assert 'Name="gas"' in text and "gas_fraction" in text and "3DCoRectMesh" in text
 
 
+def _restarted(bed, gas=None):
+    """(model, state) of the bed's final checkpoint, its gas config `gas` (default the scene's)."""
+    gas = gas or gas_config(SCENE)
+    state = load_state(bed["checkpoint"], gas_config(SCENE))
+    return model_for(dem_config(SCENE), state.particles, SCENE.material, gas), state
+
+
 def test_a_coupled_run_restarts_bit_identically(bed):
-    config, gas = simulate.dem_config(SCENE), simulate.gas_config(SCENE)
-    state = simulate.load_state(bed["checkpoint"])
-    gas_state = simulate.load_gas_state(bed["gas_checkpoint"], gas)
-    np.testing.assert_array_equal(np.asarray(gas_state.eps),
+    model, state = _restarted(bed)
+    np.testing.assert_array_equal(np.asarray(state.gas.eps),
                                   io.read_frame(bed["h5"], -1)["grid"]["gas_fraction"])
-    options = dict(gas=gas, chunk_steps=2, progress=False)
-    straight = run.run(config, state, SCENE.material, n_steps=4, gas_state=gas_state, **options)
-    half = run.run(config, state, SCENE.material, n_steps=2, gas_state=gas_state, **options)
-    resumed = run.run(config, half.state, SCENE.material, n_steps=2, gas_state=half.gas_state,
-                      **options)
-    for a, b in ((straight.state.bodies.position, resumed.state.bodies.position),
-                 (straight.state.bodies.velocity, resumed.state.bodies.velocity),
-                 (straight.gas_state.pressure, resumed.gas_state.pressure),
-                 (straight.gas_state.velocity.z, resumed.gas_state.velocity.z)):
+    options = dict(chunk_steps=2, progress=False)
+    straight = run(model, state, n_steps=4, **options)
+    half = run(model, state, n_steps=2, **options)
+    resumed = run(half.model, half.state, n_steps=2, **options)
+    for a, b in zip(jax.tree_util.tree_leaves(straight.state),
+                    jax.tree_util.tree_leaves(resumed.state)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    assert float(straight.gas_state.time) == pytest.approx(float(gas_state.time) + 4 * gas.dt)
+    assert float(straight.state.gas.time) == pytest.approx(float(state.gas.time)
+                                                           + 4 * model.gas.dt)
 
 
 def test_bad_coupled_set_ups_are_refused_and_a_failing_gas_solve_stops_the_run(bed):
-    config, gas = simulate.dem_config(SCENE), simulate.gas_config(SCENE)
-    state = simulate.load_state(bed["checkpoint"])
-    taller = dataclasses.replace(gas, shape=(2, COLUMN, 13))
+    model, state = _restarted(bed)
     with pytest.raises(ValueError, match="must be the same"):
-        run.run(config, state, SCENE.material, n_steps=1, gas=taller, progress=False)
+        _restarted(bed, dataclasses.replace(model.gas, shape=(2, COLUMN, 13)))
     with pytest.raises(ValueError, match="must divide the gas step"):
-        run.run(config, state, SCENE.material, n_steps=1, gas=gas, dt=3e-6, progress=False)
-    starved = dataclasses.replace(gas, max_iterations=2)  # CG needs ≈ 30 here
-    with pytest.raises(run.GasSolverError, match=r"missed its tolerance.*max_iterations = 2"):
-        run.run(config, state, SCENE.material, n_steps=1, gas=starved, progress=False,
-                gas_state=simulate.load_gas_state(bed["gas_checkpoint"], gas))
-    with pytest.raises(ValueError, match="needs its gas"):
-        run.run(config, state, SCENE.material, n_steps=1, progress=False,
-                gas_state=simulate.load_gas_state(bed["gas_checkpoint"], gas))
+        run(model, state, n_steps=1, dt=3e-6, progress=False)
+    starved, _ = _restarted(bed, dataclasses.replace(model.gas, max_iterations=2))  # CG: ≈ 30
+    with pytest.raises(GasSolverError, match=r"missed its tolerance.*max_iterations = 2"):
+        run(starved, state, n_steps=1, progress=False)
+    with pytest.raises(ValueError, match="has a gas exactly when its model has one"):
+        run(dataclasses.replace(model, gas=None), state, n_steps=1, progress=False)
 
 
 def test_the_scan_form_of_a_coupled_step_is_the_driven_one(bed):
     """`coupled.make_coupled_step` (one gas step and its sub-steps in a lax.scan: the jit/grad
     form) advances a bed as the driver's chunk does, to rounding (the driver compiles with
-    `run.CPU_COMPILER_OPTIONS`)."""
-    config, gas = simulate.dem_config(SCENE), simulate.gas_config(SCENE)
-    state = simulate.load_state(bed["checkpoint"])
-    gas_state = simulate.load_gas_state(bed["gas_checkpoint"], gas)
-    n_sub = coupled.sub_steps(gas, float(state.dt))
-    state = state._replace(dt=jnp.asarray(gas.dt / n_sub))
-    driven = run.run(config, state, SCENE.material, n_steps=1, dt=gas.dt / n_sub, gas=gas,
-                     gas_state=gas_state, progress=False)
-    step = jax.jit(coupled.make_coupled_step(config, gas, driven.engine.fns, n_sub))
-    scanned, scanned_gas, info = step(state, gas_state, SCENE.material)
+    `engine.CPU_COMPILER_OPTIONS`)."""
+    model, state = _restarted(bed)
+    gas = model.gas
+    n_sub = coupled.sub_steps(gas, float(state.particles.dt))
+    particles = state.particles._replace(dt=jnp.asarray(gas.dt / n_sub))
+    driven = run(model, state, n_steps=1, dt=gas.dt / n_sub, progress=False).state
+    step = jax.jit(coupled.make_coupled_step(model.config, gas, model.fns, n_sub))
+    scanned, scanned_gas, info = step(particles, state.gas, SCENE.material)
     assert bool(info.converged)
     np.testing.assert_allclose(np.asarray(scanned.bodies.position),
-                               np.asarray(driven.state.bodies.position), rtol=0, atol=1e-15)
+                               np.asarray(driven.particles.bodies.position), rtol=0, atol=1e-15)
     np.testing.assert_allclose(np.asarray(scanned.bodies.velocity),
-                               np.asarray(driven.state.bodies.velocity), rtol=1e-9, atol=1e-15)
+                               np.asarray(driven.particles.bodies.velocity), rtol=1e-9,
+                               atol=1e-15)
     np.testing.assert_allclose(np.asarray(scanned_gas.pressure),
-                               np.asarray(driven.gas_state.pressure), rtol=1e-12, atol=0)
+                               np.asarray(driven.gas.pressure), rtol=1e-12, atol=0)

@@ -15,7 +15,10 @@ import numpy as np
 import pytest
 
 import jaxbed  # noqa: F401  (float64)
-from jaxbed import dem, materials, particles, run, timestep
+from jaxbed import dem, materials, particles, timestep
+from jaxbed.driver import run
+from jaxbed.guard import DomainError, NonFiniteError, StabilityError
+from jaxbed.model import make_state
 from jaxbed.contact import ContactHistory, ContactModel, make_contact_force, pair_geometry
 
 MATERIAL = materials.Material()
@@ -52,7 +55,7 @@ def cluster():
     rng = np.random.default_rng(1)
     velocity = rng.normal(0, 0.05, (N_CLUSTER, 3))
     spin = rng.normal(0, 500.0, (N_CLUSTER, 3))
-    return particles.make_state(CLUSTER, MATERIAL, _cluster_positions(), R_CLUSTER, velocity, spin)
+    return make_state(CLUSTER, MATERIAL, _cluster_positions(), R_CLUSTER, velocity, spin)
 
 
 def _floor_positions(height=0.0):
@@ -89,18 +92,21 @@ def _momentum(state):
 
 
 def test_forces_match_brute_force_and_obey_newtons_third_law(cluster):
+    model, state = cluster
+    cluster = state.particles
     force, touching, across = _brute_force(cluster)
     assert touching > N_CLUSTER and across >= 8  # dense, and touching across x = 0
     scale = np.max(np.abs(force))
     np.testing.assert_allclose(cluster.bodies.force, force, rtol=0, atol=1e-12 * scale)
     assert np.all(np.abs(np.sum(np.asarray(cluster.bodies.force), 0)) < 1e-13 * scale * N_CLUSTER)
-    m = jax.device_get(run.engine_for(CLUSTER, cluster, MATERIAL).measure(cluster, MATERIAL, None))
+    m = jax.device_get(model.engine.measure(cluster, model.materials))
     assert int(m["contacts"]) == touching
     assert float(m["mean_coordination"]) == pytest.approx(2 * touching / N_CLUSTER)
 
 
 def test_momentum_is_conserved_with_friction_adhesion_and_the_periodic_face(cluster):
-    out = run.run(CLUSTER, cluster, MATERIAL, n_steps=400, chunk_steps=200, progress=False).state
+    out = run(*cluster, n_steps=400, chunk_steps=200, progress=False).state.particles
+    cluster = cluster[1].particles
     p0, p1 = _momentum(cluster), _momentum(out)
     speed = np.linalg.norm(np.asarray(out.bodies.velocity), axis=1)
     scale = np.sum(np.asarray(out.bodies.mass) * speed)
@@ -112,9 +118,8 @@ def test_momentum_is_conserved_with_friction_adhesion_and_the_periodic_face(clus
 def test_hertz_static_overlap_on_the_floor():
     """Spheres released touching the floor settle at δ = (m g / K_n)^{2/3} (§3, damping at rest
     is zero), each with its own radius."""
-    state = particles.make_state(FLOOR, MATERIAL, _floor_positions(), R_FLOOR)
-    out = run.run(FLOOR, state, MATERIAL, t_end=3e-3, dt=5e-7, chunk_steps=1000,
-                  progress=False).state
+    bed = make_state(FLOOR, MATERIAL, _floor_positions(), R_FLOOR)
+    out = run(*bed, t_end=3e-3, dt=5e-7, chunk_steps=1000, progress=False).state.particles
     r = np.asarray(R_FLOOR)
     c = materials.wall_constants(MATERIAL, R_FLOOR)
     expected = (np.asarray(out.bodies.mass) * FLOOR.gravity / np.asarray(c.k_n)) ** (2.0 / 3.0)
@@ -129,7 +134,7 @@ def bouncing():
     key = jax.random.PRNGKey(3)
     position = particles.lattice_packing(key, R_FLOOR, FLOOR.box, gap=0.3)
     velocity = jax.random.normal(key, (N_FLOOR, 3)) * 0.2
-    return particles.make_state(FLOOR, ELASTIC, position, R_FLOOR, velocity)
+    return make_state(FLOOR, ELASTIC, position, R_FLOOR, velocity)
 
 
 _energy = jax.jit(lambda s: dem.energy(FLOOR, s, ELASTIC))
@@ -137,11 +142,11 @@ _energy = jax.jit(lambda s: dem.energy(FLOOR, s, ELASTIC))
 
 def test_energy_is_conserved_without_damping(bouncing):
     """…and, the walls being frictionless here, the momentum along the periodic x axis."""
-    e0 = jax.device_get(_energy(bouncing))
-    result = run.run(FLOOR, bouncing, ELASTIC, n_steps=6000, chunk_steps=2000, progress=False)
-    e1 = jax.device_get(_energy(result.state))
+    result = run(*bouncing, n_steps=6000, chunk_steps=2000, progress=False)
+    bouncing, end = bouncing[1].particles, result.state.particles
+    e0, e1 = jax.device_get(_energy(bouncing)), jax.device_get(_energy(end))
     print("relative energy change", (sum(e1.values()) - sum(e0.values())) / e0["kinetic"])
-    p0, p1 = _momentum(bouncing), _momentum(result.state)
+    p0, p1 = _momentum(bouncing), _momentum(end)
     scale = np.sum(np.asarray(bouncing.bodies.mass)
                    * np.linalg.norm(np.asarray(bouncing.bodies.velocity), axis=1))
     assert abs(p1[0] - p0[0]) < 1e-12 * scale and abs(p1[2] - p0[2]) > 1e-3 * scale
@@ -156,10 +161,10 @@ def test_ten_metres_per_second_into_the_floor_rebounds_at_e():
     the compiled engine."""
     position = _floor_positions().at[4, 2].add(5e-6)
     velocity = jnp.zeros((N_FLOOR, 3)).at[4, 2].set(-10.0)
-    state = particles.make_state(FLOOR, MATERIAL, position, R_FLOOR, velocity)
-    assert float(state.dt) <= float(timestep.collision_timestep(
+    model, state = make_state(FLOOR, MATERIAL, position, R_FLOOR, velocity)
+    assert float(state.particles.dt) <= float(timestep.collision_timestep(
         20.0, materials.wall_constants(MATERIAL, jnp.min(R_FLOOR)))) * 1.0001
-    out = run.run(FLOOR, state, MATERIAL, t_end=12e-6, chunk_steps=200, progress=False).state
+    out = run(model, state, t_end=12e-6, chunk_steps=200, progress=False).state.particles
     assert float(out.bodies.velocity[4, 2]) == pytest.approx(0.85 * 10.0, rel=2e-3)
 
 
@@ -169,37 +174,45 @@ def test_an_impact_the_rule_did_not_foresee_reruns_the_chunk_with_a_smaller_dt()
     right: v = e √(2 g h) − g (t − t_hit) after it (§3, §7)."""
     config = dataclasses.replace(FLOOR, impact_speed=1e-4)
     h = 5e-4
-    state = particles.make_state(config, MATERIAL, _floor_positions().at[4, 2].add(h), R_FLOOR)
-    result = run.run(config, state, MATERIAL, t_end=12e-3, chunk_steps=20000, progress=False)
+    bed = make_state(config, MATERIAL, _floor_positions().at[4, 2].add(h), R_FLOOR)
+    result = run(*bed, t_end=12e-3, chunk_steps=20000, progress=False)
     assert result.series["retries"][-1] >= 1
     t_hit = math.sqrt(2 * h / config.gravity)
-    expected = 0.85 * config.gravity * t_hit - config.gravity * (float(result.state.time) - t_hit)
-    assert float(result.state.bodies.velocity[4, 2]) == pytest.approx(expected, rel=3e-3)
+    expected = 0.85 * config.gravity * t_hit - config.gravity * (result.state.time - t_hit)
+    assert float(result.state.particles.bodies.velocity[4, 2]) == pytest.approx(expected,
+                                                                                  rel=3e-3)
 
 
 def test_a_timestep_above_the_stability_limit_is_an_error(bouncing):
-    with pytest.raises(run.StabilityError, match="stability limit|interpenetrate"):
-        run.run(FLOOR, bouncing, ELASTIC, n_steps=2000, dt=30 * float(bouncing.dt),
-                chunk_steps=2000, progress=False)
+    with pytest.raises(StabilityError, match="stability limit|interpenetrate"):
+        run(*bouncing, n_steps=2000, dt=30 * float(bouncing[1].particles.dt), chunk_steps=2000,
+            progress=False)
 
 
 def test_nan_stops_the_run_naming_step_and_particle(bouncing):
-    b = bouncing.bodies
-    bad = bouncing._replace(bodies=b._replace(mass=b.mass.at[7].set(jnp.nan)))  # v: NaN at step 1
-    with pytest.raises(run.NonFiniteError, match=r"step 1 .*particle 7"):  # the chunk (and the
+    model, state = bouncing
+    b = state.particles.bodies
+
+    def with_bodies(bodies):
+        return state._replace(particles=state.particles._replace(bodies=bodies))
+
+    bad = with_bodies(b._replace(mass=b.mass.at[7].set(jnp.nan)))  # v: NaN at step 1
+    with pytest.raises(NonFiniteError, match=r"step 1 .*particle 7"):  # the chunk (and the
         # probe that locates the failure) of the stability test: one compiled probe
-        run.run(FLOOR, bad, ELASTIC, n_steps=2000, chunk_steps=2000, progress=False)
-    bad = bouncing._replace(bodies=b._replace(velocity=b.velocity.at[7, 1].set(jnp.nan)))
-    with pytest.raises(run.NonFiniteError, match="initial state.*particle 7"):
-        run.run(FLOOR, bad, ELASTIC, n_steps=10, progress=False)
+        run(model, bad, n_steps=2000, chunk_steps=2000, progress=False)
+    bad = with_bodies(b._replace(velocity=b.velocity.at[7, 1].set(jnp.nan)))
+    with pytest.raises(NonFiniteError, match="initial state.*particle 7"):
+        run(model, bad, n_steps=10, progress=False)
 
 
 def test_a_particle_leaving_the_box_is_an_error(cluster):
-    k = int(np.argmax(np.asarray(cluster.bodies.position[:, 2])))
-    b = cluster.bodies
-    gone = cluster._replace(bodies=b._replace(velocity=b.velocity.at[k].set([0.0, 0.0, 300.0])))
-    with pytest.raises(run.DomainError, match=f"particle {k} left the box"):
-        run.run(CLUSTER, gone, MATERIAL, n_steps=400, chunk_steps=200, progress=False)
+    model, state = cluster
+    b = state.particles.bodies
+    k = int(np.argmax(np.asarray(b.position[:, 2])))
+    gone = state._replace(particles=state.particles._replace(
+        bodies=b._replace(velocity=b.velocity.at[k].set([0.0, 0.0, 300.0]))))
+    with pytest.raises(DomainError, match=f"particle {k} left the box"):
+        run(model, gone, n_steps=400, chunk_steps=200, progress=False)
 
 
 def test_lattice_packing_is_loose_random_and_inside_the_walls():
@@ -235,17 +248,17 @@ def test_an_interpenetrating_initial_packing_is_refused():
     position = _cluster_positions()
     position = position.at[1].set(position[0] + jnp.array([0.0, 0.0, 0.3 * float(R_CLUSTER[0])]))
     with pytest.raises(ValueError, match="particles 1 and 0 overlap"):
-        particles.make_state(CLUSTER, MATERIAL, position, R_CLUSTER)
+        make_state(CLUSTER, MATERIAL, position, R_CLUSTER)
 
 
 @pytest.mark.slow
 def test_long_elastic_run_energy_drift(bouncing):
-    e0 = jax.device_get(_energy(bouncing))
-    state, drift = bouncing, []
+    model, state = bouncing
+    e0 = jax.device_get(_energy(state.particles))
+    drift = []
     for _ in range(10):
-        state = run.run(FLOOR, state, ELASTIC, n_steps=20000, chunk_steps=2000,
-                        progress=False).state
-        e = jax.device_get(_energy(state))
+        model, state, _ = run(model, state, n_steps=20000, chunk_steps=2000, progress=False)
+        e = jax.device_get(_energy(state.particles))
         drift.append((sum(e.values()) - sum(e0.values())) / e0["kinetic"])
     print("relative energy drift per 20 000 steps:", np.round(drift, 7))
     assert max(abs(d) for d in drift) < 1e-3

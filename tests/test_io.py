@@ -37,9 +37,9 @@ def particle_fields(k):
 def grid_fields():
     nx, ny, nz = CELLS
     i, j, k = np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij")
-    voidage = 100.0 * i + 10.0 * j + k  # the value names its cell
-    return {"origin": ORIGIN, "spacing": SPACING, "voidage": voidage,
-            "gas_velocity": np.stack([voidage, -voidage, 2 * voidage], axis=-1)}
+    gas_fraction = 100.0 * i + 10.0 * j + k  # the value names its cell
+    return {"origin": ORIGIN, "spacing": SPACING, "gas_fraction": gas_fraction,
+            "gas_velocity": np.stack([gas_fraction, -gas_fraction, 2 * gas_fraction], axis=-1)}
 
 
 @pytest.fixture(scope="module")
@@ -70,7 +70,7 @@ def test_frames_and_series_round_trip(record):
             assert got[name].dtype == written[name].dtype and np.array_equal(got[name], written[name])
         assert np.array_equal(got["slipping"].astype(bool), written["slipping"])
     last = io.read_frame(path, -1)
-    for name in ("voidage", "gas_velocity"):
+    for name in ("gas_fraction", "gas_velocity"):
         assert np.array_equal(last["grid"][name], frames[2]["grid"][name])  # back as (nx, ny, nz[, 3])
     assert np.array_equal(last["grid"]["origin"], ORIGIN)
     assert np.array_equal(last["contacts"]["tangential_force"], frames[2]["contacts"]["tangential_force"])
@@ -124,7 +124,7 @@ def test_xdmf_is_valid_and_points_at_real_datasets(record):
     assert np.allclose([float(v) for v in spacing.text.split()], SPACING[::-1])
     assert {a.get("Center") for a in gas.findall("Attribute")} == {"Cell"}
     with h5py.File(path) as f:  # XDMF reads C order, x fastest: element [k, j, i] is cell (i, j, k)
-        stored = f["frames/000002/grid/voidage"][()]
+        stored = f["frames/000002/grid/gas_fraction"][()]
     assert stored[4, 2, 1] == 100 * 1 + 10 * 2 + 4
 
 

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from jaxbed import io, simulate
+from jaxbed.model import load_state
 from jaxbed.scenes import load_scene
 
 
@@ -33,6 +34,6 @@ def test_run_scene_records_a_falling_bed(tmp_path):
     assert np.all(last["position"] >= 0) and np.all(last["position"] <= box)
     assert last["radius"].shape == (60,)
     # the checkpoint is the final state, bit for bit
-    state = simulate.load_state(checkpoint)
+    state = load_state(checkpoint).particles
     assert io.read_metadata(checkpoint)["scene"] == scene.name
     np.testing.assert_array_equal(np.asarray(state.bodies.position), last["position"])

@@ -1,6 +1,7 @@
-"""Measurements of the paper's figures (docs/model.md §10): pure functions of arrays."""
+"""Measurements of the paper's figures (docs/model.md §10): pure functions of arrays, and
+`records` to read them off a record file."""
 
-from jaxbed.analysis import bubbles
+from jaxbed.analysis import bubbles, records
 from jaxbed.analysis.coordination import coordination_pdf, mean_coordination
 from jaxbed.analysis.fluidization import (FluidizationFit, bed_expansion, bed_height,
                                           bed_weight_per_area, ergun_pressure_gradient,
@@ -9,5 +10,5 @@ from jaxbed.analysis.forces import force_ratio_pdf, tangential_force_ratio
 
 __all__ = ["FluidizationFit", "bed_expansion", "bed_height", "bed_weight_per_area",
            "bubbles", "coordination_pdf", "ergun_pressure_gradient", "force_ratio_pdf",
-           "gas_fraction_profile", "mean_coordination", "minimum_fluidization",
+           "gas_fraction_profile", "mean_coordination", "minimum_fluidization", "records",
            "tangential_force_ratio"]

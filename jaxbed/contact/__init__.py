@@ -26,10 +26,20 @@ class ContactModel:
     coulomb: str = "tsuji"  # normal force in the slip limit: "tsuji" | "net" | "offset" (§5)
 
     def __post_init__(self):
-        adhesion.get(self.adhesion)
+        self.adhesion_model  # noqa: B018  (raises for an unknown name)
         if self.coulomb not in tangential.COULOMB_CONVENTIONS:
             raise ValueError(
                 f"coulomb={self.coulomb!r}: choose one of {tangential.COULOMB_CONVENTIONS}")
+
+    @property
+    def adhesion_model(self) -> adhesion.Adhesion:
+        """The adhesion sub-model: its force, range and pull-off force (§4)."""
+        return adhesion.get(self.adhesion)
+
+    @property
+    def keeps_springs(self) -> bool:
+        """Whether contacts carry a tangential spring from step to step (§5)."""
+        return self.friction
 
 
 class ContactGeometry(NamedTuple):
@@ -92,7 +102,7 @@ def torques(forces: ContactForces, geometry: ContactGeometry, radius_i, radius_j
 
 def make_contact_force(model: ContactModel):
     """Build contact_force(constants, geometry, history, dt) -> ContactForces (§3–§5)."""
-    adhesion_force = adhesion.get(model.adhesion)
+    adhesion_force = model.adhesion_model.force
 
     def contact_force(c: PairConstants, g: ContactGeometry, history: ContactHistory, dt):
         approach = dot(g.velocity, g.normal)

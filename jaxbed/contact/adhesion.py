@@ -5,16 +5,18 @@ Each returns the attractive magnitude F_adh (N) that opposes the repulsive norma
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import pathlib
+from typing import Callable
 
 import jax.numpy as jnp
 import numpy as np
 
+from jaxbed import materials
 from jaxbed.materials import PairConstants
 
-MODELS = ("constant", "dmt", "none")
 DMT_RANGE = 50.0  # DMT attraction is cut where the gap exceeds DMT_RANGE ε₀ (Φ < 6e-4 there)
 DMT_TABLE_PATH = pathlib.Path(__file__).parents[1] / "data" / "dmt_adhesion.npz"
 _DMT_MAX = 2e5  # δ/ε₀ beyond which Φ is held constant (δ > 0.1 mm for ε₀ = 0.5 nm)
@@ -89,15 +91,36 @@ def dmt(overlap, c: PairConstants):
     return 2.0 * math.pi * c.r_eff * c.work_of_adhesion * dmt_phi(overlap / c.equilibrium_distance)
 
 
-def interaction_start(model: str, c: PairConstants):
-    """Overlap (m, <= 0) from which `model` acts: -DMT_RANGE ε₀ for dmt, 0 otherwise."""
-    return -DMT_RANGE * c.equilibrium_distance if model == "dmt" else 0.0
+@dataclasses.dataclass(frozen=True)
+class Adhesion:
+    """An adhesion sub-model and what its callers need to know of it (static, hashable)."""
+
+    name: str
+    force: Callable  # (overlap, PairConstants) -> F_adh (N), opposing the repulsion
+    reach: float = 0.0  # acts from δ = −reach ε₀ (a gap), not only in contact
+    adhesive: bool = True  # pulls at all; then its pull-off force is 2π r* Δγ (§4)
+    step_at_contact: bool = False  # F_adh jumps from 0 to F_a at δ = 0 and has no length scale
+
+    def interaction_start(self, c: PairConstants):
+        """Overlap (m, <= 0) from which the model acts: −reach ε₀ (dmt), 0 for the others."""
+        return -self.reach * c.equilibrium_distance if self.reach else 0.0
+
+    def pull_off_force(self, c: PairConstants):
+        """The force that separates a pair at rest (N): 2π r* Δγ, 0 without adhesion."""
+        return materials.pull_off_force(c) if self.adhesive else 0.0
 
 
-def get(model: str):
-    if model not in MODELS:
+_MODELS = {"constant": Adhesion("constant", constant, step_at_contact=True),
+           "dmt": Adhesion("dmt", dmt, reach=DMT_RANGE),
+           "none": Adhesion("none", none, adhesive=False)}
+MODELS = tuple(_MODELS)
+
+
+def get(model: str) -> Adhesion:
+    """The adhesion sub-model named `model` (one of `MODELS`)."""
+    if model not in _MODELS:
         raise ValueError(f"adhesion model {model!r}: choose one of {MODELS}")
-    return {"constant": constant, "dmt": dmt, "none": none}[model]
+    return _MODELS[model]
 
 
 if __name__ == "__main__":

@@ -1,5 +1,5 @@
-"""The chunked driver: history across rebuilds, overflow recovery, bit-identical restarts, the
-adaptive timestep of §7, callbacks, gradients through a fixed-Δt rollout, settling."""
+"""The driver: history across rebuilds, overflow recovery, bit-identical restarts, the adaptive
+timestep of §7, observers, gradients through a fixed-Δt rollout, settling."""
 
 import dataclasses
 import math
@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 import jaxbed  # noqa: F401  (float64)
-from jaxbed import dem, materials, neighbors, particles, run
+from jaxbed import dem, materials, particles, simulate
+from jaxbed.driver import make_rollout, run
+from jaxbed.model import make_state
 
 MATERIAL = materials.Material()
 BED = dem.DEMConfig(box=(0.36e-3, 0.6e-3, 0.9e-3), skin=40e-6)  # full model, walls, gravity
@@ -32,8 +34,9 @@ def _pile():
 
 @pytest.fixture(scope="module")
 def pile():
+    """(model, state) of the pile."""
     position, velocity, spin = _pile()
-    return particles.make_state(BED, MATERIAL, position, RADIUS, velocity, spin)
+    return make_state(BED, MATERIAL, position, RADIUS, velocity, spin)
 
 
 def _same(a, b):
@@ -44,7 +47,7 @@ def _same(a, b):
 
 
 def _springs(state):
-    """Tangential springs by pair (i, j)."""
+    """Tangential springs by pair (i, j) of a particle state."""
     nb = state.neighbors
     i, j, s = np.asarray(nb.i), np.asarray(nb.j), np.asarray(state.pair_history.spring)
     return {(a, b): v for a, b, v in zip(i, j, s) if b < N and np.any(v != 0)}
@@ -53,12 +56,11 @@ def _springs(state):
 def test_history_survives_rebuilding_every_step(pile):
     """skin = 0 rebuilds the pair slots at every step (from candidates of a 10 µm list skin,
     rebuilt far less often); a 40 µm skin never needs to: same run."""
-    never = run.run(BED, pile, MATERIAL, n_steps=400, chunk_steps=200, progress=False).state
+    never = run(*pile, n_steps=400, chunk_steps=200, progress=False).state.particles
     every_cfg = dataclasses.replace(BED, skin=0.0)
     position, velocity, spin = _pile()
-    start = particles.make_state(every_cfg, MATERIAL, position, RADIUS, velocity, spin)
-    every = run.run(every_cfg, start, MATERIAL, n_steps=400, chunk_steps=200,
-                    progress=False).state
+    start = make_state(every_cfg, MATERIAL, position, RADIUS, velocity, spin)
+    every = run(*start, n_steps=400, chunk_steps=200, progress=False).state.particles
     assert int(never.neighbors.rebuilds) == 0 and int(every.neighbors.rebuilds) == 400
     assert 0 < int(every.neighbors.cell_list_builds) < 400
     springs_never, springs_every = _springs(never), _springs(every)
@@ -72,18 +74,19 @@ def test_history_survives_rebuilding_every_step(pile):
 
 
 def test_restart_from_numpy_arrays_or_a_checkpoint_is_bit_identical(pile, tmp_path):
-    from jaxbed import io
+    from jaxbed.model import load_state, model_for, save_state
 
-    whole = run.run(BED, pile, MATERIAL, n_steps=600, chunk_steps=300, progress=False).state
-    half = run.run(BED, pile, MATERIAL, n_steps=300, chunk_steps=300, progress=False).state
-    arrays = particles.state_to_arrays(half)
+    model, _ = pile
+    whole = run(*pile, n_steps=600, chunk_steps=300, progress=False).state
+    half = run(*pile, n_steps=300, chunk_steps=300, progress=False)
+    arrays = particles.state_to_arrays(half.state.particles)
     assert all(isinstance(v, np.ndarray) for v in arrays.values())
-    io.save_checkpoint(tmp_path / "half.h5", half)
-    caps = neighbors.spec_of(dem.neighbor_spec(BED, RADIUS), half.neighbors).capacities
-    loaded, _ = io.load_checkpoint(tmp_path / "half.h5", particles.state_like(N, caps))
-    for restored in (particles.state_from_arrays(arrays), loaded):
-        rest = run.run(BED, restored, MATERIAL, n_steps=300, chunk_steps=300,
-                       progress=False).state
+    save_state(tmp_path / "half.h5", half.model, half.state)
+    restored = half.state._replace(particles=particles.state_from_arrays(arrays))
+    for start in (restored, load_state(tmp_path / "half.h5")):
+        resumed = model_for(BED, start.particles, MATERIAL)  # buffers read off the arrays
+        assert resumed.capacities == half.model.capacities
+        rest = run(resumed, start, n_steps=300, chunk_steps=300, progress=False).state
         for a, b in zip(jax.tree_util.tree_leaves(whole), jax.tree_util.tree_leaves(rest)):
             np.testing.assert_array_equal(a, b)
 
@@ -103,22 +106,22 @@ def test_overflow_reallocates_and_reruns_without_dropping_contacts():
     there is a single re-allocation, onto the packed-bed sizes of `ample` (the partner rows,
     `neighbors.MIN_PARTNERS` wide, hold this pile's busiest particle from the start)."""
     position, velocity = _falling()
-    small = particles.make_state(BED, MATERIAL, position, RADIUS, velocity, expect_packed=False)
-    ample = particles.make_state(BED, MATERIAL, position, RADIUS, velocity)
-    assert small.neighbors.i.shape[0] < ample.neighbors.i.shape[0] / 10
-    got = run.run(BED, small, MATERIAL, t_end=1e-3, chunk_steps=3500, progress=False)
-    ref = run.run(BED, ample, MATERIAL, t_end=1e-3, chunk_steps=3500, progress=False)
+    small = make_state(BED, MATERIAL, position, RADIUS, velocity, expect_packed=False)
+    ample = make_state(BED, MATERIAL, position, RADIUS, velocity)
+    assert small[0].capacities.pairs < ample[0].capacities.pairs / 10
+    got = run(*small, t_end=1e-3, chunk_steps=3500, progress=False)
+    ref = run(*ample, t_end=1e-3, chunk_steps=3500, progress=False)
     assert got.series["reallocations"][-1] >= 1 and ref.series["reallocations"][-1] == 0
-    spec = dem.neighbor_spec(BED, RADIUS)
-    before, after = (neighbors.spec_of(spec, s.neighbors).capacities for s in (small, got.state))
+    before, after = small[0].capacities, got.model.capacities
+    assert after.pairs == got.state.particles.neighbors.i.shape[0]
     assert (after.pairs > before.pairs and after.candidates > before.candidates
             and after.cells > before.cells)
     assert got.series["contacts"].max() > 0
     for name in ("contacts", "wall_contacts", "rebuilds"):
         np.testing.assert_array_equal(got.series[name], ref.series[name])
     _same(got.series["kinetic_energy"], ref.series["kinetic_energy"])
-    for a, b in zip(jax.tree_util.tree_leaves(got.state.bodies),
-                    jax.tree_util.tree_leaves(ref.state.bodies)):
+    for a, b in zip(jax.tree_util.tree_leaves(got.state.particles.bodies),
+                    jax.tree_util.tree_leaves(ref.state.particles.bodies)):
         _same(a, b)
 
 
@@ -128,6 +131,7 @@ _stable_timestep = jax.jit(dem.stable_timestep, static_argnums=0)
 def test_adaptive_timestep_follows_section_7(pile):
     """Δt = T/N_c, T = 2π √(m*/(0.8 K_n √δ)) (§7), minimised over the contacts and over head-on
     impacts of the smallest particles at max(impact_speed, 2 max|v|)."""
+    pile = pile[1].particles
     b = pile.bodies
     p, r = np.asarray(b.position), np.asarray(b.radius)
     e_eff = 0.5 * MATERIAL.youngs_modulus / (1 - MATERIAL.poisson_ratio**2)  # E* of a pair
@@ -179,13 +183,13 @@ class FakeRecorder:
 def test_callbacks_recorder_and_early_stop(pile):
     recorder, seen = FakeRecorder(), []
 
-    def on_chunk(state, stats):
+    def second_chunk(model, state, stats):
         seen.append(stats)
         return len(seen) == 2
 
-    result = run.run(BED, pile, MATERIAL, n_steps=1500, chunk_steps=300, recorder=recorder,
-                     on_chunk=on_chunk, frame_every=2, progress=True)
-    assert len(seen) == 2 and int(result.state.step) == 600
+    result = run(*pile, n_steps=1500, chunk_steps=300, recorder=recorder,
+                 observers=(second_chunk,), frame_every=2, progress=True)
+    assert len(seen) == 2 and int(result.state.particles.step) == 600
     assert [s["step"] for s in recorder.series] == [300, 600]
     assert len(recorder.frames) == 1 and recorder.frames[0][0] == pytest.approx(seen[1].time)
     fields = recorder.frames[0][1]
@@ -193,8 +197,8 @@ def test_callbacks_recorder_and_early_stop(pile):
     assert isinstance(fields["velocity"], np.ndarray)
     assert np.sum(fields["coordination"]) == 2 * seen[1].contacts
     assert seen[1].mean_coordination == pytest.approx(2 * seen[1].contacts / N)
-    kinetic = 0.5 * np.sum(np.asarray(result.state.bodies.mass)[:, None]
-                           * np.asarray(result.state.bodies.velocity) ** 2)
+    b = result.state.particles.bodies
+    kinetic = 0.5 * np.sum(np.asarray(b.mass)[:, None] * np.asarray(b.velocity) ** 2)
     assert seen[1].kinetic_energy > kinetic  # rotational energy included
     np.testing.assert_array_equal(result.series["step"], [300, 600])
 
@@ -202,17 +206,19 @@ def test_callbacks_recorder_and_early_stop(pile):
 def test_gradient_through_a_fixed_dt_rollout_matches_finite_differences(pile):
     """d(height of the pile's centre of mass after 40 steps)/d(log E) by AD and by central
     differences of the same discrete map."""
-    state = pile._replace(dt=jnp.asarray(5e-8))
-    rollout = run.make_rollout(BED, state, MATERIAL, 40)
+    model, state = pile
+    particles_at = state.particles._replace(dt=jnp.asarray(5e-8))
+    rollout = make_rollout(model, 40)
 
     def height(log_e):
-        out = rollout(state, MATERIAL.replace(youngs_modulus=jnp.exp(log_e)))
+        out = rollout(particles_at, model.materials._replace(
+            particle=MATERIAL.replace(youngs_modulus=jnp.exp(log_e))))
         return jnp.mean(out.bodies.position[:, 2])
 
     f = jax.jit(jax.value_and_grad(height))
     x = math.log(MATERIAL.youngs_modulus)
     value, g = f(x)
-    driven = run.run(BED, state, MATERIAL, n_steps=40, dt=5e-8, progress=False).state
+    driven = run(model, state, n_steps=40, dt=5e-8, progress=False).state.particles
     assert float(value) == pytest.approx(float(jnp.mean(driven.bodies.position[:, 2])), rel=1e-13)
     h = 1e-4
     fd = (f(x + h)[0] - f(x - h)[0]) / (2 * h)
@@ -226,9 +232,10 @@ def test_settle_a_loose_packing_into_a_bed():
     config = dataclasses.replace(BED, box=(0.36e-3, 0.36e-3, 2e-3))
     radius = 0.5 * particles.truncated_gaussian_diameters(jax.random.PRNGKey(7), 300)
     position = particles.lattice_packing(jax.random.PRNGKey(6), radius, config.box, gap=0.1)
-    state = particles.make_state(config, MATERIAL, position, radius)
-    bed = particles.settle(config, MATERIAL, state, duration=0.03,
-                           kinetic_energy_per_particle=1e-15, chunk_steps=2000, progress=False)
+    model, state = make_state(config, MATERIAL, position, radius)
+    model, bed = simulate.settle(model, state, duration=0.03, kinetic_energy_per_particle=1e-15,
+                                 chunk_steps=2000, progress=False)
+    bed = bed.particles
     m = jax.device_get(dem.measurements(config, bed, MATERIAL))
     top = float(jnp.max(bed.bodies.position[:, 2] + bed.bodies.radius))
     solid = float(jnp.sum(4 / 3 * jnp.pi * radius**3))
@@ -238,3 +245,27 @@ def test_settle_a_loose_packing_into_a_bed():
           f"solid fraction below the top {fraction:.3g}")
     assert float(m["kinetic_energy"]) < 1e-15 * 300 and float(bed.time) < 0.03
     assert float(m["mean_coordination"]) > 2.0 and fraction > 0.4
+
+
+def test_frames_record_every_touching_contact_and_analysis_reads_them(pile, tmp_path):
+    """`record_contacts` writes each frame's contacts (§10, Fig. 13); they agree with the
+    frame's coordination numbers and obey the Coulomb limit |f_t| <= μ_f |f_n| (§5)."""
+    from jaxbed import io
+    from jaxbed.analysis import records
+
+    path = tmp_path / "pile.h5"
+    with io.Recorder(path, "pile", {"config": {"material": {"friction": MATERIAL.friction}}}) as rec:
+        result = run(*pile, n_steps=300, chunk_steps=300, recorder=rec, record_contacts=True,
+                     progress=False)
+    c = io.read_frame(path, -1)["contacts"]
+    pairs = c["j"] >= 0
+    assert np.all(c["overlap"] > 0) and pairs.sum() == result.series["contacts"][-1] > 20
+    assert (~pairs).sum() == result.series["wall_contacts"][-1]
+    counts = np.bincount(np.concatenate([c["i"][pairs], c["j"][pairs]]), minlength=N)
+    times, coordination = records.coordination(path)
+    np.testing.assert_array_equal(coordination[-1], counts)
+    f_t = np.linalg.norm(c["tangential_force"], axis=-1)
+    assert np.all(f_t <= MATERIAL.friction * np.abs(c["normal_force"]) * (1 + 1e-12))
+    ratios = records.force_ratios(path)
+    np.testing.assert_allclose(ratios, f_t[pairs] / (MATERIAL.friction * c["pull_off_force"][pairs]))
+    assert ratios.max() > 0

@@ -1,0 +1,296 @@
+"""The driver: `run(model, state, t_end=...)` advances a bed in compiled chunks (docs/model.md §6,
+§7, §9, §10).
+
+Each chunk is one call of `model.engine.chunk` (particle steps, or gas steps with their particle
+sub-steps); `jaxbed.guard` judges its report — keep it, grow the list buffers and rerun it, rerun
+it with a smaller Δt, or stop with an error located to the step and the particles — and the
+kept chunk's `ChunkStats` go to the observers: the series, the progress bar, the recorder
+(HDF5 + XDMF frames) and any of the caller's (return True to stop). Δt is fixed (`dt`) or, by
+default, refreshed every chunk from the §7 rule; with a gas the particle Δt divides Δt_f
+exactly. Runs are deterministic: a run restarted from a saved state continues bit-identically.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time as _time
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxbed import coupled, guard
+from jaxbed.engine import Materials, State
+from jaxbed.guard import (DomainError, GasSolverError, NonFiniteError, SimulationError,
+                          StabilityError)
+from jaxbed.model import Model
+
+
+@dataclasses.dataclass
+class ChunkStats:
+    """What the driver knows after a chunk (handed to the observers)."""
+
+    time: float  # s
+    step: int
+    dt: float  # s
+    steps: int  # particle steps in this chunk
+    kinetic_energy: float  # J
+    contacts: int  # particle–particle contacts, δ > 0
+    wall_contacts: int
+    mean_coordination: float  # contacts per particle (§10)
+    rebuilds: int  # pair-slot rebuilds so far
+    cell_list_builds: int  # of them, those that rebuilt the candidates from the cell list
+    reallocations: int  # buffer re-allocations so far (each reran a chunk)
+    retries: int  # chunks rerun with a smaller Δt so far
+    wall_seconds: float  # host time of the chunk
+    particle_steps_per_second: float
+    # with a gas: inlet_velocity (m/s) and pressure_drop (Pa, §10), means over the chunk's gas
+    # steps, and gas_iterations (most pressure CG iterations of a step)
+    gas: dict = dataclasses.field(default_factory=dict)
+
+    def scalars(self) -> dict:
+        out = dataclasses.asdict(self)
+        gas = out.pop("gas")
+        return {**out, **gas}
+
+
+class RunResult(NamedTuple):
+    model: Model  # with the buffers the run ended with
+    state: State
+    series: dict  # name -> np.ndarray, one entry per chunk (the ChunkStats scalars)
+
+
+class Series:
+    """Observer: the ChunkStats scalars of every chunk, as arrays (`arrays()`)."""
+
+    def __init__(self):
+        self.values: dict = {}
+
+    def __call__(self, model, state, stats):
+        for k, v in stats.scalars().items():
+            self.values.setdefault(k, []).append(v)
+
+    def arrays(self) -> dict:
+        return {k: np.asarray(v) for k, v in self.values.items()}
+
+
+class Frames:
+    """Observer: the series to `recorder` after every chunk, and a frame of particle (and gas)
+    fields every `every` chunks (`io.Recorder`); with `contacts`, each frame also holds every
+    touching contact (`dem.contact_list`: i, j, overlap, f_n, F_adh, pull-off force, f_t)."""
+
+    def __init__(self, recorder, every: int = 1, contacts: bool = False):
+        self.recorder, self.every, self.contacts, self.chunks = recorder, every, contacts, 0
+
+    def __call__(self, model, state, stats):
+        self.recorder.append_series(**stats.scalars())
+        self.chunks += 1
+        if self.chunks % self.every == 0:
+            fields = jax.device_get(model.engine.frame(state, model.materials))
+            grid = fields.pop("grid", None)
+            fields = {k: np.asarray(v) for k, v in fields.items()}
+            if grid is not None:
+                fields["grid"] = grid
+            if self.contacts:
+                fields["contacts"] = _touching(jax.device_get(
+                    model.engine.contact_list(state.particles, model.materials)))
+            self.recorder.write_frame(stats.time, fields)
+
+
+def _touching(slots: dict) -> dict:
+    """The touching slots' columns, without the `touching` flag."""
+    keep = np.asarray(slots.pop("touching"))
+    return {k: np.asarray(v)[keep] for k, v in slots.items()}
+
+
+class ProgressBar:
+    """Observer: a tqdm bar in simulated seconds (to `t_end`) or in steps."""
+
+    def __init__(self, start: float, t_end: float | None, n_steps: int | None):
+        from tqdm.auto import tqdm
+
+        self.start, self.timed = start, t_end is not None
+        if self.timed:
+            self.bar = tqdm(total=t_end - start, unit="s", dynamic_ncols=True,
+                            bar_format="{l_bar}{bar}| {n:.4g}/{total:.4g} s [{elapsed}<"
+                                       "{remaining}{postfix}]")
+        else:
+            self.bar = tqdm(total=n_steps, unit="step", dynamic_ncols=True)
+
+    def __call__(self, model, state, stats):
+        if self.timed:
+            self.bar.update(stats.time - self.bar.n - self.start)
+        else:  # in the run's unit: gas steps with a gas
+            per = coupled.sub_steps(model.gas, stats.dt) if model.gas is not None else 1
+            self.bar.update(stats.steps // per)
+        drop = stats.gas.get("pressure_drop")
+        self.bar.set_postfix_str(f"{stats.particle_steps_per_second:.3g} p-steps/s, "
+                                 f"dt={stats.dt:.3g}s, contacts={stats.contacts}"
+                                 + (f", ΔP={drop:.3g}Pa" if drop is not None else ""))
+
+    def close(self):
+        self.bar.close()
+
+
+@dataclasses.dataclass
+class _Counters:
+    chunks: int = 0
+    taken: int = 0  # steps of the run's unit (gas steps with a gas)
+    reallocations: int = 0
+    retries: int = 0
+    dt_limit: float = math.inf  # set by a Δt retry, relaxed by 10 % a chunk
+
+
+def run(model: Model, state: State, *, t_end: float | None = None, n_steps: int | None = None,
+        dt: float | None = None, chunk_steps: int = 1000, materials: Materials | None = None,
+        observers: tuple = (), recorder: Any = None, frame_every: int = 1,
+        record_contacts: bool = False, progress: bool = True,
+        max_retries: int = 20) -> RunResult:
+    """Advance `state` to time `t_end` (s) or by `n_steps` steps, in chunks of `chunk_steps`.
+
+    With a gas, `n_steps` and `chunk_steps` count gas steps. dt: a fixed particle Δt (s), or
+    None for §7's adaptive rule. materials: the dynamic parameters (default
+    `model.materials`). After each chunk the `ChunkStats` go to the series, to `recorder` (the
+    series, and a frame every `frame_every` chunks, with its contacts if `record_contacts`), to
+    the progress bar and to each of
+    `observers` (`observer(model, state, stats)`; True stops the run). Raises NonFiniteError,
+    StabilityError, DomainError or GasSolverError naming the step and particles.
+    """
+    _check_inputs(model, state, t_end, n_steps, dt, chunk_steps, frame_every)
+    materials = materials or model.materials
+    if dt is not None:
+        state = _with_dt(state, _fitted(model, dt))
+    series = Series()
+    watchers = [series,
+                *([Frames(recorder, frame_every, record_contacts)] if recorder is not None else []),
+                *([ProgressBar(state.time, t_end, n_steps)] if progress else []), *observers]
+    count = _Counters()
+    try:
+        while True:
+            if dt is None:
+                limit = min(float(model.engine.timestep(state.particles, materials)),
+                            count.dt_limit)
+                state = _with_dt(state, _fitted(model, limit))
+            left = _steps_left(model, state, t_end, n_steps, count.taken)
+            if left <= 0:
+                break
+            model, state, stats = _chunk(model, state, materials, min(chunk_steps, left),
+                                         dt is None, max_retries, count)
+            if any([bool(watch(model, state, stats)) for watch in watchers]):
+                break
+    finally:
+        for watch in watchers:
+            getattr(watch, "close", lambda: None)()
+    return RunResult(model, state, series.arrays())
+
+
+def _chunk(model: Model, state: State, materials: Materials, n: int, adaptive: bool,
+           max_retries: int, count: _Counters):
+    """One kept chunk of `n` steps from `state`, rerun as `guard.judge` says."""
+    start = state
+    for _ in range(max_retries + 1):
+        tic = _time.perf_counter()
+        end, report = model.engine.chunk(start, materials, n)
+        report = jax.device_get(report)
+        wall = _time.perf_counter() - tic
+        verdict = guard.judge(model.engine, start, end, report, adaptive)
+        if isinstance(verdict, guard.Reallocate):
+            model, start = model.reallocate(start, end)
+            count.reallocations += 1
+        elif isinstance(verdict, guard.Retry):
+            count.dt_limit = verdict.dt_limit
+            start = _with_dt(start, _fitted(model, verdict.dt_limit))
+            count.retries += 1
+        elif isinstance(verdict, guard.Fail):
+            located = guard.locate(model.engine, start, materials, n) if verdict.locate else None
+            raise located or verdict.error
+        else:
+            count.dt_limit *= 1.1
+            count.chunks += 1
+            count.taken += n
+            return model, end, _stats(model, end, materials, report, n, wall, count)
+    raise StabilityError(f"chunk at step {int(start.particles.step)} still failing after "
+                         f"{max_retries} re-allocations or Δt reductions")
+
+
+def _stats(model: Model, state: State, materials: Materials, report, n: int, wall: float,
+           count: _Counters) -> ChunkStats:
+    p = state.particles
+    dt = float(p.dt)
+    steps = n * (coupled.sub_steps(model.gas, dt) if model.gas is not None else 1)
+    m = jax.device_get(model.engine.measure(p, materials))
+    gas = {} if report.gas is None else dict(
+        inlet_velocity=float(report.gas.inlet_velocity),
+        pressure_drop=float(report.gas.pressure_drop),
+        gas_iterations=int(report.gas.iterations))
+    return ChunkStats(
+        time=float(p.time), step=int(p.step), dt=dt, steps=steps,
+        kinetic_energy=float(m["kinetic_energy"]), contacts=int(m["contacts"]),
+        wall_contacts=int(m["wall_contacts"]), mean_coordination=float(m["mean_coordination"]),
+        rebuilds=int(p.neighbors.rebuilds), cell_list_builds=int(p.neighbors.cell_list_builds),
+        reallocations=count.reallocations, retries=count.retries, wall_seconds=wall,
+        particle_steps_per_second=(p.bodies.radius.shape[0] * steps / wall if wall > 0
+                                   else math.inf), gas=gas)
+
+
+def _fitted(model: Model, limit: float) -> float:
+    """The particle Δt for a limit of `limit` (s): itself, or with a gas the largest Δt_f/n
+    below it."""
+    return model.gas.dt / coupled.sub_steps(model.gas, limit) if model.gas is not None else limit
+
+
+def _with_dt(state: State, dt: float) -> State:
+    return state._replace(particles=state.particles._replace(
+        dt=jnp.asarray(dt, dtype=jnp.float64)))
+
+
+def _steps_left(model: Model, state: State, t_end, n_steps, taken: int) -> int:
+    if t_end is None:
+        return n_steps - taken
+    if model.gas is not None:  # whole gas steps
+        return int(math.ceil((t_end - float(state.gas.time)) / model.gas.dt - 1e-9))
+    return int(math.ceil((t_end - state.time) / float(state.particles.dt) - 1e-9))
+
+
+def _check_inputs(model: Model, state: State, t_end, n_steps, dt, chunk_steps, frame_every):
+    if (t_end is None) == (n_steps is None):
+        raise ValueError("run: give exactly one of t_end (s) and n_steps")
+    if dt is not None and not (dt > 0 and math.isfinite(dt)):
+        raise ValueError(f"run: dt = {dt!r} must be a finite time step > 0 s")
+    if chunk_steps < 1 or frame_every < 1:
+        raise ValueError("run: chunk_steps and frame_every must be >= 1")
+    if (model.gas is None) != (state.gas is None):
+        raise ValueError("run: the state has a gas exactly when its model has one "
+                         f"(model.gas is {'not ' if model.gas is not None else ''}None)")
+    if model.gas is not None and dt is not None and not math.isclose(
+            coupled.sub_steps(model.gas, dt) * dt, model.gas.dt, rel_tol=1e-9):
+        raise ValueError(f"run: dt = {dt!r} s must divide the gas step Δt_f = {model.gas.dt} s")
+    b = state.particles.bodies
+    bad = np.flatnonzero(~np.all(np.isfinite(np.concatenate(
+        [np.asarray(b.position), np.asarray(b.velocity), np.asarray(b.spin)], 1)), 1))
+    if len(bad):
+        raise NonFiniteError(f"the initial state has non-finite positions, velocities or spins "
+                             f"at particle {bad[0]} (of {len(bad)})")
+
+
+def make_rollout(model: Model, n_steps: int) -> Callable:
+    """rollout(particles, materials=model.materials) -> particles after `n_steps` steps at the
+    fixed Δt of its state, in one `lax.scan` of `dem.make_dem_step`: jit- and grad-friendly,
+    without host checks. Check `particles.neighbors.error` afterwards (an overflow drops
+    contacts) and size the buffers generously."""
+    step = model.engine.step
+
+    def rollout(particles, materials: Materials = model.materials):
+        def body(s, _):
+            return step(s, materials.particle, materials.wall)[0], None
+
+        return jax.lax.scan(body, particles, None, length=n_steps)[0]
+
+    return rollout
+
+
+__all__ = ["ChunkStats", "DomainError", "Frames", "GasSolverError", "NonFiniteError",
+           "ProgressBar", "RunResult", "Series", "SimulationError", "StabilityError",
+           "make_rollout", "run"]

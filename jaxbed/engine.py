@@ -1,0 +1,178 @@
+"""The compiled functions of one model: a chunk of steps — particles alone, or gas steps with
+their particle sub-steps — and what the driver reads between chunks (docs/model.md §6–§10).
+
+`State` (particles and gas) and `Materials` (particle and wall material, the dynamic
+parameters) are the pytrees every compiled function takes. The step order lives in
+`jaxbed.dem` (`make_dem_steps`) and `jaxbed.coupled` (`make_coupled_steps`); a chunk only picks
+which of the two a model needs, so a scene without gas never compiles a gas term.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxbed import coupled, dem, neighbors
+from jaxbed.dem import DEMConfig, ParticleState
+from jaxbed.gas import GasConfig, GasState
+from jaxbed.materials import Material
+
+# XLA:CPU compiles the engine's loops with its legacy loop emitters: on the per-slot contact
+# loops they run 10-20 % faster than its new fusion emitters (benchmarks/dem_throughput.py).
+# Results differ from a default compilation by rounding only (≈ 1e-12 relative in the velocities
+# after 300 steps of a 4400-particle bed).
+CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+
+
+def jit(fn, **kwargs):
+    """`jax.jit` with `CPU_COMPILER_OPTIONS` when the default backend is the CPU (the engine's
+    compiled functions use it; so can loops built on the step makers)."""
+    options = CPU_COMPILER_OPTIONS if jax.default_backend() == "cpu" else None
+    return jax.jit(fn, compiler_options=options, **kwargs)
+
+
+class Materials(NamedTuple):
+    """The dynamic parameters of a bed: jit, vmap and grad act on their fields."""
+
+    particle: Material
+    wall: Material | None = None  # None: the walls are of the particles' material
+
+
+class State(NamedTuple):
+    """Everything that evolves: the particles and, in a scene with gas, the gas."""
+
+    particles: ParticleState
+    gas: GasState | None = None
+
+    @property
+    def time(self) -> float:
+        """Simulated time (s)."""
+        return float(self.particles.time)
+
+
+class Report(NamedTuple):
+    """What a chunk carried out of its loops, for the driver's checks (`jaxbed.guard`)."""
+
+    particles: dem.StepInfo  # maxima over the particle steps
+    gas: coupled.GasReport | None  # over the gas steps; None without gas
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Engine:
+    """The compiled functions of one (DEMConfig, lists, gas) — build with `engine`."""
+
+    config: DEMConfig
+    fns: neighbors.NeighborFns
+    gas: GasConfig | None
+    step: Callable  # dem.make_dem_step (not jitted), for user scans
+    chunk: Callable  # (State, Materials, n) -> (State, Report); n particle steps, or gas steps
+    gas_update: Callable | None  # (gas_state, bodies) -> (gas_state, ExternalForce, GasInfo)
+    probe: Callable  # (particles, Materials, n, length, external) -> per-step trace (failures)
+    prime: Callable  # (particles, Materials) -> particles with forces at their positions
+    timestep: Callable  # (particles, Materials) -> Δt of §7
+    measure: Callable  # (particles, Materials) -> dict of scalars (the series)
+    contacts: Callable  # (particles, Materials) -> dem.Contacts
+    contact_list: Callable  # (particles, Materials) -> per-slot contact arrays (dem.contact_list)
+    frame: Callable  # (State, Materials) -> dict of per-particle (and grid) fields
+
+
+_ENGINES: dict = {}
+
+
+def engine(config: DEMConfig, fns: neighbors.NeighborFns, gas: GasConfig | None = None) -> Engine:
+    """The compiled functions of a scene with the lists `fns` and, optionally, a gas (cached:
+    equal scenes and buffer sizes share compilations; materials are dynamic arguments)."""
+    key = (config, fns, gas)
+    if key not in _ENGINES:
+        _ENGINES[key] = _build(config, fns, gas)
+    return _ENGINES[key]
+
+
+def _on_particles(fn):
+    """fn(particles, material, wall_material, ...) as fn(particles, Materials, ...)."""
+    return lambda particles, m, *args: fn(particles, m.particle, m.wall, *args)
+
+
+def _make_chunk(config: DEMConfig, fns, gas: GasConfig | None):
+    if gas is None:
+        steps = dem.make_dem_steps(config, fns)
+
+        def chunk(state: State, m: Materials, n):
+            particles, info = steps(state.particles, m.particle, m.wall, n)
+            return State(particles, None), Report(info, None)
+    else:
+        steps = coupled.make_coupled_steps(config, gas, fns)
+
+        def chunk(state: State, m: Materials, n):
+            particles, gas_state, info, gas_report = steps(state.particles, state.gas,
+                                                           m.particle, m.wall, n)
+            return State(particles, gas_state), Report(info, gas_report)
+    return chunk
+
+
+def _build(config: DEMConfig, fns, gas: GasConfig | None) -> Engine:
+    step = dem.make_dem_step(config, fns)
+
+    def frame(state: State, m: Materials):
+        b = state.particles.bodies
+        c = dem.contacts(config, state.particles, m.particle, m.wall)
+        fields = dict(position=b.position, velocity=b.velocity, spin=b.spin, radius=b.radius,
+                      force=b.force, coordination=dem.coordination(state.particles, c))
+        if gas is not None:
+            fields["grid"] = coupled.grid_fields(gas, state.gas)
+        return fields
+
+    gas_update = None
+    if gas is not None:
+        coupled.check_domain(config, gas)
+        gas_update = jax.jit(coupled.make_gas_update(gas))
+    return Engine(
+        config, fns, gas, step, jit(_make_chunk(config, fns, gas)), gas_update,
+        jit(_make_probe(config, step), static_argnames="length"),
+        jit(_on_particles(dem.make_prime(config))),
+        jax.jit(_on_particles(lambda s, m, w: dem.stable_timestep(config, s, m, w))),
+        jax.jit(_on_particles(lambda s, m, w: dem.measurements(config, s, m, w))),
+        jax.jit(_on_particles(lambda s, m, w: dem.contacts(config, s, m, w))),
+        jax.jit(_on_particles(lambda s, m, w: dem.contact_list(config, s, m, w))), jax.jit(frame))
+
+
+def _make_probe(config: DEMConfig, step):
+    """probe(particles, Materials, n, length, external=None): the chunk's particle steps rerun
+    one by one, recording per step the worst contact and any non-finite or escaped particle
+    (the failure path only, `jaxbed.guard.locate`)."""
+
+    def worst(state: ParticleState, m: Materials):
+        c = dem.contacts(config, state, m.particle, m.wall)
+        nb = state.neighbors
+        ratio = c.pair_overlap / c.pair_constants.r_eff
+        stiff = dem.omega_squared(c.pair_overlap, c.pair_constants)
+        pair_ids = jnp.stack([nb.i, nb.j], -1)
+        if config.walls:  # walls appear as particle −1 − wall index
+            ratio = jnp.concatenate([ratio, c.wall_overlap / c.wall_constants.r_eff])
+            stiff = jnp.concatenate([stiff, dem.omega_squared(c.wall_overlap, c.wall_constants)])
+            pair_ids = jnp.concatenate([pair_ids, jnp.stack([nb.wall_particle, -1 - nb.wall], -1)])
+        k, s = jnp.argmax(ratio), jnp.argmax(stiff)
+        return dict(ratio=ratio[k], ratio_pair=pair_ids[k], stiffness=stiff[s],
+                    stiffness_pair=pair_ids[s])
+
+    def probe(state: ParticleState, m: Materials, n, length, external=None):
+        def body(state, k):
+            state = jax.lax.cond(k < n, lambda s: step(s, m.particle, m.wall, external)[0],
+                                 lambda s: s, state)
+            b = state.bodies
+            bad = ~(jnp.all(jnp.isfinite(b.velocity), -1) & jnp.all(jnp.isfinite(b.spin), -1))
+            out = dem.outside(config, b.position)
+            return state, dict(step=state.step, time=state.time, nonfinite=jnp.any(bad),
+                               nonfinite_particle=jnp.argmax(bad), outside=jnp.any(out),
+                               outside_particle=jnp.argmax(out),
+                               outside_position=b.position[jnp.argmax(out)], **worst(state, m))
+
+        return jax.lax.scan(body, state, jnp.arange(length))[1]
+
+    return probe
+
+
+__all__ = ["CPU_COMPILER_OPTIONS", "Engine", "Materials", "Report", "State", "engine", "jit"]

@@ -1,0 +1,236 @@
+"""A model and its state: `model, state = build(scene)` (docs/model.md §1, §7, §9).
+
+`Model` is frozen and static: the particle configuration, the gas configuration (or None), the
+neighbour-list functions whose spec holds the buffer capacities, and the scene's materials as
+the default dynamic parameters; `model.engine` is its compiled functions (cached, shared by
+equal models). `State` is the pytree that evolves. Buffer capacities are derived here only:
+`make_state` sizes them for a new bed, `model_for` reads them off a state's arrays (a restart),
+`Model.reallocate` grows them after an overflow and `Model.compact` fits them to a bed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxbed import coupled, dem, engine, io, materials, neighbors, particles
+from jaxbed.contact import ContactHistory
+from jaxbed.dem import DEMConfig, ParticleState
+from jaxbed.engine import Materials, State
+from jaxbed.gas import GasConfig, GasState, Inlet, grid
+from jaxbed.integrate import Bodies
+from jaxbed.materials import GRAVITY, Material
+from jaxbed.scenes import Scene
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Model:
+    """The static half of a simulation (see the module docstring)."""
+
+    config: DEMConfig
+    fns: neighbors.NeighborFns  # fns.spec.capacities: the list buffers
+    gas: GasConfig | None = None
+    materials: Materials = Materials(Material())
+
+    def __post_init__(self):
+        if self.gas is not None:
+            coupled.check_domain(self.config, self.gas)
+
+    @property
+    def engine(self) -> engine.Engine:
+        return engine.engine(self.config, self.fns, self.gas)
+
+    @property
+    def capacities(self) -> neighbors.Capacities:
+        return self.fns.spec.capacities
+
+    def reallocate(self, start: State, end: State) -> tuple[Model, State]:
+        """Larger buffers for the chunk from `start` whose end `end` overflowed: each overflowed
+        buffer grows to at least twice its size and to a packed bed's occupancy, and every
+        buffer holds the occupancy at both ends with `neighbors.headroom`."""
+        spec, old = self.fns.spec, self.capacities
+        error = int(end.particles.neighbors.error)
+        if error & neighbors.OVERFLOW.candidates:  # the close pairs were counted among too few
+            error |= neighbors.OVERFLOW.pairs
+        seen = [neighbors.measure(spec, s.particles.bodies.position, s.particles.bodies.radius)
+                for s in (start, end)]
+        packed = neighbors.packed_capacities(spec, start.particles.bodies.radius)
+        grown = [bool(error & bit) for bit in neighbors.OVERFLOW]
+        need = neighbors.Capacities(*(max(a, b, p if g else 0)
+                                      for a, b, p, g in zip(*seen, packed, grown)))
+        minimum = neighbors.Capacities(*(
+            max(room, 2 * size if g else size) for room, size, g in
+            zip(neighbors.headroom(need, self.config.capacity_factor), old, grown)))
+        return self._allocated(start, minimum)
+
+    def compact(self, state: State) -> tuple[Model, State]:
+        """Buffers fitted to the occupancy of `state` × capacity_factor (springs carried), e.g.
+        after settling: every empty pair slot costs as much per step as a full one."""
+        return self._allocated(state, None)
+
+    def _allocated(self, state: State, minimum) -> tuple[Model, State]:
+        p = state.particles
+        fns, nb = neighbors.allocate(self.fns.spec, p.bodies.position, p.bodies.radius,
+                                     self.config.capacity_factor, minimum)
+        n = p.bodies.position.shape[0]
+        pair_history, wall_history = neighbors.remap_memories(
+            p.neighbors, nb, p.pair_history, p.wall_history, n)
+        nb = nb._replace(rebuilds=p.neighbors.rebuilds,
+                         cell_list_builds=p.neighbors.cell_list_builds)
+        p = p._replace(neighbors=nb, pair_history=pair_history, wall_history=wall_history)
+        return dataclasses.replace(self, fns=fns), state._replace(particles=p)
+
+
+def _spec(config: DEMConfig, radius, material: Material) -> neighbors.NeighborSpec:
+    """The list spec of `config` for these radii (capacities still empty)."""
+    return dem.neighbor_spec(config, radius, material)
+
+
+def model_for(config: DEMConfig, state: ParticleState, material: Material,
+              gas: GasConfig | None = None, wall_material: Material | None = None) -> Model:
+    """The model whose buffers are those of `state`'s arrays (e.g. a state from a checkpoint)."""
+    spec = neighbors.spec_of(_spec(config, state.bodies.radius, material), state.neighbors)
+    fns = neighbors.neighbor_functions(spec, state.bodies.position)
+    return Model(config, fns, gas, Materials(material, wall_material))
+
+
+def make_state(config: DEMConfig, material: Material, position, radius, velocity=None,
+               spin=None, *, dt: float | None = None, wall_material: Material | None = None,
+               expect_packed: bool = True, gas: GasConfig | None = None) -> tuple[Model, State]:
+    """A bed at rest (or with the given velocities and spins, m/s and rad/s) with lists
+    allocated, forces primed, Δt fixed or, when `dt` is None, from the §7 rule, and with `gas`
+    its gas at rest (`coupled.initial_gas_state`). `expect_packed` reserves list buffers for a
+    packed bed of these particles (`neighbors.packed_capacities` × capacity_factor), so a loose
+    packing settles without re-allocating. Raises ValueError for spheres outside the box or
+    interpenetrating (δ/r* > config.max_overlap_ratio)."""
+    position, radius, velocity, spin = _checked_arrays(config, position, radius, velocity, spin)
+    if dt is not None and not (dt > 0 and math.isfinite(dt)):
+        raise ValueError(f"dt = {dt!r}: must be a finite time step > 0 s")
+    spec = _spec(config, radius, material)
+    minimum = None
+    if expect_packed:
+        minimum = neighbors.headroom(neighbors.packed_capacities(spec, radius),
+                                     config.capacity_factor)
+    fns, nb = neighbors.allocate(spec, position, radius, config.capacity_factor, minimum)
+    zeros = jnp.zeros_like(position)
+    bodies = Bodies(position, velocity, spin, radius, materials.sphere_mass(material, radius),
+                    zeros, zeros)
+    p = ParticleState(bodies, nb, ContactHistory.zeros(nb.i.shape),
+                      ContactHistory.zeros(nb.wall_particle.shape), jnp.zeros(()),
+                      jnp.asarray(1.0 if dt is None else dt, dtype=jnp.float64),
+                      jnp.zeros((), jnp.int64))
+    model = Model(config, fns, gas, Materials(material, wall_material))
+    eng = model.engine
+    _check_overlaps(eng, p, model.materials)
+    if dt is None:
+        p = p._replace(dt=eng.timestep(p, model.materials))
+    p = eng.prime(p, model.materials)
+    return model, State(p, None if gas is None else coupled.initial_gas_state(gas, p))
+
+
+def _checked_arrays(config: DEMConfig, position, radius, velocity, spin):
+    position = jnp.asarray(position, dtype=jnp.float64)
+    radius = jnp.asarray(radius, dtype=jnp.float64)
+    n = radius.shape[0]
+    if position.shape != (n, 3) or radius.ndim != 1:
+        raise ValueError(f"position {position.shape} and radius {radius.shape}: need (N, 3), (N,)")
+    if not (bool(jnp.all(jnp.isfinite(position))) and bool(jnp.all(radius > 0))):
+        raise ValueError("position must be finite and radius > 0 (m)")
+    zeros = jnp.zeros_like(position)
+    velocity = zeros if velocity is None else jnp.asarray(velocity, dtype=jnp.float64)
+    spin = zeros if spin is None else jnp.asarray(spin, dtype=jnp.float64)
+    for name, v in (("velocity", velocity), ("spin", spin)):
+        if v.shape != (n, 3) or not bool(jnp.all(jnp.isfinite(v))):
+            raise ValueError(f"{name}: need finite values of shape ({n}, 3)")
+    outside = np.flatnonzero(np.asarray(dem.outside(config, position)))
+    if len(outside):
+        raise ValueError(f"particles {outside[:10].tolist()} have centres outside the box "
+                         f"{config.box} in y or z (first at {np.asarray(position[outside[0]])})")
+    return neighbors.wrap_x(position, config.box), radius, velocity, spin
+
+
+def _check_overlaps(eng: engine.Engine, state: ParticleState, m: Materials):
+    c = eng.contacts(state, m)
+    nb = state.neighbors
+    for overlap, k, ids, what in (
+            (c.pair_overlap, c.pair_constants, (nb.i, nb.j), "particles {} and {}"),
+            (c.wall_overlap, c.wall_constants, (nb.wall_particle, nb.wall),
+             "particle {} and wall {}")):
+        ratio = np.asarray(overlap / k.r_eff)
+        if ratio.size and ratio.max() > eng.config.max_overlap_ratio:
+            s = int(np.argmax(ratio))
+            raise ValueError(
+                f"initial packing: {what.format(int(ids[0][s]), int(ids[1][s]))} overlap by "
+                f"δ/r* = {ratio[s]:.3g} > max_overlap_ratio = {eng.config.max_overlap_ratio}")
+
+
+# --- scenes --------------------------------------------------------------------------------------
+
+def dem_config(scene: Scene) -> DEMConfig:
+    """The particle configuration of `scene`."""
+    options = {} if scene.run.steps_per_period is None else {
+        "steps_per_period": scene.run.steps_per_period}
+    return DEMConfig(box=(scene.box.lx, scene.box.ly, scene.box.lz),
+                     model=scene.contact_model(), walls=scene.physics.walls,
+                     gravity=GRAVITY if scene.physics.gravity else 0.0,
+                     skin=scene.run.skin, list_skin=scene.run.list_skin, **options)
+
+
+def gas_config(scene: Scene) -> GasConfig | None:
+    """The gas phase of `scene` (§9): cells tiling its box, its inlet (uniform, ramped or jet);
+    None when the scene has no gas."""
+    if not scene.physics.gas:
+        return None
+    g, b = scene.gas, scene.box
+    shape = tuple(int(round(length / g.cell_size)) for length in (b.lx, b.ly, b.lz))
+    inlet = {"velocity": g.inlet_velocity}
+    if g.ramp_time > 0:
+        inlet.update(ramp_times=(0.0, g.ramp_time), ramp_velocities=(0.0, g.inlet_velocity))
+    if g.jet_velocity > 0:
+        inlet.update(jet_velocity=g.jet_velocity, jet_width=g.jet_width)
+    return GasConfig(shape=shape, cell_size=g.cell_size, density=g.density,
+                     viscosity=g.viscosity, dt=g.dt, inlet=Inlet(**inlet),
+                     gravity=(0.0, 0.0, -GRAVITY if scene.physics.gravity else 0.0),
+                     periodic_x=g.periodic_x)
+
+
+def build(scene: Scene) -> tuple[Model, State]:
+    """The model of `scene` and its initial state: diameters from the scene's truncated
+    Gaussian, loosely packed from the floor (`particles.lattice_packing`), at rest."""
+    config, p = dem_config(scene), scene.particles
+    size_key, pack_key = jax.random.split(jax.random.PRNGKey(scene.run.seed))
+    diameter = particles.truncated_gaussian_diameters(
+        size_key, p.count, p.mean_diameter, p.sd_diameter, (p.min_diameter, p.max_diameter))
+    radius = 0.5 * diameter
+    position = particles.lattice_packing(pack_key, radius, config.box)
+    return make_state(config, scene.material, position, radius, dt=scene.run.dt,
+                      gas=gas_config(scene))
+
+
+# --- checkpoints ---------------------------------------------------------------------------------
+
+def save_state(path, model: Model, state: State, meta: dict | None = None) -> Path:
+    """Checkpoint `state` (bit for bit; read it back with `load_state`)."""
+    n = int(state.particles.bodies.radius.shape[0])
+    return io.save_checkpoint(path, state, {
+        **(meta or {}), "particles": n, "capacities": [int(c) for c in model.capacities],
+        "gas": state.gas is not None})
+
+
+def load_state(path, gas: GasConfig | None = None) -> State:
+    """The state saved by `save_state`; the gas state is read when the checkpoint has one
+    (then `gas` must be the configuration it was run with)."""
+    meta = io.read_metadata(path)
+    like = particles.state_like(meta["particles"], neighbors.Capacities(*meta["capacities"]))
+    gas_like = None
+    if meta.get("gas"):
+        if gas is None:
+            raise ValueError(f"{path} holds a gas state: pass its GasConfig to load it")
+        cells = jnp.zeros(gas.shape)
+        gas_like = GasState(grid.zeros_faces(gas), cells, cells, jnp.zeros(()))
+    return io.load_checkpoint(path, State(like, gas_like))[0]

@@ -1,0 +1,103 @@
+"""LAMMPS (the CPU peer of `benchmarks/`) runs jaxbed's model (docs/model.md §2–§6): its static
+forces, restitution and impacts equal jaxbed's. Skipped where LAMMPS is not installed
+(`pip install "lammps[mpi]"`, the `bench` extra)."""
+
+import math
+
+import numpy as np
+import pytest
+
+import jaxbed  # noqa: F401  (float64)
+from jaxbed import collision, materials
+from jaxbed.contact import ContactModel
+from jaxbed.materials import Material
+
+lammps_peer = pytest.importorskip("benchmarks.lammps_peer")
+try:
+    lammps_peer._mpirun_command(1)
+except RuntimeError as err:
+    pytest.skip(str(err), allow_module_level=True)
+
+MATERIAL = Material()
+BOX, C = (1e-3, 1e-3, 1e-3), 0.5e-3  # m: a box around the bodies, and its centre
+R1, R2, DELTA = 30e-6, 25e-6, 2e-7  # m: unequal radii, a static overlap of 0.2 µm
+RADII = np.array([R1, R2])
+V, DT, STEPS = 0.2, 1e-9, 20000  # impacts at 0.2 m/s, resolved by 1 ns steps
+
+
+def _atoms(positions, fields, material=MATERIAL, radii=RADII, **options):
+    return lammps_peer.final_atoms(material, np.asarray(positions), radii[:len(positions)], BOX,
+                                   fields, **options)
+
+
+@pytest.mark.parametrize("adhesion", [False, True])
+def test_static_pair_force(adhesion):
+    """F on 1 = −(K_n δ^{3/2} − F_a) x̂ along the line of centres, −F on 2 (§3, §4)."""
+    pc = materials.pair_constants(MATERIAL, R1, R2)
+    want = -(float(pc.k_n) * DELTA**1.5 - (float(materials.pull_off_force(pc)) if adhesion
+                                           else 0.0))
+    f = _atoms([[C, C, C], [C + R1 + R2 - DELTA, C, C]], ("fx", "fy", "fz"), adhesion=adhesion)
+    assert f[0, 0] == pytest.approx(want, rel=1e-9)
+    assert f[1, 0] == pytest.approx(-want, rel=1e-9)
+
+
+def test_no_adhesion_out_of_contact():
+    f = _atoms([[C, C, C], [C + R1 + R2 + 1e-7, C, C]], ("fx", "fy", "fz"), adhesion=True)
+    assert np.all(f == 0.0)
+
+
+@pytest.mark.parametrize("adhesion", [False, True])
+def test_static_wall_force(adhesion):
+    """A sphere on the floor: F_z = K_n δ^{3/2} − F_a with r* = r_i (§2, §6)."""
+    wc = materials.wall_constants(MATERIAL, R1)
+    want = float(wc.k_n) * DELTA**1.5 - (float(materials.pull_off_force(wc)) if adhesion else 0.0)
+    f = _atoms([[C, C, R1 - DELTA]], ("fz",), adhesion=adhesion)
+    assert f[0, 0] == pytest.approx(want, rel=1e-9)
+
+
+def _pair_impact(adhesion):
+    """Head-on at V in the centre-of-mass frame, starting 1e-12 (relative) apart: touching to
+    round-off could switch the constant adhesion on a step early."""
+    share = RADII[::-1] ** 3 / np.sum(RADII**3)
+    out = _atoms([[C, C, C], [C + (R1 + R2) * (1 + 1e-12), C, C]], ("vx",), steps=STEPS, dt=DT,
+                 velocities=np.array([[share[0] * V, 0, 0], [-share[1] * V, 0, 0]]),
+                 adhesion=adhesion)
+    return out[1, 0] - out[0, 0]
+
+
+def test_pair_restitution_without_adhesion_is_e():
+    assert _pair_impact(False) / V == pytest.approx(float(MATERIAL.restitution), rel=1e-5)
+
+
+def test_adhesive_impacts_rebound_as_jaxbed():
+    pair = collision.head_on(MATERIAL, 2 * R1, 2 * R2, V, dt=DT, n_steps=STEPS)
+    assert _pair_impact(True) == pytest.approx(float(pair.rebound), rel=1e-9)
+    out = _atoms([[C, C, R1]], ("vz",), velocities=np.array([[0, 0, -V]]), steps=STEPS, dt=DT,
+                 adhesion=True)
+    wall = collision.head_on(MATERIAL, 2 * R1, None, V, dt=DT, n_steps=STEPS)
+    assert out[0, 0] == pytest.approx(float(wall.rebound), rel=1e-9)
+
+
+# Sphere–wall impacts against jaxbed's two-body collision at the same Δt: normal rebound,
+# tangential velocity and spin. Exact where §5's slip rule and LAMMPS's reset differ in nothing:
+# no damping (e = 1), or no slip (μ_f = 100, 5°); the Table 1 case at 40° shows the reset.
+@pytest.mark.parametrize("material, degrees, exact", [
+    (MATERIAL, 0.0, True), (MATERIAL.replace(restitution=1.0), 40.0, True),
+    (MATERIAL.replace(friction=100.0), 5.0, True), (MATERIAL, 40.0, False)],
+    ids=["table1-head-on", "elastic-40deg-slips", "mu100-5deg-sticks", "table1-40deg-reset"])
+def test_wall_impacts_match_jaxbed(material, degrees, exact):
+    angle = math.radians(degrees)
+    vx, vz, spin_y = _atoms([[C, C, R1]], ("vx", "vz", "omegay"), material=material,
+                            velocities=np.array([[V * math.tan(angle), 0.0, -V]]), steps=STEPS,
+                            dt=DT)[0]
+    ref = collision.oblique(material, 2 * R1, None, V, angle,
+                            model=ContactModel(adhesion="none"), dt=DT, n_steps=STEPS)
+    assert vz == pytest.approx(float(ref.rebound), rel=1e-9)
+    if degrees == 0.0:
+        assert vz / V == pytest.approx(float(material.restitution), rel=1e-5)
+    elif exact:  # the contact point moves at v + ω × (−r ẑ) = v − r ω_y x̂
+        assert vx == pytest.approx(float(ref.tangential), rel=1e-9)
+        assert vx - R1 * spin_y == pytest.approx(float(ref.tangential_contact), rel=1e-9)
+    else:  # LAMMPS's slip reset stores the dashpot: 1.2 % less tangential speed here
+        assert vx == pytest.approx(float(ref.tangential), rel=0.03)
+        assert vx != pytest.approx(float(ref.tangential), rel=1e-3)
