@@ -17,6 +17,7 @@ theme:
 nav:
   - Home: index.md
   - The model: model.md
+  - Scenes: scenes.md
   - Measured facts: facts.md
   - Architecture: architecture.md
   - Notebooks:

@@ -52,7 +52,7 @@ from jaxbed.driver import run
 from jaxbed.engine import Materials
 from jaxbed.gas import initial_state
 from jaxbed.integrate import Bodies
-from jaxbed.model import build, gas_config
+from jaxbed.model import build
 from jaxbed.scenes import load_scene
 
 MODULI = (3.162e6, 3.162e7, 3.162e8)  # Pa, the paper's study (§1, Fig. 10)
@@ -121,7 +121,7 @@ def time_modulus(model, state, materials: Materials, warmup: int, steps: int, re
 def time_table1_gas_step(n: int, repeats: int):
     """Best time (s) of one jitted gas update on the Table 1 grid with `n` particles, and the
     grid shape."""
-    gas = gas_config(load_scene("wilson2016"))
+    gas = load_scene("wilson2016").gas
     pos, vel, vol, d = packed_bed(gas, n)
     radius = 0.5 * d
     zeros = jnp.zeros_like(pos)

@@ -67,8 +67,8 @@ def main(argv=None):
           f"{info['load_average_1_5_15min']}", flush=True)
     rows = []
     for skin, list_skin in PAIRS_UM:
-        scene = dataclasses.replace(base, run=dataclasses.replace(
-            base.run, skin=skin * 1e-6, list_skin=list_skin * 1e-6))
+        scene = dataclasses.replace(base, dem=dataclasses.replace(
+            base.dem, skin=skin * 1e-6, list_skin=list_skin * 1e-6))
         rows.append(dict(skin_um=skin, list_skin_um=list_skin, **time_scene(scene, t_end)))
         print(format_table(rows[-1:], COLUMNS), flush=True)
     print(format_table(rows, COLUMNS))

@@ -259,23 +259,32 @@ def fit_adhesion(material: Material = Material(), d=60e-6, *, speeds=None, rebou
     if alpha0 <= 0 or gamma0 <= 0:
         raise ValueError(f"alpha_init = {alpha0}, work_of_adhesion_init = {gamma0}: both must be"
                          " > 0 (the fit works in their logarithms)")
+    options = dict(max_iterations=max_iterations, tolerance=tolerance, rtol=rtol)
     if curve:
         if speeds is None or rebounds is None or np.shape(speeds) != np.shape(rebounds):
             raise ValueError("speeds and rebounds: give both, with the same shape")
         rebound_curve = make_rebound_curve(material, d, speeds, model=model,
                                            steps_per_period=steps_per_period)
-        loss = make_rebound_loss(rebound_curve, speeds, rebounds)
-        fit = minimize(loss, jnp.log(jnp.array([alpha0, gamma0])),
-                       max_iterations=max_iterations, tolerance=tolerance, rtol=rtol)
+        fit = minimize(make_rebound_loss(rebound_curve, speeds, rebounds),
+                       jnp.log(jnp.array([alpha0, gamma0])), **options)
         alpha, gamma = (float(v) for v in jnp.exp(fit.params))
         return AdhesionFit(alpha, gamma, fit.loss_history, fit.iterations, fit.converged)
+    loss = _critical_velocity_loss(material.replace(alpha=alpha0, work_of_adhesion=gamma0), d,
+                                   critical_velocity, model, steps_per_period)
+    fit = minimize(loss, jnp.log(jnp.asarray(gamma0)), **options)
+    return AdhesionFit(alpha0, float(jnp.exp(fit.params)), fit.loss_history, fit.iterations,
+                       fit.converged)
 
+
+def _critical_velocity_loss(start: Material, d, critical_velocity, model: ContactModel,
+                            steps_per_period: int):
+    """loss(ln Δγ) = (ln v_c(Δγ) − ln v_c_target)², v_c = V_c(α) · velocity_scale(Δγ) with V_c
+    bisected once at `start` (`fit_adhesion`)."""
     if not model.adhesion_model.step_at_contact:
         raise ValueError(f"model.adhesion = {model.adhesion!r}: the v_c ∝ Δγ^(5/6) scaling is"
                          " exact only for an adhesion that is a step at contact ('constant')")
     if not critical_velocity > 0:
         raise ValueError(f"critical_velocity = {critical_velocity!r}: must be > 0 m/s")
-    start = material.replace(alpha=alpha0, work_of_adhesion=gamma0)
     v_c = collision.critical_velocity(start, d, d, model=model, steps_per_period=steps_per_period)
     if not bool(v_c.bracketed):
         raise ValueError("critical_velocity: the bisection bracket does not contain v_c at the "
@@ -287,7 +296,4 @@ def fit_adhesion(material: Material = Material(), d=60e-6, *, speeds=None, rebou
         scale = collision.velocity_scale(start.replace(work_of_adhesion=jnp.exp(log_gamma)), d, d)
         return (jnp.log(reduced * scale) - target) ** 2
 
-    fit = minimize(loss, jnp.log(jnp.asarray(gamma0)), max_iterations=max_iterations,
-                   tolerance=tolerance, rtol=rtol)
-    return AdhesionFit(alpha0, float(jnp.exp(fit.params)), fit.loss_history, fit.iterations,
-                       fit.converged)
+    return loss

@@ -22,9 +22,9 @@ from jaxbed import coupled, dem, engine, io, materials, neighbors, particles
 from jaxbed.contact import ContactHistory
 from jaxbed.dem import DEMConfig, ParticleState
 from jaxbed.engine import Materials, State
-from jaxbed.gas import GasConfig, GasState, Inlet, grid
+from jaxbed.gas import GasConfig, GasState, grid
 from jaxbed.integrate import Bodies
-from jaxbed.materials import GRAVITY, Material
+from jaxbed.materials import Material
 from jaxbed.scenes import Scene
 
 
@@ -171,45 +171,42 @@ def _check_overlaps(eng: engine.Engine, state: ParticleState, m: Materials):
 
 # --- scenes --------------------------------------------------------------------------------------
 
-def dem_config(scene: Scene) -> DEMConfig:
-    """The particle configuration of `scene`."""
-    options = {} if scene.run.steps_per_period is None else {
-        "steps_per_period": scene.run.steps_per_period}
-    return DEMConfig(box=(scene.box.lx, scene.box.ly, scene.box.lz),
-                     model=scene.contact_model(), walls=scene.physics.walls,
-                     gravity=GRAVITY if scene.physics.gravity else 0.0,
-                     skin=scene.run.skin, list_skin=scene.run.list_skin, **options)
-
-
-def gas_config(scene: Scene) -> GasConfig | None:
-    """The gas phase of `scene` (§9): cells tiling its box, its inlet (uniform, ramped or jet);
-    None when the scene has no gas."""
-    if not scene.physics.gas:
-        return None
-    g, b = scene.gas, scene.box
-    shape = tuple(int(round(length / g.cell_size)) for length in (b.lx, b.ly, b.lz))
-    inlet = {"velocity": g.inlet_velocity}
-    if g.ramp_time > 0:
-        inlet.update(ramp_times=(0.0, g.ramp_time), ramp_velocities=(0.0, g.inlet_velocity))
-    if g.jet_velocity > 0:
-        inlet.update(jet_velocity=g.jet_velocity, jet_width=g.jet_width)
-    return GasConfig(shape=shape, cell_size=g.cell_size, density=g.density,
-                     viscosity=g.viscosity, dt=g.dt, inlet=Inlet(**inlet),
-                     gravity=(0.0, 0.0, -GRAVITY if scene.physics.gravity else 0.0),
-                     periodic_x=g.periodic_x)
-
-
 def build(scene: Scene) -> tuple[Model, State]:
     """The model of `scene` and its initial state: diameters from the scene's truncated
-    Gaussian, loosely packed from the floor (`particles.lattice_packing`), at rest."""
-    config, p = dem_config(scene), scene.particles
+    Gaussian, loosely packed from the floor (`particles.lattice_packing`), at rest; or, with
+    `scene.initial`, the bed of that checkpoint (`_branch`)."""
+    if scene.initial is not None:
+        return _branch(scene, load_state(scene.initial).particles)
+    p = scene.particles
     size_key, pack_key = jax.random.split(jax.random.PRNGKey(scene.run.seed))
     diameter = particles.truncated_gaussian_diameters(
         size_key, p.count, p.mean_diameter, p.sd_diameter, (p.min_diameter, p.max_diameter))
     radius = 0.5 * diameter
-    position = particles.lattice_packing(pack_key, radius, config.box)
-    return make_state(config, scene.material, position, radius, dt=scene.run.dt,
-                      gas=gas_config(scene))
+    position = particles.lattice_packing(pack_key, radius, scene.dem.box)
+    return make_state(scene.dem, scene.material, position, radius, dt=scene.run.dt,
+                      gas=scene.gas)
+
+
+def _branch(scene: Scene, saved: ParticleState) -> tuple[Model, State]:
+    """A bed branched from `saved` (a checkpoint's particles) into `scene`: positions,
+    velocities, spins and contact springs kept (a new material's Coulomb limit applies from the
+    first step on); the clock at 0; masses, lists (sized to the bed), Δt and forces for the
+    scene's material and configuration; the gas, if any, at rest. A bed
+    settled with another E or Δγ starts out of its adhesive equilibrium and relaxes in its first
+    contact periods (≈ 1e-5 s, far below a gas step) — run it a while before measuring."""
+    b = saved.bodies
+    if scene.particles is not None and scene.particles.count != b.radius.shape[0]:
+        raise ValueError(f"scene {scene.name!r}: particles.count = {scene.particles.count}, but "
+                         f"its initial bed {scene.initial} holds {b.radius.shape[0]} particles")
+    model, state = make_state(scene.dem, scene.material, b.position, b.radius, b.velocity, b.spin,
+                              dt=scene.run.dt, gas=scene.gas, expect_packed=False)
+    pair_history, wall_history = neighbors.remap_memories(
+        saved.neighbors, state.particles.neighbors, saved.pair_history, saved.wall_history,
+        b.radius.shape[0])
+    p = state.particles._replace(pair_history=pair_history, wall_history=wall_history)
+    primed = model.engine.prime(p, model.materials)  # forces of the carried springs; the springs
+    p = p._replace(bodies=primed.bodies)  # themselves move on at the first step, not here
+    return model, state._replace(particles=p)
 
 
 # --- checkpoints ---------------------------------------------------------------------------------
@@ -217,20 +214,23 @@ def build(scene: Scene) -> tuple[Model, State]:
 def save_state(path, model: Model, state: State, meta: dict | None = None) -> Path:
     """Checkpoint `state` (bit for bit; read it back with `load_state`)."""
     n = int(state.particles.bodies.radius.shape[0])
+    gas = None if model.gas is None else {"shape": list(model.gas.shape),
+                                          "periodic_x": model.gas.periodic_x}
     return io.save_checkpoint(path, state, {
         **(meta or {}), "particles": n, "capacities": [int(c) for c in model.capacities],
-        "gas": state.gas is not None})
+        "gas": gas})
 
 
-def load_state(path, gas: GasConfig | None = None) -> State:
-    """The state saved by `save_state`; the gas state is read when the checkpoint has one
-    (then `gas` must be the configuration it was run with)."""
+def load_state(path) -> State:
+    """The state saved by `save_state`: particles, and the gas state when it has one."""
     meta = io.read_metadata(path)
+    if "particles" not in meta or "capacities" not in meta:
+        raise ValueError(f"{path}: not a state checkpoint of jaxbed.model.save_state")
     like = particles.state_like(meta["particles"], neighbors.Capacities(*meta["capacities"]))
     gas_like = None
     if meta.get("gas"):
-        if gas is None:
-            raise ValueError(f"{path} holds a gas state: pass its GasConfig to load it")
-        cells = jnp.zeros(gas.shape)
-        gas_like = GasState(grid.zeros_faces(gas), cells, cells, jnp.zeros(()))
+        grid_of = GasConfig(shape=tuple(meta["gas"]["shape"]),
+                            periodic_x=meta["gas"]["periodic_x"])
+        cells = jnp.zeros(grid_of.shape)
+        gas_like = GasState(grid.zeros_faces(grid_of), cells, cells, jnp.zeros(()))
     return io.load_checkpoint(path, State(like, gas_like))[0]

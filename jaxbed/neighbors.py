@@ -302,33 +302,16 @@ def _close_pairs(spec: NeighborSpec, position, radius, receiver, sender):
     return (receiver < n) & (jnp.sum(d * d, -1) < reach * reach)
 
 
-def _build_functions(spec: NeighborSpec, n: int, template) -> NeighborFns:
-    box = spec.box
-    caps = spec.capacities
+def _make_candidates(spec: NeighborSpec, template):
+    """candidates(nb, position) -> nb with jax-md's list rebuilt at `position` (x wrapped)."""
     lists = _jax_md_lists(spec.box, spec.cutoff, spec.all_pairs)
     if not spec.all_pairs and template.cell_list_fn is None:
         raise RuntimeError("jax-md fell back to an all-pairs neighbour list; see check_cell_list")
     template = dataclasses.replace(
-        template, idx=None, max_occupancy=caps.candidates,
-        cell_list_capacity=None if spec.all_pairs else caps.cells)
-    displacement = periodic_x_displacement(box)
-    points, normals = wall_planes(box)
-    empty_pair, empty_wall = empty_keys(n)
-    half_skin_sq = (0.5 * spec.skin) ** 2
-    spare_sq = (0.5 * (spec.candidate_skin - spec.skin)) ** 2
-
-    def walls(position, radius):
-        if not spec.walls:
-            return jnp.zeros((0,), jnp.int32), jnp.zeros((0,), jnp.int32), jnp.array(False)
-        gap = (jnp.einsum("nk,wk->nw", position, normals) - jnp.sum(points * normals, -1)
-               - radius[:, None])
-        near = (gap < spec.skin + spec.reach).reshape(-1)
-        (flat,) = jnp.nonzero(near, size=caps.walls, fill_value=empty_wall)
-        flat = flat.astype(jnp.int32)
-        return flat // N_WALLS, flat % N_WALLS, jnp.sum(near) > caps.walls
+        template, idx=None, max_occupancy=spec.capacities.candidates,
+        cell_list_capacity=None if spec.all_pairs else spec.capacities.cells)
 
     def candidates(nb: Neighbors, position) -> Neighbors:
-        """jax-md's list rebuilt at `position` (x already wrapped)."""
         current = dataclasses.replace(template, reference_position=nb.candidate_reference,
                                       error=partition.PartitionError(nb.error))
         fresh = lists.update(position, current)
@@ -336,8 +319,36 @@ def _build_functions(spec: NeighborSpec, n: int, template) -> NeighborFns:
         return nb._replace(candidate_i=sender, candidate_j=receiver, candidate_reference=position,
                            error=fresh.error.code, cell_list_builds=nb.cell_list_builds + 1)
 
+    return candidates
+
+
+def _make_wall_slots(spec: NeighborSpec, n: int):
+    """wall_slots(position, radius) -> (particle, wall, overflow) of the spheres within the
+    skin (and the adhesion reach) of a wall, in particle order."""
+    points, normals = wall_planes(spec.box)
+    _, empty_wall = empty_keys(n)
+
+    def wall_slots(position, radius):
+        if not spec.walls:
+            return jnp.zeros((0,), jnp.int32), jnp.zeros((0,), jnp.int32), jnp.array(False)
+        gap = (jnp.einsum("nk,wk->nw", position, normals) - jnp.sum(points * normals, -1)
+               - radius[:, None])
+        near = (gap < spec.skin + spec.reach).reshape(-1)
+        (flat,) = jnp.nonzero(near, size=spec.capacities.walls, fill_value=empty_wall)
+        flat = flat.astype(jnp.int32)
+        return flat // N_WALLS, flat % N_WALLS, jnp.sum(near) > spec.capacities.walls
+
+    return wall_slots
+
+
+def _make_slots(spec: NeighborSpec, n: int):
+    """slots(nb, position, radius) -> nb with the pair and wall slots at `position` from the
+    candidates, sorted by pair, overflow flags accumulated."""
+    caps = spec.capacities
+    empty_pair, _ = empty_keys(n)
+    wall_slots = _make_wall_slots(spec, n)
+
     def slots(nb: Neighbors, position, radius) -> Neighbors:
-        """Pair and wall slots at `position` from the candidates, overflow flags accumulated."""
         keep = _close_pairs(spec, position, radius, nb.candidate_j, nb.candidate_i)
         keys = jnp.sort(jnp.where(keep, nb.candidate_i.astype(jnp.int64) * (n + 1)
                                   + nb.candidate_j, empty_pair))
@@ -346,7 +357,7 @@ def _build_functions(spec: NeighborSpec, n: int, template) -> NeighborFns:
         keys = keys[:caps.pairs]
         i, j = (keys // (n + 1)).astype(jnp.int32), (keys % (n + 1)).astype(jnp.int32)
         table, partner_overflow = partner_table(i, j, n, caps.partners)
-        wall_particle, wall, wall_overflow = walls(position, radius)
+        wall_particle, wall, wall_overflow = wall_slots(position, radius)
         error = (nb.error
                  | jnp.where(jnp.sum(keep) > caps.pairs, jnp.uint8(OVERFLOW.pairs), jnp.uint8(0))
                  | jnp.where(wall_overflow, jnp.uint8(OVERFLOW.walls), jnp.uint8(0))
@@ -354,6 +365,15 @@ def _build_functions(spec: NeighborSpec, n: int, template) -> NeighborFns:
         return nb._replace(i=i, j=j, wall_particle=wall_particle, wall=wall,
                            partner_slots=table, reference_position=position, error=error,
                            rebuilds=nb.rebuilds + 1)
+
+    return slots
+
+
+def _build_functions(spec: NeighborSpec, n: int, template) -> NeighborFns:
+    candidates, slots = _make_candidates(spec, template), _make_slots(spec, n)
+    displacement = periodic_x_displacement(spec.box)
+    half_skin_sq = (0.5 * spec.skin) ** 2
+    spare_sq = (0.5 * (spec.candidate_skin - spec.skin)) ** 2
 
     def rebuild(nb: Neighbors, position, radius) -> Neighbors:
         """Fresh candidates and slots at `position` (x already wrapped)."""

@@ -44,7 +44,8 @@ def run_scene(scene: Scene, out_dir, t_end: float | None = None,
     h5_path = out_dir / f"{scene.name}.h5"
     with io.Recorder(h5_path, scene.name, {"config": scene.as_dict()}) as recorder:
         result = run(model, state, t_end=t_end or scene.run.t_end, dt=scene.run.dt,
-                     chunk_steps=chunk_steps, recorder=recorder, progress=progress)
+                     chunk_steps=chunk_steps, recorder=recorder,
+                     record_contacts=scene.run.record_contacts, progress=progress)
     checkpoint = save_state(out_dir / f"{scene.name}_final.h5", result.model, result.state,
                             {"scene": scene.name})
     return [h5_path, recorder.xdmf_path, checkpoint]

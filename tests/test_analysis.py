@@ -1,5 +1,5 @@
 """Measurements (docs/model.md §10) on hand-computed, analytic and synthetic inputs: coordination
-numbers, tangential force ratios, fluidization (Fig. 9), bed height, ε(z), and their plots."""
+numbers, tangential force ratios, fluidization (Fig. 9), bed height, ε(z)."""
 
 import math
 
@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxbed import Material, io, materials, plots
+from jaxbed import Material, materials
 from jaxbed.analysis import (bed_expansion, bed_height, bed_weight_per_area, coordination_pdf,
                              ergun_pressure_gradient, force_ratio_pdf, gas_fraction_profile,
                              mean_coordination, minimum_fluidization, tangential_force_ratio)
@@ -235,41 +235,3 @@ def test_bed_expansion_and_gas_fraction_profile():
     assert np.allclose(gas_fraction_profile(frames), [z_profile, z_profile - 0.1])
     with pytest.raises(ValueError, match="nx, ny, nz"):
         gas_fraction_profile(z_profile)
-
-
-# --- plots -------------------------------------------------------------------------------------
-
-def _png_height(path):
-    from matplotlib.image import imread
-
-    return imread(path).shape[0]
-
-
-def test_fluidization_plots_write_pngs(tmp_path):
-    weight, height, u_mf = _ergun_bed()
-    u = np.linspace(0.0, 4 * u_mf, 121)
-    dp = _ramp(u, weight, height, u_bubbling=2 * u_mf)
-    fit = minimum_fluidization(u, dp, weight)
-    for name, f in (("fit", fit), ("bare", None)):
-        path = plots.plot_pressure_drop(u, dp, f, tmp_path / f"dp_{name}.png")
-        assert _png_height(path) > 100
-    eps = np.clip(np.random.default_rng(0).uniform(0.3, 1.0, (3, 2, 20, 50)), 0.3, 1.0)
-    path = plots.plot_gas_fraction(eps, 0.18e-3, tmp_path / "eps.png", times=[0.0, 0.1, 0.2])
-    assert _png_height(path) > 100
-    with pytest.raises(ValueError, match="times"):
-        plots.plot_gas_fraction(eps, 0.18e-3, tmp_path / "bad.png", times=[0.0])
-
-
-def test_plot_run_adds_pressure_drop_and_gas_fraction_when_recorded(tmp_path):
-    h5 = tmp_path / "bed.h5"
-    n, eps = 5, np.full((2, 20, 50), 0.6)
-    with io.Recorder(h5, "bed") as rec:
-        for k in range(3):
-            rec.write_frame(0.1 * k, {"position": np.full((n, 3), 1e-3), "radius": np.full(n, 3e-5),
-                                      "grid": {"origin": np.zeros(3), "spacing": 0.18e-3,
-                                               "gas_fraction": eps}})
-            rec.append_series(time=0.1 * k, kinetic_energy=1.0 + k, inlet_velocity=1e-3 * k,
-                              pressure_drop=10.0 * k)
-    names = sorted(p.name for p in plots.plot_run(h5, tmp_path / "png"))
-    assert names == ["bed_gas_fraction.png", "bed_pressure_drop.png", "bed_series.png",
-                     "bed_side.png"]

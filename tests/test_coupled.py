@@ -18,7 +18,7 @@ import pytest
 from jaxbed import coupled, io, simulate
 from jaxbed.driver import run
 from jaxbed.guard import GasSolverError
-from jaxbed.model import build, dem_config, gas_config, load_state, model_for
+from jaxbed.model import build, load_state, model_for
 from jaxbed.gas import GasConfig
 from jaxbed.materials import GRAVITY
 from jaxbed.scenes import scene_from_dict
@@ -35,9 +35,10 @@ def _fluidized(count: int, column: int, height: int, t_end: float):
         "material": {"youngs_modulus": 1e4, "work_of_adhesion": 0.0},
         "particles": {"count": count},
         "box": {"lx": 2 * CELL, "ly": column * CELL, "lz": height * CELL},
-        "physics": {"adhesion": "none", "friction": False, "gas": True},
-        "run": {"t_end": t_end, "frame_interval": 2.5e-3, "steps_per_period": 50},
-        "gas": {"inlet_velocity": U},
+        "contact": {"adhesion": "none", "friction": False},
+        "dem": {"steps_per_period": 50},
+        "run": {"t_end": t_end, "frame_interval": 2.5e-3},
+        "gas": {"periodic_x": True, "inlet": {"velocity": U}},
     })
 
 
@@ -93,7 +94,7 @@ def test_a_deeper_wider_fluidized_bed_carries_its_weight_within_3_percent(tmp_pa
 
 def test_gas_frames_sit_beside_the_particles_in_the_record(bed):
     last = io.read_frame(bed["h5"], -1)
-    shape = gas_config(SCENE).shape
+    shape = SCENE.gas.shape
     grid = last["grid"]
     assert grid["gas_fraction"].shape == shape and grid["pressure"].shape == shape
     assert grid["gas_velocity"].shape == shape + (3,)
@@ -109,9 +110,9 @@ def test_gas_frames_sit_beside_the_particles_in_the_record(bed):
 
 def _restarted(bed, gas=None):
     """(model, state) of the bed's final checkpoint, its gas config `gas` (default the scene's)."""
-    gas = gas or gas_config(SCENE)
-    state = load_state(bed["checkpoint"], gas_config(SCENE))
-    return model_for(dem_config(SCENE), state.particles, SCENE.material, gas), state
+    gas = gas or SCENE.gas
+    state = load_state(bed["checkpoint"])
+    return model_for(SCENE.dem, state.particles, SCENE.material, gas), state
 
 
 def test_a_coupled_run_restarts_bit_identically(bed):

@@ -215,35 +215,6 @@ def test_a_particle_leaving_the_box_is_an_error(cluster):
         run(model, gone, n_steps=400, chunk_steps=200, progress=False)
 
 
-def test_lattice_packing_is_loose_random_and_inside_the_walls():
-    radius = _radii(400, 5)
-    box = (0.36e-3, 0.72e-3, 2e-3)
-    p = np.asarray(particles.lattice_packing(jax.random.PRNGKey(4), radius, box, gap=0.05))
-    r = np.asarray(radius)
-    d = p[:, None] - p[None]
-    d[..., 0] -= box[0] * np.round(d[..., 0] / box[0])
-    gap = np.linalg.norm(d, axis=-1) - (r[:, None] + r[None])
-    np.fill_diagonal(gap, np.inf)
-    assert gap.min() > 0
-    assert np.all(p[:, 1] > r) and np.all(p[:, 1] < box[1] - r) and np.all(p[:, 2] > r)
-    assert np.all((p[:, 0] >= 0) & (p[:, 0] < box[0]))
-    assert gap.min(1).mean() < 0.3 * 2 * r.max()  # loose but not sparse
-    d = np.asarray(particles.truncated_gaussian_diameters(jax.random.PRNGKey(0), 20000))
-    assert d.min() >= 47.6e-6 and d.max() <= 72.4e-6
-    assert np.mean(d) == pytest.approx(60e-6, rel=2e-3)
-    assert np.std(d) == pytest.approx(6e-6 * 0.8929, rel=2e-2)  # sd of a ±2.07σ truncation
-
-
-def test_spatial_order_numbers_particles_cell_by_cell():
-    rng = np.random.default_rng(2)
-    position = rng.uniform(0, [0.36e-3, 0.72e-3, 2e-3], (500, 3))
-    order = particles.spatial_order(position, 72e-6)
-    assert sorted(order.tolist()) == list(range(500))
-    cell = np.floor(position[order] / 72e-6).astype(int)
-    key = (cell[:, 2] * 100 + cell[:, 1]) * 100 + cell[:, 0]
-    assert np.all(np.diff(key) >= 0) and len(np.unique(key)) > 50
-
-
 def test_an_interpenetrating_initial_packing_is_refused():
     position = _cluster_positions()
     position = position.at[1].set(position[0] + jnp.array([0.0, 0.0, 0.3 * float(R_CLUSTER[0])]))

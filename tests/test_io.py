@@ -1,9 +1,8 @@
-"""Record files (HDF5 frames/series + XDMF), checkpoints, plots and the `jaxbed run` pipeline."""
+"""Record files (HDF5 frames/series + XDMF) and checkpoints."""
 
 import subprocess
 import sys
 import textwrap
-import types
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -14,7 +13,7 @@ import numpy as np
 import pytest
 
 import jaxbed
-from jaxbed import cli, io
+from jaxbed import io
 from jaxbed.contact import ContactHistory
 
 RNG = np.random.default_rng(7)
@@ -236,35 +235,3 @@ def _record_file(tmp_path):
     with io.Recorder(tmp_path / "r.h5", "r") as rec:
         rec.write_frame(0.0, {"position": np.zeros((1, 3))})
     return tmp_path / "r.h5"
-
-
-# --- plots and the `jaxbed run` pipeline ------------------------------------------------------
-
-def test_cli_run_records_and_plots(tmp_path, monkeypatch, capsys):
-    """`jaxbed run` loads the scene, hands it to run_scene, then plots the record it wrote."""
-    calls = []
-
-    def run_scene(scene, out_dir, t_end=None):  # stands in for the engine: writes a record
-        calls.append((scene.name, Path(out_dir), t_end))
-        n = scene.particles.count
-        h5 = Path(out_dir) / f"{scene.name}.h5"
-        with io.Recorder(h5, scene.name, {"config": scene.as_dict()}) as rec:
-            for k in range(3):
-                pos = RNG.uniform(0, 1, (n, 3)) * [scene.box.lx, scene.box.ly, scene.box.lz]
-                rec.write_frame(t_end * k / 2, {"position": pos, "radius": np.full(n, 3e-5),
-                                                "coordination": RNG.integers(0, 7, n)})
-                rec.append_series(time=t_end * k / 2, kinetic_energy=10.0**-k, mean_coordination=k)
-        return [h5, rec.xdmf_path]
-
-    monkeypatch.setitem(sys.modules, "jaxbed.simulate", types.SimpleNamespace(run_scene=run_scene))
-    assert cli.main(["run", "demo", "--out", str(tmp_path), "--t-end", "0.004"]) == 0
-    assert calls == [("demo", tmp_path, 0.004)]
-    printed = capsys.readouterr().out.split()
-    names = sorted(Path(p).name for p in printed)
-    assert names == ["demo.h5", "demo.xdmf", "demo_coordination.png", "demo_series.png",
-                     "demo_side.png"]
-    from matplotlib.image import imread
-    for p in printed:
-        assert Path(p).exists()
-        if p.endswith(".png"):
-            assert imread(p).shape[0] > 100

@@ -30,7 +30,7 @@ def test_run_scene_records_a_falling_bed(tmp_path):
     assert t[-1] == pytest.approx(1e-3, rel=1e-3) and np.all(np.diff(t) > 0)
     assert ke[0] > 0 and ke[1] > ke[0]
     last = io.read_frame(h5, -1)
-    box = np.array([scene.box.lx, scene.box.ly, scene.box.lz])
+    box = np.array(scene.dem.box)
     assert np.all(last["position"] >= 0) and np.all(last["position"] <= box)
     assert last["radius"].shape == (60,)
     # the checkpoint is the final state, bit for bit

@@ -49,17 +49,18 @@ class Inlet:
     ramp_velocities: tuple[float, ...] = ()
 
     def __post_init__(self):
-        _require(math.isfinite(self.velocity), "Inlet.velocity", "must be finite (m/s)",
-                 self.velocity)
-        _require(self.jet_velocity is None or math.isfinite(self.jet_velocity),
-                 "Inlet.jet_velocity", "must be finite (m/s) or None", self.jet_velocity)
+        _require(math.isfinite(self.velocity) and self.velocity >= 0, "Inlet.velocity",
+                 "must be finite and >= 0 (m/s; gas flows in)", self.velocity)
+        _require(self.jet_velocity is None or (math.isfinite(self.jet_velocity)
+                                               and self.jet_velocity >= 0),
+                 "Inlet.jet_velocity", "must be finite and >= 0 (m/s), or None", self.jet_velocity)
         _require(self.jet_width > 0, "Inlet.jet_width", "must be > 0 m", self.jet_width)
         _require(len(self.ramp_times) == len(self.ramp_velocities), "Inlet.ramp_velocities",
                  "needs one velocity per ramp time", self.ramp_velocities)
         _require(all(b > a for a, b in zip(self.ramp_times, self.ramp_times[1:])),
                  "Inlet.ramp_times", "must increase strictly", self.ramp_times)
-        _require(all(math.isfinite(v) for v in self.ramp_velocities), "Inlet.ramp_velocities",
-                 "must be finite (m/s)", self.ramp_velocities)
+        _require(all(math.isfinite(v) and v >= 0 for v in self.ramp_velocities),
+                 "Inlet.ramp_velocities", "must be finite and >= 0 (m/s)", self.ramp_velocities)
 
     def background(self, time):
         """U(t), the superficial velocity outside the jet (m/s)."""

@@ -1,10 +1,23 @@
-"""Scenes: a whole simulation set-up (material, particles, box, switches, run, gas), from TOML.
+"""Scenes: a whole simulation set-up, from TOML (docs/model.md §1; SI units throughout).
 
-A scene file has the top-level keys `name`, `description` and the tables [material],
-[particles], [box], [physics], [run], [gas]; SI units throughout. Built-in scenes are the
-*.toml files beside this module; `load_scene` also reads any TOML path. Every value is checked
-on load: an unknown key, a wrong type or an out-of-range value raises `SceneError` (a ValueError)
-naming the key and the rule. The material is a `jaxbed.Material`, so its own validation applies.
+A scene file has the top-level keys `name`, `description` and, to start from a saved bed,
+`initial` (a checkpoint, `jaxbed.model.save_state`; a path relative to the scene file), and
+these tables, each filling the library's own configuration, so its defaults and rules are the
+library's:
+    [material]    `jaxbed.Material` (default: the paper's Table 1)
+    [particles]   `Particles`: count and truncated-Gaussian diameters (optional with `initial`)
+    [box]         lx, ly, lz: x thin and periodic, y between the side walls, z up
+    [contact]     `jaxbed.ContactModel`: adhesion, friction, coulomb
+    [dem]         `jaxbed.dem.DEMConfig`: walls, gravity (m/s², 0: none), skin, list_skin,
+                  steps_per_period, capacity_factor, impact_speed, ...
+    [run]         `Run`: t_end, frame_interval, dt (a fixed particle Δt), seed, record_contacts
+    [gas]         `jaxbed.gas.GasConfig`: cell_size, density, viscosity, dt, periodic_x, drag, ...;
+                  a scene has a gas phase exactly when it has this table; its cells tile the box
+    [gas.inlet]   `jaxbed.gas.Inlet`: velocity, jet_velocity, jet_width, ramp_times,
+                  ramp_velocities
+Built-in scenes are the *.toml files beside this module; `load_scene` also reads any TOML path.
+Every value is checked on load: an unknown key, a wrong type, an out-of-range value or a
+contradiction raises one `SceneError` (a ValueError) naming the key and the rule.
 """
 
 from __future__ import annotations
@@ -13,6 +26,7 @@ import dataclasses
 import math
 import re
 import tomllib
+import types
 import typing
 import warnings
 from importlib import resources
@@ -21,10 +35,12 @@ from typing import Any
 
 import numpy as np
 
-from jaxbed.contact import ContactModel, adhesion, tangential
+from jaxbed import particles
+from jaxbed.contact import ContactModel
+from jaxbed.dem import DEMConfig
+from jaxbed.gas import GasConfig, Inlet
 from jaxbed.materials import Material
-from jaxbed.neighbors import DEFAULT_SKIN, candidate_skin
-from jaxbed.timestep import DEFAULT_STEPS_PER_PERIOD
+from jaxbed.neighbors import candidate_skin
 
 RANDOM_CLOSE_PACKING = 0.64  # the densest random packing of spheres; a box needs more room
 MIN_CELLS = 3  # jax-md uses its cell list only with >= 3 cells per axis (docs/facts.md)
@@ -45,10 +61,10 @@ class Particles:
     """Particle count and the truncated-Gaussian diameter distribution (§1), diameters in m."""
 
     count: int
-    mean_diameter: float = 60e-6
-    sd_diameter: float = 6e-6
-    min_diameter: float = 47.6e-6
-    max_diameter: float = 72.4e-6
+    mean_diameter: float = particles.DIAMETER_MEAN
+    sd_diameter: float = particles.DIAMETER_SD
+    min_diameter: float = particles.DIAMETER_RANGE[0]
+    max_diameter: float = particles.DIAMETER_RANGE[1]
 
     def __post_init__(self):
         _check("particles.count", self.count, self.count >= 1, "must be >= 1")
@@ -94,165 +110,105 @@ class Box:
 
 
 @dataclasses.dataclass(frozen=True)
-class Physics:
-    """Model switches: adhesion model (§4), friction (§5), walls, gravity (§1), gas phase (§8–§9)."""
-
-    adhesion: str = "constant"
-    friction: bool = True
-    coulomb: str = "tsuji"
-    walls: bool = True
-    gravity: bool = True
-    gas: bool = False
-
-    def __post_init__(self):
-        _check("physics.adhesion", self.adhesion, self.adhesion in adhesion.MODELS,
-               f"choose one of {', '.join(adhesion.MODELS)}")
-        _check("physics.coulomb", self.coulomb, self.coulomb in tangential.COULOMB_CONVENTIONS,
-               f"choose one of {', '.join(tangential.COULOMB_CONVENTIONS)}")
-
-    def contact_model(self) -> ContactModel:
-        """The static contact model these switches select."""
-        return ContactModel(adhesion=self.adhesion, friction=self.friction, coulomb=self.coulomb)
-
-
-@dataclasses.dataclass(frozen=True)
 class Run:
-    """How long and how finely to run (s): the timestep is T/N_c of §7 unless `dt` is fixed."""
+    """How long to run and what to record (s); the particle Δt is §7's unless `dt` is fixed."""
 
     t_end: float
     frame_interval: float
-    steps_per_period: int | None = None  # N_c (§7); DEFAULT_STEPS_PER_PERIOD unless `dt` is given
     dt: float | None = None  # a fixed particle timestep instead of §7's
-    skin: float = DEFAULT_SKIN  # pair and wall slots' skin, m (`jaxbed.neighbors`)
-    list_skin: float | None = None  # cell-list candidates' skin, m; None: max(skin, 10 µm)
-    seed: int = 0
+    seed: int = 0  # of the diameters and the packing
+    record_contacts: bool = False  # every frame holds its contacts (`dem.contact_list`)
 
     def __post_init__(self):
         _check("run.t_end", self.t_end, self.t_end > 0, "must be > 0 s")
         _check("run.frame_interval", self.frame_interval, 0 < self.frame_interval <= self.t_end,
                f"must lie in (0, t_end = {self.t_end}] s")
-        if self.dt is not None and self.steps_per_period is not None:
-            raise SceneError("run: give either dt (a fixed timestep) or steps_per_period "
-                             "(the §7 adaptive one), not both")
-        if self.dt is None and self.steps_per_period is None:
-            object.__setattr__(self, "steps_per_period", DEFAULT_STEPS_PER_PERIOD)
         if self.dt is not None:
             _check("run.dt", self.dt, 0 < self.dt <= self.frame_interval,
                    f"must lie in (0, frame_interval = {self.frame_interval}] s")
-        else:
-            _check("run.steps_per_period", self.steps_per_period, self.steps_per_period >= 1,
-                   "must be >= 1")
-        _check("run.skin", self.skin, self.skin > 0, "must be > 0 m")
-        if self.list_skin is not None:
-            _check("run.list_skin", self.list_skin, self.list_skin >= self.skin,
-                   f"must be >= run.skin = {self.skin} m")
         _check("run.seed", self.seed, self.seed >= 0, "must be >= 0")
 
 
 @dataclasses.dataclass(frozen=True)
-class Gas:
-    """Gas properties and inlet (§1, §9), SI units. Used when `physics.gas` is on.
-
-    The inlet superficial velocity rises linearly from 0 to `inlet_velocity` over `ramp_time`
-    (0: constant); with `jet_width` > 0 the central `jet_width` of y blows at `jet_velocity` and
-    the rest at `inlet_velocity`. `periodic_x`: the gas is periodic in x like the particles
-    (default), or has free-slip x faces.
-    """
-
-    density: float = 0.7118  # ρ_f, kg/m³
-    viscosity: float = 25.04e-6  # μ_g, Pa s
-    cell_size: float = 0.18e-3  # h, m
-    dt: float = 2e-4  # Δt_f, s
-    inlet_velocity: float = 0.02  # U, m/s
-    ramp_time: float = 0.0  # s
-    jet_velocity: float = 0.0  # m/s
-    jet_width: float = 0.0  # m
-    periodic_x: bool = True
-
-    def __post_init__(self):
-        for key in ("density", "viscosity", "cell_size", "dt"):
-            _check(f"gas.{key}", getattr(self, key), getattr(self, key) > 0, "must be > 0")
-        for key in ("inlet_velocity", "ramp_time", "jet_velocity", "jet_width"):
-            _check(f"gas.{key}", getattr(self, key), getattr(self, key) >= 0, "must be >= 0")
-        _check("gas.jet_width", self.jet_width, self.jet_velocity == 0 or self.jet_width > 0,
-               "must be > 0 when jet_velocity is given")
-
-
-@dataclasses.dataclass(frozen=True)
 class Scene:
-    """A complete, validated simulation set-up; hashable, so a builder can close over it."""
+    """A complete, validated simulation set-up; hashable, so a builder can close over it.
+    `dem` holds the box and the contact model; `gas` is None without a gas phase; `particles`
+    is None only when the bed comes from the checkpoint `initial`."""
 
     name: str
     description: str
-    particles: Particles
-    box: Box
     run: Run
+    dem: DEMConfig
+    particles: Particles | None = None
     material: Material = Material()
-    physics: Physics = Physics()
-    gas: Gas = Gas()
+    gas: GasConfig | None = None
+    initial: str | None = None
 
     def __post_init__(self):
         _check("name", self.name, isinstance(self.name, str) and bool(_NAME.match(self.name)),
                "must be a file-name-safe word (letters, digits, '_', '-', '.')")
-        p, b = self.particles, self.box
-        cutoff = self.cutoff
-        _check("box.lx", b.lx, b.lx >= 2 * cutoff,
-               f"must be >= 2 × (max_diameter + list skin) = {2 * cutoff:.4g} m for the periodic "
-               "minimum image")
-        for axis in ("ly", "lz"):
-            length = getattr(b, axis)
-            _check(f"box.{axis}", length, length >= 2 * p.max_diameter,
-                   f"must be >= 2 × max_diameter = {2 * p.max_diameter:.4g} m")
-        fill = p.count * p.mean_volume() / (b.lx * b.ly * b.lz)
-        _check("particles.count", p.count, fill <= RANDOM_CLOSE_PACKING,
-               f"the particles would fill {fill:.2f} of the box, more than random close packing "
-               f"({RANDOM_CLOSE_PACKING}): enlarge the box or lower the count")
-        if self.physics.gas:
-            self._check_gas()
-        if min(b.lx, b.ly, b.lz) < MIN_CELLS * cutoff:
+        if self.particles is None and self.initial is None:
+            raise SceneError("missing table [particles] (required without `initial`)")
+        lx, ly, lz = self.dem.box
+        d_max = self.particles.max_diameter if self.particles else particles.DIAMETER_RANGE[1]
+        cutoff = d_max + candidate_skin(self.dem.skin, self.dem.list_skin)
+        _check("box.lx", lx, lx >= 2 * cutoff, f"must be >= 2 × (max_diameter + list skin) = "
+               f"{2 * cutoff:.4g} m for the periodic minimum image")
+        for axis, length in (("ly", ly), ("lz", lz)):
+            _check(f"box.{axis}", length, length >= 2 * d_max,
+                   f"must be >= 2 × max_diameter = {2 * d_max:.4g} m")
+        if self.particles is not None:
+            fill = self.particles.count * self.particles.mean_volume() / (lx * ly * lz)
+            _check("particles.count", self.particles.count, fill <= RANDOM_CLOSE_PACKING,
+                   f"the particles would fill {fill:.2f} of the box, more than random close "
+                   f"packing ({RANDOM_CLOSE_PACKING}): enlarge the box or lower the count")
+        if min(lx, ly, lz) < MIN_CELLS * cutoff:
             warnings.warn(f"scene {self.name!r}: the box has fewer than {MIN_CELLS} neighbour cells "
                           f"of max_diameter + list skin = {cutoff:.4g} m along an axis, so jax-md "
                           "falls back to an all-pairs candidate list (docs/facts.md); reduce "
-                          "run.list_skin",
-                          stacklevel=2)
-
-    def _check_gas(self):
-        g, b = self.gas, self.box
-        for axis in ("lx", "ly", "lz"):
-            cells = getattr(b, axis) / g.cell_size
-            whole = math.isfinite(cells) and abs(cells - round(cells)) < 1e-6 * cells
-            _check(f"box.{axis}", getattr(b, axis), whole,
-                   f"must be a whole number of gas cells (gas.cell_size = {g.cell_size} m)")
-        _check("gas.jet_width", g.jet_width, g.jet_width <= b.ly, f"must be <= box.ly = {b.ly} m")
-
-    @property
-    def cutoff(self) -> float:
-        """The cell list's cutoff: the largest contact distance plus the list skin (m)."""
-        return self.particles.max_diameter + candidate_skin(self.run.skin, self.run.list_skin)
-
-    def contact_model(self) -> ContactModel:
-        return self.physics.contact_model()
+                          "dem.list_skin", stacklevel=2)
 
     def as_dict(self) -> dict:
-        """Nested plain dict in the TOML layout (for metadata; `scene_from_dict` inverts it)."""
-        out = dataclasses.asdict(self)
-        out["material"] = {k: v for k, v in out["material"].items() if v is not None}
-        out["run"] = {k: v for k, v in out["run"].items() if v is not None}
-        return out
+        """Nested plain dict in the TOML layout (metadata; `scene_from_dict` inverts it)."""
+        lx, ly, lz = self.dem.box
+        out = {"name": self.name, "description": self.description, "initial": self.initial,
+               "material": _fields(self.material), "particles": _fields(self.particles),
+               "box": {"lx": lx, "ly": ly, "lz": lz}, "contact": _fields(self.dem.model),
+               "dem": _fields(self.dem, _DERIVED["dem"] + (
+                   ("steps_per_period",) if self.run.dt is not None else ())),
+               "run": _fields(self.run)}
+        if self.gas is not None:
+            out["gas"] = {**_fields(self.gas, _DERIVED["gas"]), "inlet": _fields(self.gas.inlet)}
+        return {k: v for k, v in out.items() if v is not None}
 
 
-_TABLES = {"particles": Particles, "box": Box, "run": Run, "material": Material,
-           "physics": Physics, "gas": Gas}
-_TOP_KEYS = ("name", "description", *_TABLES)
+def _fields(obj, skip=()) -> dict | None:
+    """A dataclass's fields as TOML values (no None; tuples as lists)."""
+    if obj is None:
+        return None
+    values = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj) if f.name not in skip}
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in values.items() if v is not None}
 
 
-_KIND_WORDS = {float: "a number", int: "an integer", bool: "true or false", str: "a string"}
+# Fields of a table's dataclass that the scene sets itself, not the table.
+_DERIVED = {"dem": ("box", "model"), "gas": ("shape", "gravity", "inlet")}
+_TABLES = {"material": Material, "particles": Particles, "box": Box, "contact": ContactModel,
+           "dem": DEMConfig, "run": Run, "gas": GasConfig, "gas.inlet": Inlet}
+_TOP_KEYS = ("name", "description", "initial", "material", "particles", "box", "contact", "dem",
+             "run", "gas")
+_KIND_WORDS = {float: "a number", int: "an integer", bool: "true or false", str: "a string",
+               tuple: "an array of numbers"}
 
 
 def _convert(key: str, value: Any, hint: Any) -> Any:
     """Check one TOML value against a field's type hint; ints are accepted for floats."""
-    kinds = [k for k in typing.get_args(hint) or (hint,) if k is not type(None)]
-    kind = float if kinds[0] is Any else kinds[0]  # Material's fields (`Any`) are numbers
+    union = typing.get_origin(hint) in (typing.Union, types.UnionType)  # X | None
+    kinds = [k for k in (typing.get_args(hint) if union else (hint,)) if k is not type(None)]
+    kind = float if kinds[0] is Any else typing.get_origin(kinds[0]) or kinds[0]
+    if kind is tuple:  # an array of numbers, e.g. Inlet.ramp_times
+        if not isinstance(value, list):
+            raise SceneError(f"{key} = {value!r}: must be {_KIND_WORDS[tuple]}")
+        return tuple(_convert(f"{key}[{k}]", v, float) for k, v in enumerate(value))
     is_number = isinstance(value, (int, float)) and not isinstance(value, bool)
     if is_number and isinstance(value, int) and not -2**63 <= value < 2**63:  # tomllib reads any size
         raise SceneError(f"{key} = <an integer of {value.bit_length()} bits>: must fit in 64 bits, "
@@ -266,12 +222,13 @@ def _convert(key: str, value: Any, hint: Any) -> Any:
     raise SceneError(f"{key} = {value!r}: must be {_KIND_WORDS[kind]}")
 
 
-def _build_table(table: str, data: Any):
+def _build_table(table: str, data: Any, **derived):
+    """The dataclass of `table` from its TOML values and the `derived` fields the scene sets."""
     cls = _TABLES[table]
     if not isinstance(data, dict):
         raise SceneError(f"[{table}] must be a table, got {data!r}")
     hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.name not in derived}
     unknown = sorted(set(data) - set(fields))
     if unknown:
         raise SceneError(f"unknown key {table}.{unknown[0]}; [{table}] allows: {', '.join(fields)}")
@@ -281,30 +238,75 @@ def _build_table(table: str, data: Any):
         raise SceneError(f"missing key {table}.{missing[0]} (required)")
     values = {k: _convert(f"{table}.{k}", v, hints[k]) for k, v in data.items()}
     try:
-        return cls(**values)
+        return cls(**values, **derived)
     except SceneError:
         raise
-    except ValueError as err:  # Material's own validation
+    except (ValueError, TypeError) as err:  # the dataclass's own validation
         raise SceneError(f"[{table}] {err}") from None
 
 
-def scene_from_dict(data: dict, name: str | None = None) -> Scene:
-    """Build and validate a Scene from the TOML layout (`name` is used if data has none)."""
+def _gas(data: Any, box: Box, gravity: float) -> GasConfig:
+    """[gas] and [gas.inlet]: the cells tile the box, gravity is the particles'."""
+    if not isinstance(data, dict):
+        raise SceneError(f"[gas] must be a table, got {data!r}")
+    data = dict(data)
+    inlet = _build_table("gas.inlet", data.pop("inlet", {}))
+    cell = _convert("gas.cell_size", data.get("cell_size", GasConfig.cell_size), float)
+    _check("gas.cell_size", cell, cell > 0, "must be > 0 m")
+    shape = []
+    for axis, least in (("lx", 1), ("ly", 1), ("lz", 2)):
+        cells = getattr(box, axis) / cell
+        whole = math.isfinite(cells) and abs(cells - round(cells)) < 1e-6 * cells
+        _check(f"box.{axis}", getattr(box, axis), whole and round(cells) >= least,
+               f"must be a whole number of gas cells (gas.cell_size = {cell} m), at least "
+               f"{least}")
+        shape.append(int(round(cells)))
+    return _build_table("gas", data, shape=tuple(shape), gravity=(0.0, 0.0, -gravity), inlet=inlet)
+
+
+def _required(data: dict, table: str) -> Any:
+    if table not in data:
+        raise SceneError(f"missing table [{table}] (required)")
+    return data[table]
+
+
+def _dem(data: dict) -> DEMConfig:
+    """[box], [contact] and [dem] as one DEMConfig; a fixed run.dt excludes an N_c."""
+    box = _build_table("box", _required(data, "box"))
+    contact = _build_table("contact", data.get("contact", {}))
+    dem = data.get("dem", {})
+    if isinstance(dem, dict) and "steps_per_period" in dem and isinstance(
+            data.get("run"), dict) and "dt" in data["run"]:
+        raise SceneError("run.dt and dem.steps_per_period: give either a fixed timestep (run.dt) "
+                         "or the §7 adaptive one's N_c (dem.steps_per_period), not both")
+    return box, _build_table("dem", dem, box=(box.lx, box.ly, box.lz), model=contact)
+
+
+def scene_from_dict(data: dict, name: str | None = None, folder: Path | None = None) -> Scene:
+    """Build and validate a Scene from the TOML layout (`name` is used if data has none;
+    `initial` is relative to `folder`, default the working directory)."""
     unknown = sorted(set(data) - set(_TOP_KEYS))
     if unknown:
         raise SceneError(f"unknown key {unknown[0]!r}; a scene allows: {', '.join(_TOP_KEYS)}")
-    for table in ("particles", "box", "run"):
-        if table not in data:
-            raise SceneError(f"missing table [{table}] (required)")
     name = data.get("name", name)
     if name is None:
         raise SceneError("missing key 'name'")
-    description = data.get("description", "")
-    for key, value in (("name", name), ("description", description)):
-        if not isinstance(value, str):
+    description, initial = data.get("description", ""), data.get("initial")
+    for key, value in (("name", name), ("description", description), ("initial", initial)):
+        if value is not None and not isinstance(value, str):
             raise SceneError(f"{key} = {value!r}: must be a string")
-    tables = {t: _build_table(t, data[t]) for t in _TABLES if t in data}
-    return Scene(name=name, description=description, **tables)
+    run = _build_table("run", _required(data, "run"))
+    box, dem = _dem(data)
+    if initial is not None:
+        initial = str((folder or Path.cwd()) / initial)
+        _check("initial", initial, _is_file(Path(initial)), "no such checkpoint file")
+    elif "particles" not in data:
+        raise SceneError("missing table [particles] (required without `initial`)")
+    return Scene(
+        name=name, description=description, run=run, dem=dem, initial=initial,
+        particles=_build_table("particles", data["particles"]) if "particles" in data else None,
+        material=_build_table("material", data.get("material", {})),
+        gas=_gas(data["gas"], box, dem.gravity) if "gas" in data else None)
 
 
 def _builtin_files() -> dict[str, Any]:
@@ -312,34 +314,37 @@ def _builtin_files() -> dict[str, Any]:
     return {f.name[:-5]: f for f in folder.iterdir() if f.name.endswith(".toml")}
 
 
-def _parse(text: str, source: str, name: str) -> Scene:
+def _parse(text: str, source: str, name: str, folder: Path | None = None) -> Scene:
     try:
         data = tomllib.loads(text)
     except (ValueError, RecursionError) as err:  # TOMLDecodeError, a huge integer, deep nesting
         raise SceneError(f"{source}: not valid TOML: {err}") from None
     try:
-        return scene_from_dict(data, name=name)
+        return scene_from_dict(data, name=name, folder=folder)
     except SceneError as err:
         raise SceneError(f"{source}: {err}") from None
+
+
+def _is_file(path: Path) -> bool:
+    try:
+        return path.is_file()
+    except OSError:  # e.g. a name longer than the file system allows: no such file
+        return False
 
 
 def load_scene(name_or_path: str | Path) -> Scene:
     """A built-in scene by name, or a scene TOML file by path (its name defaults to the stem)."""
     path = Path(name_or_path)
-    try:
-        is_file = path.is_file()
-    except OSError:  # e.g. a name longer than the file system allows: no such file
-        is_file = False
-    if is_file:
+    if _is_file(path):
         try:
             text = path.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as err:
             raise SceneError(f"{path}: cannot read: {err}") from None
-        return _parse(text, str(path), path.stem)
+        return _parse(text, str(path), path.stem, path.parent)
     builtins = _builtin_files()
     if isinstance(name_or_path, str) and name_or_path in builtins:
-        return _parse(builtins[name_or_path].read_text(encoding="utf-8"), f"built-in scene {name_or_path!r}",
-                      name_or_path)
+        return _parse(builtins[name_or_path].read_text(encoding="utf-8"),
+                      f"built-in scene {name_or_path!r}", name_or_path)
     raise SceneError(f"unknown scene {str(name_or_path)!r}: no such file, and not a built-in "
                      f"({', '.join(sorted(builtins))})")
 
@@ -349,5 +354,5 @@ def list_scenes() -> dict[str, str]:
     return {name: load_scene(name).description for name in sorted(_builtin_files())}
 
 
-__all__ = ["Box", "Gas", "Particles", "Physics", "Run", "Scene", "SceneError", "list_scenes",
-           "load_scene", "scene_from_dict"]
+__all__ = ["Box", "Particles", "Run", "Scene", "SceneError", "list_scenes", "load_scene",
+           "scene_from_dict"]

@@ -1,0 +1,41 @@
+"""The default plots of a run (`jaxbed.plots`): PNGs of a record's series, side view,
+coordination, pressure drop and gas fraction."""
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from jaxbed import io, plots
+from jaxbed.analysis import minimum_fluidization
+
+
+def test_fluidization_plots_write_pngs(tmp_path):
+    """ΔP(U) of a synthetic ramp (a fixed-bed line, then the bed's weight) with and without its
+    fit, and ε maps at three times."""
+    weight, u_mf = 50.0, 5e-3
+    u = np.linspace(0.0, 4 * u_mf, 121)
+    dp = np.minimum(weight * u / u_mf, weight) + np.random.default_rng(1).normal(0, 0.3, u.size)
+    fit = minimum_fluidization(u, dp, weight)
+    for name, f in (("fit", fit), ("bare", None)):
+        path = plots.plot_pressure_drop(u, dp, f, tmp_path / f"dp_{name}.png")
+        assert imread(path).shape[0] > 100
+    eps = np.clip(np.random.default_rng(0).uniform(0.3, 1.0, (3, 2, 20, 50)), 0.3, 1.0)
+    path = plots.plot_gas_fraction(eps, 0.18e-3, tmp_path / "eps.png", times=[0.0, 0.1, 0.2])
+    assert imread(path).shape[0] > 100
+    with pytest.raises(ValueError, match="times"):
+        plots.plot_gas_fraction(eps, 0.18e-3, tmp_path / "bad.png", times=[0.0])
+
+
+def test_plot_run_adds_pressure_drop_and_gas_fraction_when_recorded(tmp_path):
+    h5 = tmp_path / "bed.h5"
+    n, eps = 5, np.full((2, 20, 50), 0.6)
+    with io.Recorder(h5, "bed") as rec:
+        for k in range(3):
+            rec.write_frame(0.1 * k, {"position": np.full((n, 3), 1e-3), "radius": np.full(n, 3e-5),
+                                      "grid": {"origin": np.zeros(3), "spacing": 0.18e-3,
+                                               "gas_fraction": eps}})
+            rec.append_series(time=0.1 * k, kinetic_energy=1.0 + k, inlet_velocity=1e-3 * k,
+                              pressure_drop=10.0 * k)
+    names = sorted(p.name for p in plots.plot_run(h5, tmp_path / "png"))
+    assert names == ["bed_gas_fraction.png", "bed_pressure_drop.png", "bed_series.png",
+                     "bed_side.png"]
