@@ -16,7 +16,7 @@ continuing the same bed with the modulus changed:
     best of `--repeats` after one untimed call. The gas share is gas / coupled.
 
 The Table 1 bed (34 952 particles, 2×20×50 cells, `wilson2016` scene's gas) has its gas step
-timed alone, on `gas_step.packed_bed` positions (random, lower 60 % of the column, ε ≈ 0.47).
+timed alone, on `gas_step.particle_cloud` positions (random, lower 60 % of the column, ε ≈ 0.47).
 Its DEM steps are NOT timed here: their cost is jaxbed's ns per particle-step at N = 34 952 in
 results/dem_throughput.json (packed-and-relaxed bed, full model, Δt = 1e-7 s) × N × n_sub, with
 n_sub the reduced bed's at the same E (Δt of §7 depends on the material and the contacts' overlaps
@@ -46,7 +46,7 @@ import numpy as np
 
 import jaxbed  # noqa: F401  (float64)
 from benchmarks.common import RESULTS_DIR, best_time, format_table, machine_info, write_results
-from benchmarks.gas_step import packed_bed
+from benchmarks.gas_step import particle_cloud
 from jaxbed import coupled, dem, engine
 from jaxbed.driver import run
 from jaxbed.engine import Materials
@@ -122,7 +122,7 @@ def time_table1_gas_step(n: int, repeats: int):
     """Best time (s) of one jitted gas update on the Table 1 grid with `n` particles, and the
     grid shape."""
     gas = load_scene("wilson2016").gas
-    pos, vel, vol, d = packed_bed(gas, n)
+    pos, vel, vol, d = particle_cloud(gas, n)
     radius = 0.5 * d
     zeros = jnp.zeros_like(pos)
     bodies = Bodies(pos, vel, zeros, radius, 2200.0 * vol, zeros, zeros)

@@ -27,8 +27,9 @@ import numpy as np
 import jaxbed  # noqa: F401  (float64)
 from benchmarks.common import format_table, machine_info, write_results
 from benchmarks.lammps_peer import SKIN, TABLE1_BOX, packed_bed
-from jaxbed import dem, materials, neighbors
-from jaxbed.contact import ContactHistory, ContactModel, make_contact_force, pair_geometry
+from jaxbed import assembly, dem, materials, neighbors
+from jaxbed.contact import ContactHistory, ContactModel
+from jaxbed.integrate import Bodies
 from jaxbed.model import make_state
 
 MODELS = {"full (adhesion + friction)": ContactModel(),
@@ -79,9 +80,11 @@ def time_layouts(positions, radii, repeats=20):
     pos, r = jnp.asarray(positions), jnp.asarray(radii)
     vel = jnp.asarray(np.random.default_rng(0).normal(0, 1e-3, (n, 3)))
     spin = jnp.asarray(np.random.default_rng(1).normal(0, 10.0, (n, 3)))
-    force_fn = make_contact_force(config.model)
     spec = dem.neighbor_spec(config, r, material)
     displacement = neighbors.periodic_x_displacement(TABLE1_BOX)
+    pair_forces = assembly.make_pair_forces(config.model, displacement)
+    zeros = jnp.zeros_like(pos)
+    bodies = Bodies(pos, vel, spin, r, jnp.ones_like(r), zeros, zeros)
 
     def jax_md_list(fmt):
         return partition.neighbor_list(displacement, np.asarray(TABLE1_BOX), spec.cutoff, 0.0,
@@ -91,11 +94,9 @@ def time_layouts(positions, radii, repeats=20):
     ordered = jax_md_list(partition.NeighborListFormat.OrderedSparse)
     fns, half = neighbors.allocate(spec, pos, r, 1.25)
 
-    def kernel(i, j, valid, history):
-        g = pair_geometry(displacement(pos[j], pos[i]), vel[i], vel[j], spin[i], spin[j], r[i],
-                          r[j], valid)
-        f = force_fn(materials.pair_constants(material, r[i], r[j]), g, history, 1e-7)
-        return f, jnp.cross(g.normal, f.tangential)
+    def kernel(i, j, valid, history):  # the bed's assembly on this layout's slots
+        s = pair_forces(bodies, i, j, valid, history, material, 1e-7)
+        return s.forces, s.torque_arm
 
     @jax.jit
     def dense_forces(idx, history):

@@ -75,11 +75,11 @@ import numpy as np
 import jaxbed  # noqa: F401  (float64)
 from benchmarks.common import RESULTS_DIR, best_time, format_table, machine_info, write_results
 from benchmarks.lammps_peer import SKIN, TABLE1_BOX, run_lammps
-from jaxbed import dem, io, materials, neighbors, particles
+from jaxbed import assembly, dem, io, materials, neighbors, particles
 from jaxbed.driver import run
 from jaxbed.engine import Materials, State, jit
 from jaxbed.model import load_state, make_state, model_for, save_state
-from jaxbed.contact import ContactModel, make_contact_force, pair_geometry
+from jaxbed.contact import ContactModel, make_contact_force
 
 SIZES = (4400, 34952, 139808)
 DEFAULT_STEPS = {4400: 2000, 34952: 500, 139808: 200}
@@ -333,10 +333,8 @@ def breakdown(config, state, material, repeats: int = 10) -> list[dict]:
     nudged = b.position.at[0, 2].add(0.5 * (0.5 * spec.skin + spare))  # slots, not candidates
 
     f = jnp.ones((nb.i.shape[0], 3))
-    separation = neighbors.periodic_x_displacement(config.box)(b.position[nb.j], b.position[nb.i])
-    geometry = pair_geometry(separation, b.velocity[nb.i], b.velocity[nb.j], b.spin[nb.i],
-                             b.spin[nb.j], b.radius[nb.i], b.radius[nb.j], nb.j < n)
-    constants = materials.pair_constants(material, b.radius[nb.i], b.radius[nb.j])
+    pair_slots = assembly.make_pair_slots(neighbors.periodic_x_displacement(config.box))
+    geometry, constants = pair_slots(b, nb.i, nb.j, nb.j < n, material)
     laws = {friction: jit(make_contact_force(dataclasses.replace(config.model,
                                                                       friction=friction)))
             for friction in (True, False)}

@@ -20,18 +20,20 @@ import numpy as np
 
 import jaxbed  # noqa: F401  (float64)
 from benchmarks.common import call_times, format_table, machine_info, write_results
+from jaxbed import particles
 from jaxbed.gas import GasConfig, coupling, initial_state, make_gas_step, particle_forces
 
 N = 34952
 
 
-def packed_bed(config, n, seed=0):
-    """Random positions in the lowest 60 % of the column (mean ε ≈ 0.47 there), Table 1 sizes,
-    small random velocities."""
+def particle_cloud(config, n, seed=0):
+    """What the gas sees of a bed: n Table 1 particles (`particles.truncated_gaussian_diameters`)
+    at random positions in the lowest 60 % of the column (mean ε ≈ 0.47 there; overlaps do not
+    matter to the gas), small random velocities."""
     rng = np.random.default_rng(seed)
     lx, ly, lz = config.lengths
     pos = rng.uniform([0, 30e-6, 30e-6], [lx, ly - 30e-6, 0.6 * lz], size=(n, 3))
-    d = np.clip(rng.normal(60e-6, 6e-6, n), 47.6e-6, 72.4e-6)
+    d = np.asarray(particles.truncated_gaussian_diameters(jax.random.PRNGKey(seed), n))
     vel = rng.normal(0.0, 2e-3, size=(n, 3))
     return (jnp.asarray(pos), jnp.asarray(vel), jnp.asarray(math.pi / 6 * d**3), jnp.asarray(d))
 
@@ -51,7 +53,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     n, steps, repeats = (4400, 10, 5) if args.quick else (args.n, args.steps, args.repeats)
     config = GasConfig()
-    pos, vel, vol, d = packed_bed(config, n)
+    pos, vel, vol, d = particle_cloud(config, n)
     state = initial_state(config, pos, vol)
     step = make_gas_step(config)
     t0 = time.perf_counter()
