@@ -136,7 +136,7 @@ def build_bed(n: int, material: materials.Material, seed: int = SEED):
                               expect_packed=False)
     kinetic = []
     for _ in range(RELAX_STEPS // QUENCH_EVERY):
-        model, state, series = run(model, state, n_steps=QUENCH_EVERY, dt=RELAX_DT,
+        model, state, series, _ = run(model, state, n_steps=QUENCH_EVERY, dt=RELAX_DT,
                                    chunk_steps=QUENCH_EVERY, progress=False)
         kinetic.append(float(series["kinetic_energy"][-1]) / n)
         state = State(model.engine.prime(_quenched(state.particles), model.materials))

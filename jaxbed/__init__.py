@@ -4,29 +4,44 @@
     result = jaxbed.run(model, state, t_end=0.05)
     result.series["pressure_drop"], result.state.gas.eps
 
-float64 is the reference precision (docs/model.md; docs/facts.md 'Precision'), so importing jaxbed
-enables JAX's 64-bit mode, unless the environment sets JAXBED_PRECISION=float32 (benchmarks and
-two-body studies only: bed positions need float64).
+float64 is the reference precision (docs/model.md; docs/facts.md 'Precision'), so jaxbed turns on
+JAX's 64-bit mode, unless the environment sets JAXBED_PRECISION=float32 (benchmarks and two-body
+studies only: bed positions need float64). The public names are imported when first used, so
+`import jaxbed` (and the command line's checks of its arguments) costs no JAX import.
 """
 
+import importlib
 import os
-
-import jax
+import sys
 
 PRECISION = os.environ.get("JAXBED_PRECISION", "float64")
 if PRECISION not in ("float64", "float32"):
     raise ValueError(f"JAXBED_PRECISION={PRECISION!r}: must be 'float64' (default) or 'float32'")
-jax.config.update("jax_enable_x64", PRECISION == "float64")
+if "jax" in sys.modules:  # imported before jaxbed: set its mode directly
+    sys.modules["jax"].config.update("jax_enable_x64", PRECISION == "float64")
+else:  # read by JAX when it is imported
+    os.environ["JAX_ENABLE_X64"] = "1" if PRECISION == "float64" else "0"
 
-from jaxbed import analysis, calibrate, collision, io  # noqa: E402
-from jaxbed.contact import ContactModel  # noqa: E402
-from jaxbed.driver import run  # noqa: E402
-from jaxbed.engine import Materials, State  # noqa: E402
-from jaxbed.guard import SimulationError  # noqa: E402
-from jaxbed.materials import Material  # noqa: E402
-from jaxbed.model import Model, build  # noqa: E402
-from jaxbed.scenes import Scene, load_scene  # noqa: E402
-
-__all__ = ["ContactModel", "Material", "Materials", "Model", "Scene", "SimulationError", "State",
-           "analysis", "build", "calibrate", "collision", "io", "load_scene", "run"]
+_PUBLIC = {  # name: the module that defines it (a module itself when the name is its own)
+    "ContactModel": "jaxbed.contact", "Material": "jaxbed.materials",
+    "Materials": "jaxbed.engine", "State": "jaxbed.engine", "Model": "jaxbed.model",
+    "build": "jaxbed.model", "run": "jaxbed.driver", "SimulationError": "jaxbed.guard",
+    "Scene": "jaxbed.scenes", "load_scene": "jaxbed.scenes",
+    "analysis": None, "calibrate": None, "collision": None, "io": None,
+}
+__all__ = sorted(_PUBLIC)
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    if name not in _PUBLIC:
+        raise AttributeError(f"module 'jaxbed' has no attribute {name!r}")
+    home = _PUBLIC[name]
+    value = (importlib.import_module(f"jaxbed.{name}") if home is None
+             else getattr(importlib.import_module(home), name))
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_PUBLIC))

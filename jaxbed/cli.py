@@ -1,4 +1,10 @@
-"""Command line: `jaxbed run [SCENE] [--out DIR] [--t-end T]` and `jaxbed scenes`."""
+"""Command line: `jaxbed run [SCENE] [--out DIR] [--t-end T] [--set KEY=VALUE] [--resume |
+--overwrite]`, `jaxbed scenes` and `jaxbed --version`.
+
+Arguments are checked before JAX is imported (a second, not ten); the library's errors — a bad
+scene, an unstable or escaping run, a failing gas solve, a file in the way — reach the user as
+one line saying what to change, with a non-zero exit code and no traceback (unless --debug).
+"""
 
 from __future__ import annotations
 
@@ -6,7 +12,20 @@ import argparse
 import sys
 from pathlib import Path
 
-from jaxbed.scenes import SceneError, list_scenes, load_scene
+# The cost of a step on this kind of machine (2-core CPU, float64, full model): 350 ns per
+# particle (benchmarks/dem_throughput.py: 280-410 ns in packed beds of 4400-140 000) above a
+# fixed 150 µs per step (the demo's 300 particles take ≈ 250 µs a step), and 3 µs per gas cell
+# and gas step (benchmarks/gas_step.py).
+NS_PER_PARTICLE_STEP = 350.0
+NS_PER_STEP = 150e3
+NS_PER_GAS_CELL_STEP = 3000.0
+EXIT_USAGE, EXIT_RUN, EXIT_INTERRUPTED = 2, 3, 130
+SCENE_FORMAT = """\
+A scene is a TOML file: name, description, initial (optional: a checkpoint to start from) and
+the tables [material], [particles], [box], [contact], [dem], [run], [gas], [gas.inlet]; SI
+units; every value not given is the library's default (the paper's Table 1). The documentation's
+'Scenes' page (docs/scenes.md) lists every key with its unit and default; `jaxbed scenes`
+lists the built-in scenes."""
 
 
 def _positive_time(text: str) -> float:
@@ -19,14 +38,24 @@ def _positive_time(text: str) -> float:
     return value
 
 
+def _setting(text: str) -> tuple[list[str], str]:
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip() or not value.strip():
+        raise argparse.ArgumentTypeError(f"{text!r}: write KEY=VALUE, e.g. material.friction=0.1")
+    return key.strip().split("."), value.strip()
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="jaxbed", description="Differentiable CFD-DEM of gas-fluidized beds of adhesive powders.")
+    parser.add_argument("--version", action="version", version=f"jaxbed {_version()}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     run = commands.add_parser(
         "run", help="run a scene; write HDF5 + XDMF (ParaView) + PNG plots",
-        description="Run a scene and write DIR/<scene>.h5, DIR/<scene>.xdmf (open it in ParaView) "
-                    "and PNG plots of the run.")
+        formatter_class=argparse.RawDescriptionHelpFormatter, epilog=SCENE_FORMAT,
+        description="Run a scene and write DIR/<scene>.h5, DIR/<scene>.xdmf (open it in ParaView),"
+                    " checkpoints and PNG plots of the run.")
     run.add_argument("scene", nargs="?", default="demo", metavar="SCENE",
                      help="a built-in scene name (see `jaxbed scenes`) or a scene TOML file "
                           "(default: demo)")
@@ -34,30 +63,156 @@ def _parser() -> argparse.ArgumentParser:
                      help="output directory (default: out/)")
     run.add_argument("--t-end", type=_positive_time, default=None, metavar="T",
                      help="simulated time in s, overriding the scene's run.t_end")
-    commands.add_parser("scenes", help="list the built-in scenes",
-                        description="List the built-in scenes with their descriptions.")
+    run.add_argument("--set", type=_setting, action="append", default=[], metavar="KEY=VALUE",
+                     dest="settings", help="change a scene value, e.g. --set material.friction=0.1"
+                     " --set gas.inlet.velocity=0.03 (a TOML value; repeatable)")
+    again = run.add_mutually_exclusive_group()
+    again.add_argument("--resume", action="store_true",
+                       help="continue the run recorded in DIR from its newest checkpoint")
+    again.add_argument("--overwrite", action="store_true",
+                       help="replace the record of an earlier run in DIR")
+    run.add_argument("--checkpoint-every", type=_positive_time, default=300.0, metavar="S",
+                     help="seconds of wall time between checkpoints (default: 300)")
+    run.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    commands.add_parser("scenes", help="list the built-in scenes, their size and cost here",
+                        description="List the built-in scenes with their size, an estimate of "
+                                    "their cost on this machine and their descriptions.")
     return parser
 
 
-def _run(args) -> int:
-    scene = load_scene(args.scene)
-    from jaxbed.simulate import run_scene  # the engine; imported only when a run is asked for
-    from jaxbed.plots import plot_run
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
 
-    written = [Path(p) for p in run_scene(scene, args.out, t_end=args.t_end)]
-    h5_path = next((p for p in written if p.suffix == ".h5"), args.out / f"{scene.name}.h5")
-    written += plot_run(h5_path, args.out)
+    try:
+        return version("jaxbed")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def _check_out(args) -> None:
+    """The output directory and record, checked before anything heavy is imported."""
+    out: Path = args.out
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"--out {out}: is a file; name a directory")
+    if args.resume and not out.is_dir():
+        raise FileNotFoundError(f"--out {out}: no such directory, nothing to resume")
+
+
+def _scene(args):
+    """The scene of the arguments, with its --set values (validated as the TOML loader does)."""
+    import tomllib
+
+    from jaxbed.scenes import SceneError, load_scene, scene_from_dict
+
+    scene = load_scene(args.scene)
+    if not args.settings:
+        return scene
+    data = scene.as_dict()
+    for path, text in args.settings:
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text  # a bare word: a string
+        table = data
+        for part in path[:-1]:
+            table = table.setdefault(part, {})
+            if not isinstance(table, dict):
+                raise SceneError(f"--set {'.'.join(path)}: {part} is not a table")
+        table[path[-1]] = value
+    try:
+        return scene_from_dict(data)
+    except SceneError as err:
+        raise SceneError(f"--set: {err}") from None
+
+
+def summary(scene) -> str:
+    """What a run of `scene` will do, and about how long it takes on this machine."""
+    import jax.numpy as jnp
+
+    from jaxbed import materials, timestep
+
+    n = scene.particles.count if scene.particles else None
+    r_min = 0.5 * (scene.particles.min_diameter if scene.particles else 47.6e-6)
+    c = materials.pair_constants(scene.material, jnp.asarray(r_min), jnp.asarray(r_min))
+    dt = scene.run.dt or float(timestep.collision_timestep(
+        scene.dem.impact_speed, c, scene.dem.model.adhesion_model.pull_off_force(c),
+        scene.dem.steps_per_period))
+    steps = scene.run.t_end / dt
+    cells = 1 if scene.gas is None else scene.gas.shape[0] * scene.gas.shape[1] * scene.gas.shape[2]
+    gas_steps = 0 if scene.gas is None else scene.run.t_end / scene.gas.dt
+    seconds = 1e-9 * (steps * (NS_PER_STEP + (n or 0) * NS_PER_PARTICLE_STEP)
+                      + cells * gas_steps * NS_PER_GAS_CELL_STEP)
+    box = " × ".join(f"{x * 1e3:.3g}" for x in scene.dem.box)
+    gas = "no gas" if scene.gas is None else (
+        f"gas {' × '.join(map(str, scene.gas.shape))} cells, Δt_f = {scene.gas.dt:g} s")
+    model = scene.dem.model
+    switches = ", ".join([f"adhesion {model.adhesion}", "friction" if model.friction else
+                          "no friction", "walls" if scene.dem.walls else "no walls",
+                          f"g = {scene.dem.gravity:g} m/s²"])
+    return (f"{n if n is not None else 'the'} particles"
+            f"{' of ' + scene.initial if scene.initial else ''}, box {box} mm, {gas}; "
+            f"{switches}; t_end = {scene.run.t_end:g} s at Δt ≈ {dt:.3g} s (≈ {steps:.3g} "
+            f"steps), about {_duration(seconds)} here")
+
+
+def _duration(seconds: float) -> str:
+    for unit, size in (("days", 86400), ("hours", 3600), ("minutes", 60)):
+        if seconds >= 2 * size:
+            return f"{seconds / size:.3g} {unit}"
+    return f"{seconds:.2g} s"
+
+
+def _run(args) -> int:
+    _check_out(args)
+    scene = _scene(args)
+    record = scene.record_path(args.out)
+    if record.exists() and not (args.resume or args.overwrite):
+        raise FileExistsError(f"{record} exists: --resume to continue its run, --overwrite to "
+                              "replace it, or another --out")
+    return _run_scene_and_plots(scene, args)
+
+
+def _run_scene_and_plots(scene, args) -> int:
+    from jaxbed.simulate import run_scene  # the engine: imported only to run
+
+    print(f"scene {scene.name}: {summary(scene)}", file=sys.stderr)
+    written = [Path(p) for p in run_scene(scene, args.out, t_end=args.t_end, resume=args.resume,
+                                          overwrite=args.overwrite,
+                                          checkpoint_seconds=args.checkpoint_every)]
+    if not args.no_plots:
+        from jaxbed.plots import plot_run
+
+        written += plot_run(written[0], args.out)
     for path in written:
         print(path)
     return 0
 
 
 def _scenes(_args) -> int:
+    from jaxbed.scenes import list_scenes, load_scene
+
     scenes = list_scenes()
     width = max(map(len, scenes))
     for name, description in scenes.items():
-        print(f"{name:<{width}}  {description}")
+        print(f"{name:<{width}}  {summary(load_scene(name))}\n{'':<{width}}  {description}")
     return 0
+
+
+HINTS = {"StabilityError": "lower run.dt or raise dem.steps_per_period",
+         "DomainError": "check the box, the gravity and the inlet velocity",
+         "NonFiniteError": "check the material and the initial bed",
+         "GasSolverError": "raise gas.max_iterations or lower gas.dt"}
+
+
+def _failure(err: BaseException) -> tuple[int, str]:
+    """The exit code and one-line message of an error a command can meet (a failed run: 3;
+    bad input or a file in the way: 2). Read off the error's classes, so that an error met
+    before JAX is imported is reported without importing it."""
+    kinds = [kind.__name__ for kind in type(err).__mro__]
+    if "SimulationError" in kinds:
+        hint = next((HINTS[k] for k in kinds if k in HINTS), None)
+        return EXIT_RUN, f"{err}" + (f" (to change: {hint})" if hint else "")
+    return EXIT_USAGE, str(err)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -65,10 +220,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return {"run": _run, "scenes": _scenes}[args.command](args)
-    except SceneError as err:
-        parser.exit(2, f"jaxbed: error: {err}\n")
     except KeyboardInterrupt:
-        parser.exit(130, "jaxbed: interrupted\n")
+        parser.exit(EXIT_INTERRUPTED, "jaxbed: interrupted (rerun with --resume to continue)\n")
+    except (ValueError, OSError, RuntimeError) as err:  # SceneError, SimulationError, files
+        if args.debug:
+            raise
+        code, message = _failure(err)
+        parser.exit(code, f"jaxbed: error: {message}\n")
 
 
 if __name__ == "__main__":

@@ -15,17 +15,30 @@ from __future__ import annotations
 import dataclasses
 import math
 import time as _time
+from pathlib import Path
 from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxbed import coupled, guard
+from jaxbed import coupled, guard, io
 from jaxbed.engine import Materials, State
 from jaxbed.guard import (DomainError, GasSolverError, NonFiniteError, SimulationError,
                           StabilityError)
-from jaxbed.model import Model
+from jaxbed.model import Model, load_state, save_state
+
+
+@dataclasses.dataclass
+class Counters:
+    """The driver's own state between chunks, all a bit-identical continuation needs beside
+    the model and the state (`Checkpoints` saves it; `run(..., counters=...)` resumes)."""
+
+    chunks: int = 0  # kept chunks
+    taken: int = 0  # steps of the run's unit (gas steps with a gas)
+    reallocations: int = 0
+    retries: int = 0
+    dt_limit: float = math.inf  # set by a Δt retry, relaxed by 10 % a chunk
 
 
 @dataclasses.dataclass
@@ -49,10 +62,13 @@ class ChunkStats:
     # with a gas: inlet_velocity (m/s) and pressure_drop (Pa, §10), means over the chunk's gas
     # steps, and gas_iterations (most pressure CG iterations of a step)
     gas: dict = dataclasses.field(default_factory=dict)
+    counters: Counters = dataclasses.field(default_factory=Counters)  # after this chunk
 
     def scalars(self) -> dict:
+        """The series values of this chunk (the counters aside)."""
         out = dataclasses.asdict(self)
         gas = out.pop("gas")
+        out.pop("counters")
         return {**out, **gas}
 
 
@@ -60,6 +76,7 @@ class RunResult(NamedTuple):
     model: Model  # with the buffers the run ended with
     state: State
     series: dict  # name -> np.ndarray, one entry per chunk (the ChunkStats scalars)
+    counters: Counters
 
 
 class Series:
@@ -82,12 +99,11 @@ class Frames:
     touching contact (`dem.contact_list`: i, j, overlap, f_n, F_adh, pull-off force, f_t)."""
 
     def __init__(self, recorder, every: int = 1, contacts: bool = False):
-        self.recorder, self.every, self.contacts, self.chunks = recorder, every, contacts, 0
+        self.recorder, self.every, self.contacts = recorder, every, contacts
 
     def __call__(self, model, state, stats):
         self.recorder.append_series(**stats.scalars())
-        self.chunks += 1
-        if self.chunks % self.every == 0:
+        if stats.counters.chunks % self.every == 0:
             fields = jax.device_get(model.engine.frame(state, model.materials))
             grid = fields.pop("grid", None)
             fields = {k: np.asarray(v) for k, v in fields.items()}
@@ -103,6 +119,58 @@ def _touching(slots: dict) -> dict:
     """The touching slots' columns, without the `touching` flag."""
     keep = np.asarray(slots.pop("touching"))
     return {k: np.asarray(v)[keep] for k, v in slots.items()}
+
+
+class Checkpoints:
+    """Observer: `folder/<name>.checkpoint-<chunks>.h5` (`model.save_state`, written
+    atomically) every `every_chunks` chunks or `every_seconds` of wall time, whichever comes
+    first, keeping the newest `keep`. Each holds the state, the driver's `Counters`, with a
+    `recorder` the record's length then, and `meta` (the caller's plan of the run, e.g. its
+    t_end), so a run resumed from `latest` continues bit for bit."""
+
+    def __init__(self, folder, name: str, *, every_chunks: int | None = None,
+                 every_seconds: float | None = 600.0, keep: int = 2, recorder=None,
+                 meta: dict | None = None):
+        if every_chunks is None and every_seconds is None:
+            raise ValueError("Checkpoints: give every_chunks, every_seconds or both")
+        self.folder, self.name, self.keep, self.recorder = Path(folder), name, keep, recorder
+        self.meta = meta or {}
+        self.every_chunks, self.every_seconds = every_chunks, every_seconds
+        self.last = _time.monotonic()
+
+    def __call__(self, model, state, stats):
+        chunks = stats.counters.chunks
+        due = ((self.every_chunks is not None and chunks % self.every_chunks == 0)
+               or (self.every_seconds is not None
+                   and _time.monotonic() - self.last >= self.every_seconds))
+        if not due:
+            return
+        record = None if self.recorder is None else dict(
+            frames=self.recorder.frame_count, samples=self.recorder.sample_count)
+        save_state(self.folder / f"{self.name}.checkpoint-{chunks:08d}.h5", model, state,
+                   {"driver": dataclasses.asdict(stats.counters), "record": record,
+                    "plan": self.meta})
+        for old in self.paths(self.folder, self.name)[:-self.keep]:
+            old.unlink()
+        self.last = _time.monotonic()
+
+    @staticmethod
+    def paths(folder, name: str) -> list[Path]:
+        """The checkpoints of run `name` in `folder`, oldest first."""
+        return sorted(Path(folder).glob(f"{name}.checkpoint-*.h5"))
+
+    @classmethod
+    def latest(cls, folder, name: str):
+        """(state, Counters, record length (frames, samples) or None, meta) of the newest
+        checkpoint, or None without one."""
+        paths = cls.paths(folder, name)
+        if not paths:
+            return None
+        meta = io.read_metadata(paths[-1])
+        record = meta.get("record")
+        return (load_state(paths[-1]), Counters(**meta["driver"]),
+                None if record is None else (record["frames"], record["samples"]),
+                meta.get("plan", {}))
 
 
 class ProgressBar:
@@ -134,29 +202,21 @@ class ProgressBar:
         self.bar.close()
 
 
-@dataclasses.dataclass
-class _Counters:
-    chunks: int = 0
-    taken: int = 0  # steps of the run's unit (gas steps with a gas)
-    reallocations: int = 0
-    retries: int = 0
-    dt_limit: float = math.inf  # set by a Δt retry, relaxed by 10 % a chunk
-
-
 def run(model: Model, state: State, *, t_end: float | None = None, n_steps: int | None = None,
         dt: float | None = None, chunk_steps: int = 1000, materials: Materials | None = None,
         observers: tuple = (), recorder: Any = None, frame_every: int = 1,
-        record_contacts: bool = False, progress: bool = True,
-        max_retries: int = 20) -> RunResult:
+        record_contacts: bool = False, progress: bool = True, max_retries: int = 20,
+        counters: Counters | None = None) -> RunResult:
     """Advance `state` to time `t_end` (s) or by `n_steps` steps, in chunks of `chunk_steps`.
 
     With a gas, `n_steps` and `chunk_steps` count gas steps. dt: a fixed particle Δt (s), or
     None for §7's adaptive rule. materials: the dynamic parameters (default
     `model.materials`). After each chunk the `ChunkStats` go to the series, to `recorder` (the
     series, and a frame every `frame_every` chunks, with its contacts if `record_contacts`), to
-    the progress bar and to each of
-    `observers` (`observer(model, state, stats)`; True stops the run). Raises NonFiniteError,
-    StabilityError, DomainError or GasSolverError naming the step and particles.
+    the progress bar and to each of `observers` (`observer(model, state, stats)`; True stops
+    the run; `Checkpoints` is one). `counters`: those of a checkpoint, to continue its run
+    (`n_steps` counts from the run's start). Raises NonFiniteError, StabilityError,
+    DomainError or GasSolverError naming the step and particles.
     """
     _check_inputs(model, state, t_end, n_steps, dt, chunk_steps, frame_every)
     materials = materials or model.materials
@@ -166,7 +226,7 @@ def run(model: Model, state: State, *, t_end: float | None = None, n_steps: int 
     watchers = [series,
                 *([Frames(recorder, frame_every, record_contacts)] if recorder is not None else []),
                 *([ProgressBar(state.time, t_end, n_steps)] if progress else []), *observers]
-    count = _Counters()
+    count = dataclasses.replace(counters) if counters is not None else Counters()
     try:
         while True:
             if dt is None:
@@ -183,11 +243,11 @@ def run(model: Model, state: State, *, t_end: float | None = None, n_steps: int 
     finally:
         for watch in watchers:
             getattr(watch, "close", lambda: None)()
-    return RunResult(model, state, series.arrays())
+    return RunResult(model, state, series.arrays(), dataclasses.replace(count))
 
 
 def _chunk(model: Model, state: State, materials: Materials, n: int, adaptive: bool,
-           max_retries: int, count: _Counters):
+           max_retries: int, count: Counters):
     """One kept chunk of `n` steps from `state`, rerun as `guard.judge` says."""
     start = state
     for _ in range(max_retries + 1):
@@ -216,7 +276,7 @@ def _chunk(model: Model, state: State, materials: Materials, n: int, adaptive: b
 
 
 def _stats(model: Model, state: State, materials: Materials, report, n: int, wall: float,
-           count: _Counters) -> ChunkStats:
+           count: Counters) -> ChunkStats:
     p = state.particles
     dt = float(p.dt)
     steps = n * (coupled.sub_steps(model.gas, dt) if model.gas is not None else 1)
@@ -232,7 +292,7 @@ def _stats(model: Model, state: State, materials: Materials, report, n: int, wal
         rebuilds=int(p.neighbors.rebuilds), cell_list_builds=int(p.neighbors.cell_list_builds),
         reallocations=count.reallocations, retries=count.retries, wall_seconds=wall,
         particle_steps_per_second=(p.bodies.radius.shape[0] * steps / wall if wall > 0
-                                   else math.inf), gas=gas)
+                                   else math.inf), gas=gas, counters=dataclasses.replace(count))
 
 
 def _fitted(model: Model, limit: float) -> float:
@@ -291,6 +351,6 @@ def make_rollout(model: Model, n_steps: int) -> Callable:
     return rollout
 
 
-__all__ = ["ChunkStats", "DomainError", "Frames", "GasSolverError", "NonFiniteError",
+__all__ = ["Checkpoints", "ChunkStats", "Counters", "DomainError", "Frames", "GasSolverError", "NonFiniteError",
            "ProgressBar", "RunResult", "Series", "SimulationError", "StabilityError",
            "make_rollout", "run"]

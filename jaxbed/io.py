@@ -8,7 +8,9 @@ Layout of a record file (`Recorder`):
     /frames/NNNNNN/contacts/<field> per-contact arrays of any length (not in the XDMF)
     /series/<name>                  one growing 1-D dataset per scalar time series
 `read_frame` returns grid fields as (nx, ny, nz[, 3]) again. Every frame and series append is
-flushed, so a run that crashes leaves a readable file; `write_xdmf` rebuilds its XDMF.
+flushed and the XDMF is rewritten with every frame, so a run that is killed leaves a readable
+record that opens in ParaView; `Recorder(..., resume=(frames, samples))` reopens one, cut back to
+a checkpoint's length, to append to it.
 """
 
 from __future__ import annotations
@@ -85,14 +87,17 @@ def _host(name: str, value) -> np.ndarray:
 
 
 class Recorder:
-    """Writes one run to `path_h5` (frames, series, metadata) and `<scene>.xdmf` beside it on close.
+    """Writes one run to `path_h5` (frames, series, metadata) and `<scene>.xdmf` beside it.
 
     Use as a context manager; `write_frame` per output frame, `append_series` per sample.
     `metadata` (e.g. {"config": scene.as_dict()}) is stored as root attributes next to the
-    format, scene name, versions and units the Recorder writes itself.
+    format, scene name, versions and units the Recorder writes itself. An existing file is
+    never replaced silently: pass `overwrite=True`, or `resume=(frames, samples)` to reopen it
+    with its first `frames` frames and `samples` series samples (a checkpoint's) and append.
     """
 
-    def __init__(self, path_h5: str | os.PathLike, scene_name: str, metadata: dict | None = None):
+    def __init__(self, path_h5: str | os.PathLike, scene_name: str, metadata: dict | None = None,
+                 *, overwrite: bool = False, resume: tuple[int, int] | None = None):
         reserved = sorted(set(metadata or {}) & {"format", "scene", "units", "created_utc",
                                                    "json_attributes", *_versions()})
         if reserved:
@@ -100,6 +105,11 @@ class Recorder:
                              "use another key (e.g. 'config' for the scene's settings)")
         self.path = Path(path_h5)
         self.xdmf_path = self.path.with_name(f"{scene_name}.xdmf")
+        if resume is not None:
+            self._reopen(*resume)
+            return
+        if self.path.exists() and not overwrite:
+            raise FileExistsError(f"{self.path} exists: resume it or pass overwrite=True")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = h5py.File(self.path, "w")
         attrs = {"format": RECORD_FORMAT, "scene": scene_name, **_versions(),
@@ -111,6 +121,23 @@ class Recorder:
         self._series_keys: tuple[str, ...] | None = None
         self._file.flush()
 
+    def _reopen(self, frames: int, samples: int) -> None:
+        """The existing record cut back to `frames` frames and `samples` series samples."""
+        self._file = h5py.File(self.path, "r+")
+        if self._file.attrs.get("format") != RECORD_FORMAT:
+            raise ValueError(f"{self.path}: not a jaxbed record")
+        self._frames, self._series = self._file["frames"], self._file["series"]
+        if len(self._frames) < frames or any(ds.shape[0] < samples for ds in self._series.values()):
+            raise ValueError(f"{self.path} holds fewer than {frames} frames or {samples} series "
+                             "samples: it is not the record of this checkpoint")
+        for key in sorted(self._frames)[frames:]:
+            del self._frames[key]
+        for ds in self._series.values():
+            ds.resize((samples,))
+        self._series_keys = tuple(sorted(self._series)) or None
+        self._file.flush()
+        write_xdmf(self._file, self.xdmf_path)
+
     def __enter__(self) -> "Recorder":
         return self
 
@@ -120,6 +147,11 @@ class Recorder:
     @property
     def frame_count(self) -> int:
         return len(self._frames)
+
+    @property
+    def sample_count(self) -> int:
+        """Samples in each series."""
+        return next((ds.shape[0] for ds in self._series.values()), 0)
 
     def write_frame(self, time: float, fields: dict[str, Any]) -> int:
         """Store one frame; returns its index.
@@ -163,6 +195,7 @@ class Recorder:
             for name, value in fields["contacts"].items():
                 self._dataset(c, name, _host(name, value))
         self._file.flush()
+        write_xdmf(self._file, self.xdmf_path)
         return index
 
     @staticmethod
@@ -312,7 +345,9 @@ def write_xdmf(h5: h5py.File | str | os.PathLike, xdmf_path: str | os.PathLike |
     out = Path(xdmf_path) if xdmf_path is not None else h5_path.with_name(f"{scene}.xdmf")
     if out.parent.resolve() != h5_path.parent.resolve():
         raise ValueError(f"xdmf_path {out} must lie beside {h5_path} (the XDMF names it relatively)")
-    out.write_text(xdmf_text(h5, h5_path.name), encoding="utf-8")
+    tmp = out.with_name(out.name + ".tmp")  # replaced whole: a killed run leaves a valid index
+    tmp.write_text(xdmf_text(h5, h5_path.name), encoding="utf-8")
+    os.replace(tmp, out)
     return out
 
 

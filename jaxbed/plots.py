@@ -10,7 +10,7 @@ from matplotlib.collections import EllipseCollection
 from matplotlib.figure import Figure
 
 from jaxbed import io
-from jaxbed.analysis import FluidizationFit, coordination_pdf
+from jaxbed.analysis import FluidizationFit, bed_weight_per_area, coordination_pdf
 
 
 def _save(fig: Figure, path: Path) -> Path:
@@ -18,8 +18,9 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
-def plot_series(series: dict[str, np.ndarray], path: Path) -> Path:
-    """Kinetic energy, mean coordination and, with a gas, the pressure drop against time."""
+def plot_series(series: dict[str, np.ndarray], path: Path, title: str = "") -> Path:
+    """Kinetic energy, mean coordination and, with a gas, the pressure drop against time
+    (from t = 0)."""
     names = [n for n in ("kinetic_energy", "mean_coordination", "pressure_drop") if n in series]
     fig = Figure(figsize=(6, 2.2 * max(len(names), 1)))
     axes = fig.subplots(max(len(names), 1), 1, sharex=True, squeeze=False)[:, 0]
@@ -34,15 +35,21 @@ def plot_series(series: dict[str, np.ndarray], path: Path) -> Path:
         ax.set_ylabel(labels[name])
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("time (s)")
+    axes[-1].set_xlim(left=0.0)
+    axes[0].set_title(title)
     return _save(fig, path)
 
 
-def plot_side_view(frame: dict, path: Path) -> Path:
-    """Particles seen along the thin x axis (y–z plane), at true size, coloured by diameter."""
+def plot_side_view(frame: dict, path: Path, box=None, title: str = "") -> Path:
+    """Particles seen along the thin x axis (y–z plane), at true size, coloured by diameter;
+    the whole column when `box` (Lx, Ly, Lz) (m) is given."""
     pos, diameter = frame["position"], 2.0 * frame["radius"]
     pad = diameter.max() * 1e3
-    y_lim = (pos[:, 1].min() * 1e3 - pad, pos[:, 1].max() * 1e3 + pad)
-    z_lim = (min(0.0, pos[:, 2].min() * 1e3 - pad), pos[:, 2].max() * 1e3 + pad)
+    if box is not None:
+        y_lim, z_lim = (0.0, box[1] * 1e3), (0.0, box[2] * 1e3)
+    else:
+        y_lim = (pos[:, 1].min() * 1e3 - pad, pos[:, 1].max() * 1e3 + pad)
+        z_lim = (min(0.0, pos[:, 2].min() * 1e3 - pad), pos[:, 2].max() * 1e3 + pad)
     aspect = (z_lim[1] - z_lim[0]) / (y_lim[1] - y_lim[0])
     fig = Figure(figsize=(6.5, float(np.clip(5.0 * aspect, 1.2, 9.0)) + 1.2))
     ax = fig.subplots()
@@ -56,12 +63,12 @@ def plot_side_view(frame: dict, path: Path) -> Path:
     ax.set_aspect("equal")
     ax.set_xlabel("y (mm)")
     ax.set_ylabel("z (mm)")
-    ax.set_title(f"t = {frame['time']:.4g} s")
+    ax.set_title(f"{title}{', ' if title else ''}t = {frame['time']:.4g} s")
     fig.colorbar(circles, ax=ax, label="diameter (µm)", fraction=0.05, shrink=min(1.0, 3 * aspect))
     return _save(fig, path)
 
 
-def plot_coordination_pdf(counts, time: float, path: Path) -> Path:
+def plot_coordination_pdf(counts, time: float, path: Path, title: str = "") -> Path:
     """Coordination-number PDF (docs/model.md §10, Fig. 6a) of one frame."""
     k, p = coordination_pdf(counts)
     fig = Figure(figsize=(5, 3.5))
@@ -69,11 +76,11 @@ def plot_coordination_pdf(counts, time: float, path: Path) -> Path:
     ax.bar(k, p, width=0.8)
     ax.set_xlabel("coordination number")
     ax.set_ylabel("probability")
-    ax.set_title(f"t = {time:.4g} s, mean {np.mean(counts):.3g}")
+    ax.set_title(f"{title}{', ' if title else ''}t = {time:.4g} s, mean {np.mean(counts):.3g}")
     return _save(fig, path)
 
 
-def plot_gas_fraction(eps, cell_size, path: Path, times=None) -> Path:
+def plot_gas_fraction(eps, cell_size, path: Path, times=None, title: str = "") -> Path:
     """Gas-fraction maps averaged over x (y across, z up; docs/model.md §10, Figs. 2, 7), one panel
     per frame, colour scale 0.3–1. `eps`: (nx, ny, nz) or (frames, nx, ny, nz); `cell_size`: h
     (m), or (hx, hy, hz); `times` (s), one per frame, title the panels."""
@@ -96,11 +103,32 @@ def plot_gas_fraction(eps, cell_size, path: Path, times=None) -> Path:
         if times is not None:
             ax.set_title(f"t = {times[k]:.3g} s", fontsize=7)
     axes[0].set_ylabel("z (mm)")
+    fig.suptitle(title)
     fig.colorbar(image, ax=list(axes), label="gas fraction ε")
     return _save(fig, path)
 
 
-def plot_pressure_drop(u, dp, fit: FluidizationFit | None, path: Path) -> Path:
+def plot_pressure_history(time, dp, weight_per_area: float | None, path: Path,
+                          title: str = "") -> Path:
+    """ΔP against time (§10) at a constant inlet, beside the bed's weight per area (the ΔP of a
+    fluidized bed, Fig. 9's plateau)."""
+    fig = Figure(figsize=(6, 3.5))
+    ax = fig.subplots()
+    ax.plot(time, dp, lw=0.8, color="0.3", label="ΔP")
+    if weight_per_area is not None:
+        ax.axhline(weight_per_area, color="C2", ls=":", label=f"weight / area "
+                   f"{weight_per_area:.3g} Pa")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("pressure drop ΔP (Pa)")
+    ax.set_xlim(left=0.0)
+    ax.set_ylim(bottom=0.0)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    return _save(fig, path)
+
+
+def plot_pressure_drop(u, dp, fit: FluidizationFit | None, path: Path, title: str = "") -> Path:
     """ΔP against superficial U (§10, Fig. 9) with, from `fit` (`minimum_fluidization`; None for
     the bare curve), the fixed-bed line, the measured plateau, the weight per area, u_mf and the
     bubbling onset."""
@@ -124,35 +152,57 @@ def plot_pressure_drop(u, dp, fit: FluidizationFit | None, path: Path) -> Path:
     ax.set_ylabel("pressure drop ΔP (Pa)")
     ax.set_xlim(left=0.0)
     ax.set_ylim(bottom=0.0)
+    ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower right")
     return _save(fig, path)
 
 
 def plot_run(h5_path: str | os.PathLike, out_dir: str | os.PathLike) -> list[Path]:
-    """Write `<stem>_series.png`, `<stem>_pressure_drop.png` (ΔP against the inlet velocity),
-    `<stem>_side.png`, `<stem>_coordination.png` and `<stem>_gas_fraction.png` (the last three
-    from the final frame; each only when its data was recorded); returns the paths."""
+    """Write `<stem>_series.png`, `<stem>_pressure_drop.png` (ΔP(t) beside the bed's weight
+    per area at a constant inlet, ΔP(U) under a ramp), `<stem>_side.png` (the whole column),
+    `<stem>_coordination.png` and `<stem>_gas_fraction.png` (the last three from the final
+    frame; each only when its data was recorded), titled with the scene; returns the paths."""
     h5_path, out_dir = Path(h5_path), Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     stem = h5_path.stem
+    meta = io.read_metadata(h5_path)
+    scene, config = meta.get("scene", stem), meta.get("config", {})
     written = []
     series = io.read_series(h5_path)
+    frames = io.frame_times(h5_path).size
+    last = io.read_frame(h5_path, -1) if frames else {}
     if "time" in series and series["time"].size:
-        written.append(plot_series(series, out_dir / f"{stem}_series.png"))
+        written.append(plot_series(series, out_dir / f"{stem}_series.png", scene))
     if "inlet_velocity" in series and "pressure_drop" in series and series["pressure_drop"].size:
-        written.append(plot_pressure_drop(series["inlet_velocity"], series["pressure_drop"], None,
-                                          out_dir / f"{stem}_pressure_drop.png"))
-    if io.frame_times(h5_path).size:
-        frame = io.read_frame(h5_path, -1)
-        if "radius" in frame:
-            written.append(plot_side_view(frame, out_dir / f"{stem}_side.png"))
-        if "coordination" in frame:
-            written.append(plot_coordination_pdf(frame["coordination"], frame["time"],
-                                                 out_dir / f"{stem}_coordination.png"))
-        if "gas_fraction" in frame.get("grid", {}):
-            grid = frame["grid"]
-            written.append(plot_gas_fraction(grid["gas_fraction"], grid["spacing"],
-                                             out_dir / f"{stem}_gas_fraction.png",
-                                             times=[frame["time"]]))
+        written.append(_pressure_plot(series, last, config, out_dir / f"{stem}_pressure_drop.png",
+                                      scene))
+    if "radius" in last:
+        box = config["box"] if "box" in config else None
+        written.append(plot_side_view(last, out_dir / f"{stem}_side.png", None if box is None
+                                      else (box["lx"], box["ly"], box["lz"]), scene))
+    if "coordination" in last:
+        written.append(plot_coordination_pdf(last["coordination"], last["time"],
+                                             out_dir / f"{stem}_coordination.png", scene))
+    if "gas_fraction" in last.get("grid", {}):
+        grid = last["grid"]
+        written.append(plot_gas_fraction(grid["gas_fraction"], grid["spacing"],
+                                         out_dir / f"{stem}_gas_fraction.png",
+                                         times=[last["time"]], title=scene))
     return written
+
+
+def _pressure_plot(series, last: dict, config: dict, path: Path, scene: str) -> Path:
+    """ΔP(U) under a ramp; ΔP(t) with the weight per area (from the scene's box, material and
+    gravity, and the particles of the last frame) at a constant inlet."""
+    u, dp = series["inlet_velocity"], series["pressure_drop"]
+    if np.ptp(u) > 1e-9 * max(np.max(np.abs(u)), 1e-30):
+        return plot_pressure_drop(u, dp, None, path, f"{scene}: ΔP against the inlet velocity")
+    weight = None
+    if "radius" in last and {"box", "material", "dem"} <= set(config):  # a scene's record
+        box, gravity = config["box"], config["dem"]["gravity"]
+        mass = config["material"]["density"] * 4.0 / 3.0 * np.pi * last["radius"] ** 3
+        if gravity > 0:
+            weight = bed_weight_per_area(mass, (box["lx"], box["ly"], box["lz"]), gravity)
+    return plot_pressure_history(series["time"], dp, weight, path,
+                                 f"{scene}: U = {u[0] * 1e3:.3g} mm/s")

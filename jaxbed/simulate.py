@@ -1,15 +1,16 @@
 """Runs prepared from scenes, above the driver: settling a bed, and a scene run end to end —
-built, run (coupled to its gas when the scene has one), recorded (HDF5 + XDMF) and its final
-state checkpointed for reuse (docs/model.md §1, §7, §9, §10)."""
+built, run (coupled to its gas when the scene has one), recorded (HDF5 + XDMF), checkpointed as
+it goes and at its end, and resumable after a crash (docs/model.md §1, §7, §9, §10)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
 from jaxbed import io
-from jaxbed.model import Model, build, save_state
-from jaxbed.driver import run
+from jaxbed.driver import Checkpoints, run
+from jaxbed.model import Model, build, model_for, save_state
 from jaxbed.scenes import Scene
 
 
@@ -31,21 +32,58 @@ def settle(model: Model, state, *, duration: float, kinetic_energy_per_particle:
     return result.model.compact(result.state)
 
 
-def run_scene(scene: Scene, out_dir, t_end: float | None = None,
-              progress: bool = True) -> list[Path]:
+def run_scene(scene: Scene, out_dir, t_end: float | None = None, progress: bool = True, *,
+              resume: bool = False, overwrite: bool = False,
+              checkpoint_seconds: float | None = 300.0, checkpoint_chunks: int | None = None,
+              observers: tuple = ()) -> list[Path]:
     """Run `scene` for `t_end` (default: the scene's) and write `out_dir/<name>.h5` (frames about
-    every `run.frame_interval` and the `series` group), `<name>.xdmf` and `<name>_final.h5`, a
-    checkpoint of the final state (`jaxbed.model.load_state`). Returns those paths."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    model, state = build(scene)
+    every `run.frame_interval` and the `series` group), `<name>.xdmf` (kept valid as frames are
+    added) and `<name>_final.h5`, a checkpoint of the final state (`jaxbed.model.load_state`).
+    Returns those paths. On the way, `<name>.checkpoint-*.h5` every `checkpoint_seconds` of wall
+    time or `checkpoint_chunks` chunks (the last two kept); `resume` continues the run from the
+    newest one, appending to its record, as if it had never stopped (a crash loses at most the
+    chunks since). An existing record is refused unless `resume` or `overwrite`."""
+    out_dir, h5_path = Path(out_dir), scene.record_path(out_dir)
+    if resume and overwrite:
+        raise ValueError("run_scene: resume or overwrite, not both")
+    if resume:
+        model, state, counters, record, plan = _resumed(scene, out_dir)
+        recorder = io.Recorder(h5_path, scene.name, resume=record)
+    else:
+        if h5_path.exists() and not overwrite:
+            raise FileExistsError(f"{h5_path} exists: resume it or overwrite it")
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for stale in Checkpoints.paths(out_dir, scene.name):  # of a run this one replaces
+            stale.unlink()
+        model, state = build(scene)
+        counters, plan = None, _plan(scene, model, state, t_end)
+        recorder = io.Recorder(h5_path, scene.name, {"config": scene.as_dict()}, overwrite=True)
+    checkpoints = Checkpoints(out_dir, scene.name, every_chunks=checkpoint_chunks,
+                              every_seconds=checkpoint_seconds, recorder=recorder, meta=plan)
+    with recorder:
+        result = run(model, state, t_end=plan["t_end"], dt=scene.run.dt,
+                     chunk_steps=plan["chunk_steps"], recorder=recorder,
+                     record_contacts=scene.run.record_contacts, progress=progress,
+                     counters=counters, observers=(checkpoints, *observers))
+    final = save_state(out_dir / f"{scene.name}_final.h5", result.model, result.state,
+                       {"scene": scene.name, "driver": dataclasses.asdict(result.counters)})
+    return [h5_path, recorder.xdmf_path, final]
+
+
+def _plan(scene: Scene, model: Model, state, t_end: float | None) -> dict:
+    """The run's end and chunk length (steps of a frame interval), kept in its checkpoints so a
+    resumed run chunks as the first did."""
     interval = model.gas.dt if model.gas is not None else float(state.particles.dt)
-    chunk_steps = max(1, math.ceil(scene.run.frame_interval / interval - 1e-9))
-    h5_path = out_dir / f"{scene.name}.h5"
-    with io.Recorder(h5_path, scene.name, {"config": scene.as_dict()}) as recorder:
-        result = run(model, state, t_end=t_end or scene.run.t_end, dt=scene.run.dt,
-                     chunk_steps=chunk_steps, recorder=recorder,
-                     record_contacts=scene.run.record_contacts, progress=progress)
-    checkpoint = save_state(out_dir / f"{scene.name}_final.h5", result.model, result.state,
-                            {"scene": scene.name})
-    return [h5_path, recorder.xdmf_path, checkpoint]
+    return {"t_end": t_end or scene.run.t_end,
+            "chunk_steps": max(1, math.ceil(scene.run.frame_interval / interval - 1e-9))}
+
+
+def _resumed(scene: Scene, out_dir: Path):
+    """The model, state, counters, record length and plan of the newest checkpoint."""
+    latest = Checkpoints.latest(out_dir, scene.name)
+    if latest is None:
+        raise FileNotFoundError(f"{out_dir}: no checkpoint of scene {scene.name!r} to resume "
+                                "(run it without resume first)")
+    state, counters, record, plan = latest
+    model = model_for(scene.dem, state.particles, scene.material, scene.gas)
+    return model, state, counters, record, plan

@@ -21,7 +21,7 @@ def test_cli_run_records_and_plots(tmp_path, monkeypatch, capsys):
     """`jaxbed run` loads the scene, hands it to run_scene, then plots the record it wrote."""
     calls = []
 
-    def run_scene(scene, out_dir, t_end=None):  # stands in for the engine: writes a record
+    def run_scene(scene, out_dir, t_end=None, **options):  # stands in for the engine
         calls.append((scene.name, Path(out_dir), t_end))
         n = scene.particles.count
         h5 = Path(out_dir) / f"{scene.name}.h5"
@@ -49,9 +49,10 @@ def test_cli_run_records_and_plots(tmp_path, monkeypatch, capsys):
 
 def test_cli_lists_the_builtin_scenes(capsys):
     assert cli.main(["scenes"]) == 0
-    lines = capsys.readouterr().out.splitlines()
-    assert [line.split()[0] for line in lines] == list(BUILTINS)
-    assert "34952" in lines[BUILTINS.index("wilson2016")]
+    lines = capsys.readouterr().out.splitlines()  # a line of size and cost, one of description
+    assert [line.split()[0] for line in lines[::2]] == list(BUILTINS)
+    wilson = lines[2 * BUILTINS.index("wilson2016")]
+    assert "34952 particles" in wilson and "gas 2 × 20 × 50 cells" in wilson and "hours" in wilson
 
 
 def test_cli_bad_scene_is_one_line_and_nonzero(capsys):
@@ -75,3 +76,61 @@ def test_cli_help_describes_run(capsys):
     assert exit_.value.code == 0
     out = capsys.readouterr().out
     assert "--t-end" in out and "--out" in out and "default: demo" in out
+
+
+def _fails(capsys, argv, code=2, usage=False):
+    """The error message of `jaxbed argv`: exit `code`, no traceback, one line (after the usage
+    line of a malformed argument, `usage`)."""
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(argv)
+    out, err = capsys.readouterr()
+    assert exit_.value.code == code and out == "" and "Traceback" not in err, err
+    message = err.splitlines()[-1]
+    assert message.startswith("jaxbed") and (usage or err.count("\n") == 1), err
+    return message
+
+
+def test_cli_refuses_bad_outputs_and_settings_with_one_line(tmp_path, capsys):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    assert "is a file; name a directory" in _fails(capsys, ["run", "--out", str(a_file)])
+    assert "nothing to resume" in _fails(capsys, ["run", "--out", str(tmp_path / "none"),
+                                                  "--resume"])
+    (tmp_path / "demo.h5").write_text("")
+    assert "exists: --resume to continue" in _fails(capsys, ["run", "--out", str(tmp_path)])
+    assert "--set: [material] Material.friction = -1.0: must be >= 0" in _fails(
+        capsys, ["run", "--set", "material.friction=-1", "--out", str(tmp_path / "new")])
+    assert "unknown key gas.inlet.speed" in _fails(
+        capsys, ["run", "--set", "gas.inlet.speed=0.1", "--out", str(tmp_path / "new")])
+    assert "write KEY=VALUE" in _fails(capsys, ["run", "--set", "friction"], usage=True)
+    assert "not allowed with argument --resume" in _fails(capsys, ["run", "--resume",
+                                                                   "--overwrite"], usage=True)
+
+
+def test_cli_set_changes_any_scene_key(monkeypatch, tmp_path):
+    seen = []
+    monkeypatch.setattr(cli, "_run_scene_and_plots", lambda scene, args: seen.append(scene) or 0)
+    assert cli.main(["run", "demo", "--out", str(tmp_path), "--set", "material.friction=0.1",
+                     "--set", "gas.inlet.velocity=3e-2", "--set", "contact.adhesion=none",
+                     "--set", "run.record_contacts=true"]) == 0
+    (scene,) = seen
+    assert scene.material.friction == 0.1 and scene.gas.inlet.velocity == 0.03
+    assert scene.dem.model.adhesion == "none" and scene.run.record_contacts
+
+
+def test_a_failed_run_is_one_line_with_what_to_change(monkeypatch, tmp_path, capsys):
+    from jaxbed.guard import StabilityError
+
+    def unstable(scene, args):
+        raise StabilityError("Δt = 1e-6 s resolves the contact period with 3 steps")
+
+    monkeypatch.setattr(cli, "_run_scene_and_plots", unstable)
+    err = _fails(capsys, ["run", "demo", "--out", str(tmp_path)], code=3)
+    assert "resolves the contact period" in err and "to change: lower run.dt" in err
+
+
+def test_cli_version(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["--version"])
+    assert exit_.value.code == 0 and capsys.readouterr().out.startswith("jaxbed ")
+

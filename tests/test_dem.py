@@ -228,7 +228,7 @@ def test_long_elastic_run_energy_drift(bouncing):
     e0 = jax.device_get(_energy(state.particles))
     drift = []
     for _ in range(10):
-        model, state, _ = run(model, state, n_steps=20000, chunk_steps=2000, progress=False)
+        model, state, *_ = run(model, state, n_steps=20000, chunk_steps=2000, progress=False)
         e = jax.device_get(_energy(state.particles))
         drift.append((sum(e.values()) - sum(e0.values())) / e0["kinetic"])
     print("relative energy drift per 20 000 steps:", np.round(drift, 7))

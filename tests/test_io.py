@@ -163,12 +163,29 @@ def test_crashed_run_leaves_a_readable_file(tmp_path):
     """)
     run = subprocess.run([sys.executable, "-c", script], cwd=Path(jaxbed.__file__).parents[1])
     assert run.returncode == 3
-    assert not path.with_name("crash.xdmf").exists()
     assert np.array_equal(io.read_frame(path, 1)["position"], np.ones((5, 3)))
     assert list(io.read_series(path)["kinetic_energy"]) == [0.0, 1.0]
-    xdmf = io.write_xdmf(path)
-    assert xdmf.name == "crash.xdmf"
+    xdmf = path.with_name("crash.xdmf")  # rewritten with every frame: it indexes both
     assert len(ET.parse(xdmf).getroot().find("Domain/Grid").findall("Grid")) == 2
+
+
+def test_a_record_is_never_replaced_silently_and_resumes_cut_back(tmp_path):
+    path = tmp_path / "r.h5"
+    with io.Recorder(path, "r") as rec:
+        for k in range(3):
+            rec.write_frame(0.1 * k, {"position": np.full((5, 3), float(k))})
+            rec.append_series(time=0.1 * k, kinetic_energy=float(k))
+    with pytest.raises(FileExistsError, match="r.h5 exists"):
+        io.Recorder(path, "r")
+    with io.Recorder(path, "r", resume=(2, 1)) as rec:  # a checkpoint after 2 frames, 1 sample
+        assert (rec.frame_count, rec.sample_count) == (2, 1)
+        rec.append_series(time=0.5, kinetic_energy=5.0)
+    assert list(io.read_series(path)["kinetic_energy"]) == [0.0, 5.0]
+    assert len(io.frame_times(path)) == 2
+    with pytest.raises(ValueError, match="fewer than 9 frames"):
+        io.Recorder(path, "r", resume=(9, 0))
+    with io.Recorder(path, "r", overwrite=True) as rec:
+        assert rec.frame_count == 0
 
 
 # --- checkpoints --------------------------------------------------------------------------------

@@ -39,3 +39,29 @@ def test_plot_run_adds_pressure_drop_and_gas_fraction_when_recorded(tmp_path):
     names = sorted(p.name for p in plots.plot_run(h5, tmp_path / "png"))
     assert names == ["bed_gas_fraction.png", "bed_pressure_drop.png", "bed_series.png",
                      "bed_side.png"]
+
+
+def test_a_constant_inlet_plots_the_pressure_drop_against_time_beside_the_weight(tmp_path,
+                                                                                 monkeypatch):
+    """A scene's record at a constant inlet: ΔP(t) with the weight per area from its config
+    (Σ m g / (Lx Ly) with the scene's density and gravity), not ΔP(U) at one velocity."""
+    from jaxbed.scenes import load_scene
+
+    scene = load_scene("demo")
+    h5 = tmp_path / "demo.h5"
+    radius = np.full(300, 30e-6)
+    with io.Recorder(h5, "demo", {"config": scene.as_dict()}) as rec:
+        for k in range(3):
+            rec.write_frame(0.01 * k, {"position": np.full((300, 3), 1e-4), "radius": radius})
+            rec.append_series(time=0.01 * (k + 1), kinetic_energy=1.0, inlet_velocity=0.02,
+                              pressure_drop=5.0 + k)
+    history, ramp = [], []
+    real = plots.plot_pressure_history
+    monkeypatch.setattr(plots, "plot_pressure_history",
+                        lambda t, dp, weight, path, title: history.append(weight)
+                        or real(t, dp, weight, path, title))
+    monkeypatch.setattr(plots, "plot_pressure_drop", lambda *args: ramp.append(args))
+    written = {p.name for p in plots.plot_run(h5, tmp_path)}
+    assert {"demo_pressure_drop.png", "demo_side.png", "demo_series.png"} <= written
+    assert not ramp and history == [pytest.approx(
+        300 * 2200.0 * 4 / 3 * np.pi * 30e-6**3 * 9.81 / 0.36e-3**2, rel=1e-12)]

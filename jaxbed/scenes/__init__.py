@@ -168,6 +168,10 @@ class Scene:
                           "falls back to an all-pairs candidate list (docs/facts.md); reduce "
                           "dem.list_skin", stacklevel=2)
 
+    def record_path(self, out_dir) -> Path:
+        """Where a run of this scene records into `out_dir` (`jaxbed.simulate.run_scene`)."""
+        return Path(out_dir) / f"{self.name}.h5"
+
     def as_dict(self) -> dict:
         """Nested plain dict in the TOML layout (metadata; `scene_from_dict` inverts it)."""
         lx, ly, lz = self.dem.box
