@@ -86,15 +86,11 @@ class Model:
         return dataclasses.replace(self, fns=fns), state._replace(particles=p)
 
 
-def _spec(config: DEMConfig, radius, material: Material) -> neighbors.NeighborSpec:
-    """The list spec of `config` for these radii (capacities still empty)."""
-    return dem.neighbor_spec(config, radius, material)
-
-
 def model_for(config: DEMConfig, state: ParticleState, material: Material,
               gas: GasConfig | None = None, wall_material: Material | None = None) -> Model:
     """The model whose buffers are those of `state`'s arrays (e.g. a state from a checkpoint)."""
-    spec = neighbors.spec_of(_spec(config, state.bodies.radius, material), state.neighbors)
+    spec = neighbors.spec_of(dem.neighbor_spec(config, state.bodies.radius, material),
+                             state.neighbors)
     fns = neighbors.neighbor_functions(spec, state.bodies.position)
     return Model(config, fns, gas, Materials(material, wall_material))
 
@@ -111,7 +107,7 @@ def make_state(config: DEMConfig, material: Material, position, radius, velocity
     position, radius, velocity, spin = _checked_arrays(config, position, radius, velocity, spin)
     if dt is not None and not (dt > 0 and math.isfinite(dt)):
         raise ValueError(f"dt = {dt!r}: must be a finite time step > 0 s")
-    spec = _spec(config, radius, material)
+    spec = dem.neighbor_spec(config, radius, material)
     minimum = None
     if expect_packed:
         minimum = neighbors.headroom(neighbors.packed_capacities(spec, radius),

@@ -118,7 +118,12 @@ def plot_pressure_history(time, dp, weight_per_area: float | None, path: Path,
     if weight_per_area is not None:
         ax.axhline(weight_per_area, color="C2", ls=":", label=f"weight / area "
                    f"{weight_per_area:.3g} Pa")
-    ax.set_xlabel("time (s)")
+    return _save_pressure_axes(fig, ax, "time (s)", title, path)
+
+
+def _save_pressure_axes(fig: Figure, ax, xlabel: str, title: str, path: Path) -> Path:
+    """The ΔP plots' axes from 0, labels, grid and legend; saved."""
+    ax.set_xlabel(xlabel)
     ax.set_ylabel("pressure drop ΔP (Pa)")
     ax.set_xlim(left=0.0)
     ax.set_ylim(bottom=0.0)
@@ -148,14 +153,7 @@ def plot_pressure_drop(u, dp, fit: FluidizationFit | None, path: Path, title: st
         if np.isfinite(fit.u_bubbling):
             ax.axvline(fit.u_bubbling * 1e3, color="C3",
                        label=f"bubbling from {fit.u_bubbling * 1e3:.3g} mm/s")
-    ax.set_xlabel("superficial inlet velocity U (mm/s)")
-    ax.set_ylabel("pressure drop ΔP (Pa)")
-    ax.set_xlim(left=0.0)
-    ax.set_ylim(bottom=0.0)
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="lower right")
-    return _save(fig, path)
+    return _save_pressure_axes(fig, ax, "superficial inlet velocity U (mm/s)", title, path)
 
 
 def plot_run(h5_path: str | os.PathLike, out_dir: str | os.PathLike) -> list[Path]:
