@@ -142,4 +142,5 @@ def test_citation_patterns():
     assert QUOTED.findall(FACTS_CITATION.search(text).group(1)) == [
         "Kernel\nspeed on XLA:CPU", "LAMMPS as the CPU peer"]
     assert FACTS_CITATION.search(f"{facts}: the double-where form") is None
-    assert FOREIGN.search("see " + "NOTES" + ".md") and not FOREIGN.search("RELEASE_NOTES.md")
+    assert FOREIGN.search("see " + "NOTES" + ".md")
+    assert not FOREIGN.search("RELEASE_" + "NOTES" + ".md")  # (spelled in parts: see the grep)
