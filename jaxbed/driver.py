@@ -211,7 +211,7 @@ def run(model: Model, state: State, *, t_end: float | None = None, n_steps: int 
 
     With a gas, `n_steps` and `chunk_steps` count gas steps. dt: a fixed particle Δt (s), or
     None for §7's adaptive rule. materials: the dynamic parameters (default
-    `model.materials`). After each chunk the `ChunkStats` go to the series, to `recorder` (the
+    `model.materials`; the result's model carries them). After each chunk the `ChunkStats` go to the series, to `recorder` (the
     series, and a frame every `frame_every` chunks, with its contacts if `record_contacts`), to
     the progress bar and to each of `observers` (`observer(model, state, stats)`; True stops
     the run; `Checkpoints` is one). `counters`: those of a checkpoint, to continue its run
@@ -219,7 +219,9 @@ def run(model: Model, state: State, *, t_end: float | None = None, n_steps: int 
     DomainError or GasSolverError naming the step and particles.
     """
     _check_inputs(model, state, t_end, n_steps, dt, chunk_steps, frame_every)
-    materials = materials or model.materials
+    if materials is not None:  # the run's parameters, for the observers' frames too
+        model = dataclasses.replace(model, materials=materials)
+    materials = model.materials
     if dt is not None:
         state = _with_dt(state, _fitted(model, dt))
     series = Series()
