@@ -5,6 +5,7 @@ it goes and at its end, and resumable after a crash (docs/model.md §1, §7, §9
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from pathlib import Path
 
@@ -71,11 +72,16 @@ def run_scene(scene: Scene, out_dir, t_end: float | None = None, progress: bool 
 
 
 def _plan(scene: Scene, model: Model, state, t_end: float | None) -> dict:
-    """The run's end and chunk length (steps of a frame interval), kept in its checkpoints so a
-    resumed run chunks as the first did."""
+    """The run's scene, end and chunk length (steps of a frame interval), kept in its
+    checkpoints so a resumed run is the same run and chunks as the first did."""
     interval = model.gas.dt if model.gas is not None else float(state.particles.dt)
-    return {"t_end": t_end or scene.run.t_end,
+    return {"scene": _plain(scene.as_dict()), "t_end": t_end or scene.run.t_end,
             "chunk_steps": max(1, math.ceil(scene.run.frame_interval / interval - 1e-9))}
+
+
+def _plain(data: dict) -> dict:
+    """`data` as it reads back from a checkpoint's JSON attributes."""
+    return json.loads(json.dumps(data))
 
 
 def _resumed(scene: Scene, out_dir: Path):
@@ -85,5 +91,8 @@ def _resumed(scene: Scene, out_dir: Path):
         raise FileNotFoundError(f"{out_dir}: no checkpoint of scene {scene.name!r} to resume "
                                 "(run it without resume first)")
     state, counters, record, plan = latest
+    if plan.get("scene") != _plain(scene.as_dict()):
+        raise ValueError(f"{out_dir}: its checkpoint is of another set-up than scene "
+                         f"{scene.name!r} (other values, or other --set): resume with the same")
     model = model_for(scene.dem, state.particles, scene.material, scene.gas)
     return model, state, counters, record, plan

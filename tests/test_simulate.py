@@ -85,6 +85,9 @@ def test_a_killed_run_resumes_as_if_it_never_stopped(tmp_path):
         f"{scene.name}.checkpoint-00000002.h5"]
     with pytest.raises(FileExistsError, match="exists: resume it or overwrite it"):
         simulate.run_scene(scene, out, progress=False)
+    other = dataclasses.replace(scene, material=scene.material.replace(friction=0.1))
+    with pytest.raises(ValueError, match="another set-up"):
+        simulate.run_scene(other, out, progress=False, resume=True)
     resumed = simulate.run_scene(scene, out, progress=False, resume=True)
     a, b = _series_without_wall_time(straight[0]), _series_without_wall_time(resumed[0])
     assert a.keys() == b.keys() and len(a["time"]) == 6
