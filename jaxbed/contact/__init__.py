@@ -26,7 +26,7 @@ class ContactModel:
     coulomb: str = "tsuji"  # normal force in the slip limit: "tsuji" | "net" | "offset" (§5)
 
     def __post_init__(self):
-        self.adhesion_model  # noqa: B018  (raises for an unknown name)
+        adhesion.get(self.adhesion)  # raises for an unknown name
         if self.coulomb not in tangential.COULOMB_CONVENTIONS:
             raise ValueError(
                 f"coulomb={self.coulomb!r}: choose one of {tangential.COULOMB_CONVENTIONS}")
