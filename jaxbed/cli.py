@@ -127,16 +127,12 @@ def _scene(args):
 
 def summary(scene) -> str:
     """What a run of `scene` will do, and about how long it takes on this machine."""
-    import jax.numpy as jnp
-
-    from jaxbed import materials, timestep
+    from jaxbed import dem, particles
 
     n = scene.particles.count if scene.particles else None
-    r_min = 0.5 * (scene.particles.min_diameter if scene.particles else 47.6e-6)
-    c = materials.pair_constants(scene.material, jnp.asarray(r_min), jnp.asarray(r_min))
-    dt = scene.run.dt or float(timestep.collision_timestep(
-        scene.dem.impact_speed, c, scene.dem.model.adhesion_model.pull_off_force(c),
-        scene.dem.steps_per_period))
+    d_min = scene.particles.min_diameter if scene.particles else particles.DIAMETER_RANGE[0]
+    dt = scene.run.dt or float(dem.impact_timestep(scene.dem, scene.material, 0.5 * d_min,
+                                                   scene.dem.impact_speed))  # a bed at rest
     steps = scene.run.t_end / dt
     cells = 1 if scene.gas is None else scene.gas.shape[0] * scene.gas.shape[1] * scene.gas.shape[2]
     gas_steps = 0 if scene.gas is None else scene.run.t_end / scene.gas.dt

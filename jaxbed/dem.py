@@ -409,13 +409,20 @@ def stable_timestep(config: DEMConfig, state: ParticleState, material: Material,
         t = timestep.contact_period(jnp.where(touching, overlap, 1.0), k)
         period = jnp.minimum(period, jnp.min(jnp.where(touching, t, jnp.inf), initial=jnp.inf))
     speed = jnp.maximum(config.impact_speed, 2.0 * jnp.sqrt(jnp.max(jnp.sum(b.velocity**2, -1))))
-    r_min = jnp.min(b.radius)
+    impacts = impact_timestep(config, material, jnp.min(b.radius), speed, wall_material)
+    return jnp.minimum(period / config.steps_per_period, impacts)
+
+
+def impact_timestep(config: DEMConfig, material: Material, r_min, speed,
+                    wall_material: Material | None = None):
+    """Δt of §7 for head-on impacts at `speed` (m/s) of spheres of radius `r_min` (m), with each
+    other and, with walls, with a wall: the shortest T(δ_max)/N_c (s)."""
     impacts = [materials.pair_constants(material, r_min, r_min)]
     if config.walls:
         impacts.append(materials.wall_constants(material, r_min, wall_material))
-    n_c = config.steps_per_period
-    dt = period / n_c
+    dt = jnp.inf
     for k in impacts:
         f_adh = config.model.adhesion_model.pull_off_force(k)
-        dt = jnp.minimum(dt, timestep.collision_timestep(speed, k, f_adh, n_c))
+        dt = jnp.minimum(dt, timestep.collision_timestep(speed, k, f_adh,
+                                                         config.steps_per_period))
     return dt

@@ -125,10 +125,7 @@ def _build(config: DEMConfig, fns, gas: GasConfig | None) -> Engine:
             fields["grid"] = coupled.grid_fields(gas, state.gas)
         return fields
 
-    gas_update = None
-    if gas is not None:
-        coupled.check_domain(config, gas)
-        gas_update = jax.jit(coupled.make_gas_update(gas))
+    gas_update = None if gas is None else jax.jit(coupled.make_gas_update(gas))
     return Engine(
         config, fns, gas, step, jit(_make_chunk(config, fns, gas)), gas_update,
         jit(_make_probe(config, step), static_argnames="length"),
