@@ -1,5 +1,6 @@
 """Command line: `jaxbed run [SCENE] [--out DIR] [--t-end T] [--set KEY=VALUE] [--resume |
---overwrite]`, `jaxbed scenes` and `jaxbed --version`.
+--overwrite]`, `jaxbed scenes`, `jaxbed study run STUDY --out DIR`, `jaxbed study report DIR`,
+`jaxbed studies` and `jaxbed --version`.
 
 Arguments are checked before JAX is imported (a second, not ten); the library's errors — a bad
 scene, an unstable or escaping run, a failing gas solve, a file in the way — reach the user as
@@ -77,7 +78,27 @@ def _parser() -> argparse.ArgumentParser:
     commands.add_parser("scenes", help="list the built-in scenes, their size and cost here",
                         description="List the built-in scenes with their size, an estimate of "
                                     "their cost on this machine and their descriptions.")
+    _study_parser(commands)
     return parser
+
+
+def _study_parser(commands) -> None:
+    study = commands.add_parser("study", help="run a parameter study, or report on one",
+                                description="Parameter studies (docs/studies.md).")
+    actions = study.add_subparsers(dest="action", required=True, metavar="ACTION")
+    run = actions.add_parser("run", help="run (or resume) every member of a study",
+                             description="Run every member of STUDY into DIR/<member>/, each "
+                                         "checkpointed after every chunk; rerun to resume.")
+    run.add_argument("study", metavar="STUDY",
+                     help="a built-in study name (see `jaxbed studies`) or a study TOML file")
+    run.add_argument("--out", type=Path, required=True, metavar="DIR", help="the study's folder")
+    run.add_argument("--report", action="store_true", help="write the report when all have run")
+    report = actions.add_parser("report", help="tables and figures of a study's folder",
+                                description="Write DIR/report.json, DIR/summary.csv and PNG "
+                                            "figures from the members recorded so far.")
+    report.add_argument("out", type=Path, metavar="DIR", help="the folder of `jaxbed study run`")
+    commands.add_parser("studies", help="list the built-in studies and their cost here",
+                        description="List the built-in studies, their members and cost.")
 
 
 def _version() -> str:
@@ -102,31 +123,19 @@ def _scene(args):
     """The scene of the arguments, with its --set values (validated as the TOML loader does)."""
     import tomllib
 
-    from jaxbed.scenes import SceneError, load_scene, scene_from_dict
+    from jaxbed.scenes import load_scene, with_settings
 
-    scene = load_scene(args.scene)
-    if not args.settings:
-        return scene
-    data = scene.as_dict()
+    settings = {}
     for path, text in args.settings:
         try:
-            value = tomllib.loads(f"v = {text}")["v"]
+            settings[".".join(path)] = tomllib.loads(f"v = {text}")["v"]
         except tomllib.TOMLDecodeError:
-            value = text  # a bare word: a string
-        table = data
-        for part in path[:-1]:
-            table = table.setdefault(part, {})
-            if not isinstance(table, dict):
-                raise SceneError(f"--set {'.'.join(path)}: {part} is not a table")
-        table[path[-1]] = value
-    try:
-        return scene_from_dict(data)
-    except SceneError as err:
-        raise SceneError(f"--set: {err}") from None
+            settings[".".join(path)] = text  # a bare word: a string
+    return with_settings(load_scene(args.scene), settings, "--set")
 
 
-def summary(scene) -> str:
-    """What a run of `scene` will do, and about how long it takes on this machine."""
+def cost_seconds(scene) -> tuple[float, float]:
+    """(Δt, the estimated wall time in s) of a run of `scene` on this machine."""
     from jaxbed import dem, particles
 
     n = scene.particles.count if scene.particles else None
@@ -136,8 +145,15 @@ def summary(scene) -> str:
     steps = scene.run.t_end / dt
     cells = 1 if scene.gas is None else scene.gas.shape[0] * scene.gas.shape[1] * scene.gas.shape[2]
     gas_steps = 0 if scene.gas is None else scene.run.t_end / scene.gas.dt
-    seconds = 1e-9 * (steps * (NS_PER_STEP + (n or 0) * NS_PER_PARTICLE_STEP)
-                      + cells * gas_steps * NS_PER_GAS_CELL_STEP)
+    return dt, 1e-9 * (steps * (NS_PER_STEP + (n or 0) * NS_PER_PARTICLE_STEP)
+                       + cells * gas_steps * NS_PER_GAS_CELL_STEP)
+
+
+def summary(scene) -> str:
+    """What a run of `scene` will do, and about how long it takes on this machine."""
+    n = scene.particles.count if scene.particles else None
+    dt, seconds = cost_seconds(scene)
+    steps = scene.run.t_end / dt
     box = " × ".join(f"{x * 1e3:.3g}" for x in scene.dem.box)
     gas = "no gas" if scene.gas is None else (
         f"gas {' × '.join(map(str, scene.gas.shape))} cells, Δt_f = {scene.gas.dt:g} s")
@@ -194,6 +210,41 @@ def _scenes(_args) -> int:
     return 0
 
 
+def _study(args) -> int:
+    from jaxbed.study import load_study
+
+    if args.action == "report":
+        from jaxbed.report import study_report
+
+        written = study_report(args.out)
+    else:
+        _check_out(argparse.Namespace(out=args.out, resume=False))
+        study = load_study(args.study)
+        print(f"study {study.name}: {len(study.members())} members of scene "
+              f"{study.scene.name}; each: {summary(study.members()[0].scene)}", file=sys.stderr)
+        from jaxbed.study import run_study
+
+        written = run_study(study, args.out)
+        if args.report:
+            from jaxbed.report import study_report
+
+            written += study_report(args.out)
+    for path in written:
+        print(path)
+    return 0
+
+
+def _studies(_args) -> int:
+    from jaxbed.study import list_studies, load_study
+
+    for name, description in list_studies().items():
+        study = load_study(name)
+        seconds = sum(cost_seconds(m.scene)[1] for m in study.members())
+        print(f"{name}: {len(study.members())} members of {study.scene.name}, "
+              f"{study.t_end:g} s each, about {_duration(seconds)} here\n  {description}")
+    return 0
+
+
 HINTS = {"StabilityError": "lower run.dt or raise dem.steps_per_period",
          "DomainError": "check the box, the gravity and the inlet velocity",
          "NonFiniteError": "check the material and the initial bed",
@@ -215,7 +266,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
     try:
-        return {"run": _run, "scenes": _scenes}[args.command](args)
+        return {"run": _run, "scenes": _scenes, "study": _study,
+                "studies": _studies}[args.command](args)
     except KeyboardInterrupt:
         parser.exit(EXIT_INTERRUPTED, "jaxbed: interrupted (rerun with --resume to continue)\n")
     except (ValueError, OSError, RuntimeError) as err:  # SceneError, SimulationError, files

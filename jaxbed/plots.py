@@ -204,3 +204,58 @@ def _pressure_plot(series, last: dict, config: dict, path: Path, scene: str) -> 
             weight = bed_weight_per_area(mass, (box["lx"], box["ly"], box["lz"]), gravity)
     return plot_pressure_history(series["time"], dp, weight, path,
                                  f"{scene}: U = {u[0] * 1e3:.3g} mm/s")
+
+
+def _member_label(row: dict) -> str:
+    return ", ".join(f"{k.split('.')[-1]} = {v:g}" if isinstance(v, float) else
+                     f"{k.split('.')[-1]} = {v}" for k, v in row["settings"].items()) or row["name"]
+
+
+def plot_study_pdfs(rows: list[dict], key: str, xlabel: str, path: Path, title: str = "") -> Path:
+    """One PDF (`measures[key]` of `jaxbed.report.measure`) per study member, with its sample
+    count in the legend (docs/studies.md)."""
+    fig = Figure(figsize=(6, 4))
+    ax = fig.subplots()
+    for row in rows:
+        pdf = row["measures"].get(key)
+        if pdf and pdf["samples"]:
+            style = {"drawstyle": "steps-mid"} if key != "coordination_pdf" else {"marker": "o"}
+            ax.plot(pdf["x"], pdf["density"], label=f"{_member_label(row)} (n = {pdf['samples']})",
+                    **style)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("probability" if key == "coordination_pdf" else "probability density")
+    ax.set_title(title)
+    if ax.lines:
+        ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def plot_study_means(rows: list[dict], varied: list[str], keys, labels: dict, path: Path,
+                     title: str = "") -> Path:
+    """Time averages with their errors against the first varied value, one line per
+    combination of the others (docs/studies.md)."""
+    keys = [k for k in keys if any(k in r["measures"] for r in rows)]
+    fig = Figure(figsize=(6, 2.3 * len(keys)))
+    axes = fig.subplots(len(keys), 1, sharex=True, squeeze=False)[:, 0]
+    first, rest = varied[0], varied[1:]
+    groups: dict = {}
+    for row in rows:
+        groups.setdefault(tuple(str(row["settings"][k]) for k in rest), []).append(row)
+    numeric = all(isinstance(r["settings"][first], (int, float)) for r in rows)
+    for ax, key in zip(axes, keys):
+        for label, members in groups.items():
+            members = sorted(members, key=lambda r: r["settings"][first]) if numeric else members
+            have = [r for r in members if key in r["measures"]]
+            x = [r["settings"][first] if numeric else str(r["settings"][first]) for r in have]
+            ax.errorbar(x, [r["measures"][key]["mean"] for r in have],
+                        yerr=[r["measures"][key]["error"] for r in have], marker="o", capsize=3,
+                        label=", ".join(f"{k.split('.')[-1]} = {v}" for k, v in zip(rest, label)))
+        ax.set_ylabel(labels[key], fontsize=8)
+        values = [r["settings"][first] for r in rows]
+        if numeric and min(values) > 0 and max(values) >= 10 * min(values):
+            ax.set_xscale("log")
+    axes[-1].set_xlabel(first)
+    axes[0].set_title(title)
+    if rest:
+        axes[0].legend(fontsize=7)
+    return _save(fig, path)

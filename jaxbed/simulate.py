@@ -33,6 +33,23 @@ def settle(model: Model, state, *, duration: float, kinetic_energy_per_particle:
     return result.model.compact(result.state)
 
 
+def settled_bed(scene: Scene, path, kinetic_energy_per_particle: float, progress: bool = True) -> Path:
+    """The checkpoint `path` of `scene`'s bed settled (`settle`, for up to its t_end), made once:
+    a checkpoint already there of the same scene is kept, one of another is refused."""
+    path, plan = Path(path), _plain(scene.as_dict())
+    if path.exists():
+        if io.read_metadata(path).get("scene") != plan:
+            raise ValueError(f"{path}: a bed settled with another set-up; remove it or use "
+                             "another folder")
+        return path
+    model, state = build(scene)
+    model, state = settle(model, state, duration=scene.run.t_end, progress=progress,
+                          kinetic_energy_per_particle=kinetic_energy_per_particle)
+    partial = path.with_suffix(".partial.h5")
+    save_state(partial, model, state, {"scene": plan, "time": state.time})
+    return partial.replace(path)
+
+
 def run_scene(scene: Scene, out_dir, t_end: float | None = None, progress: bool = True, *,
               resume: bool = False, overwrite: bool = False,
               checkpoint_seconds: float | None = 300.0, checkpoint_chunks: int | None = None,

@@ -17,6 +17,18 @@ def tangential_force_ratio(tangential_force, constants: PairConstants):
     return jnp.asarray(tangential_force) / (constants.friction * pull_off_force(constants))
 
 
+def contact_force_ratios(contacts: dict, friction: float) -> np.ndarray:
+    """|f_t| / (μ_f F_pull-off) of the particle–particle rows of a recorded contact list
+    (`dem.contact_list`: j >= 0; Fig. 13). Raises ValueError without adhesion (no pull-off
+    force) or friction."""
+    pairs = np.asarray(contacts["j"]) >= 0
+    pull_off = np.asarray(contacts["pull_off_force"])[pairs]
+    if np.any(pull_off <= 0) or not friction > 0:
+        raise ValueError("force ratios: need adhesion (a pull-off force) and friction > 0")
+    return np.linalg.norm(np.asarray(contacts["tangential_force"])[pairs], axis=-1) / (
+        friction * pull_off)
+
+
 def force_ratio_pdf(ratios, bins: int = 50, value_range: tuple[float, float] | None = None,
                     touching=None) -> tuple[np.ndarray, np.ndarray]:
     """Histogram density of force ratios (Fig. 13): (bin centres, PDF integrating to 1).

@@ -9,6 +9,7 @@ import os
 import numpy as np
 
 from jaxbed import io
+from jaxbed.analysis.forces import contact_force_ratios
 
 
 def coordination(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
@@ -27,11 +28,7 @@ def force_ratios(path: str | os.PathLike, frame: int = -1,
         raise ValueError(f"{path}: frame {frame} holds no contacts; run with record_contacts")
     if friction is None:
         friction = io.read_metadata(path)["config"]["material"]["friction"]
-    pairs = contacts["j"] >= 0
-    pull_off = contacts["pull_off_force"][pairs]
-    if np.any(pull_off <= 0) or not friction > 0:
-        raise ValueError("force_ratios: needs adhesion (a pull-off force) and friction > 0")
-    return np.linalg.norm(contacts["tangential_force"][pairs], axis=-1) / (friction * pull_off)
+    return contact_force_ratios(contacts, friction)
 
 
 def gas_fractions(path: str | os.PathLike) -> tuple[np.ndarray, list[np.ndarray], float]:

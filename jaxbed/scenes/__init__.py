@@ -313,6 +313,26 @@ def scene_from_dict(data: dict, name: str | None = None, folder: Path | None = N
         gas=_gas(data["gas"], box, dem.gravity) if "gas" in data else None)
 
 
+def with_settings(scene: Scene, settings: dict, source: str = "set") -> Scene:
+    """`scene` with values changed, each named by its dotted key (e.g. `material.friction`,
+    `gas.inlet.velocity`, `initial`) as `jaxbed run --set` names them; validated as a file is."""
+    if not settings:
+        return scene
+    data = scene.as_dict()
+    for key, value in settings.items():
+        path = key.split(".")
+        table = data
+        for part in path[:-1]:
+            table = table.setdefault(part, {})
+            if not isinstance(table, dict):
+                raise SceneError(f"{source}: {key}: {part} is not a table")
+        table[path[-1]] = value
+    try:
+        return scene_from_dict(data)
+    except SceneError as err:
+        raise SceneError(f"{source}: {err}") from None
+
+
 def _builtin_files() -> dict[str, Any]:
     folder = resources.files(__name__)
     return {f.name[:-5]: f for f in folder.iterdir() if f.name.endswith(".toml")}
@@ -359,4 +379,4 @@ def list_scenes() -> dict[str, str]:
 
 
 __all__ = ["Box", "Particles", "Run", "Scene", "SceneError", "list_scenes", "load_scene",
-           "scene_from_dict"]
+           "scene_from_dict", "with_settings"]

@@ -1,0 +1,175 @@
+"""The measurements of a recorded bed run and the tables and figures of a study (docs/studies.md,
+docs/model.md §10): time averages from `average_from` on, with block-averaging errors; PDFs
+with their sample counts."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from jaxbed import io
+from jaxbed.analysis import bed_height, bed_weight_per_area, bubbles, coordination_pdf
+from jaxbed.analysis.forces import contact_force_ratios
+from jaxbed.analysis.statistics import block_average
+from jaxbed.study import read_plan
+
+BUBBLE_GATE_CELLS = 3.0  # a bubble's centroid moves less than this many cells between frames
+PDF_BINS = 30
+
+
+def _average(values) -> dict:
+    """A time average as a plain dict (NaN with no or one sample)."""
+    values = np.asarray(values, dtype=float)
+    if values.size < 2:
+        return {"mean": float(np.mean(values)) if values.size else math.nan, "error": math.nan,
+                "samples": int(values.size), "block": 0, "independent": False}
+    return dataclasses.asdict(block_average(values))
+
+
+def _pdf(values, bins=PDF_BINS) -> dict:
+    values = np.asarray(values, dtype=float)
+    if values.size == 0:
+        return {"x": [], "density": [], "samples": 0}
+    density, edges = np.histogram(values, bins=bins, density=True)
+    return {"x": (0.5 * (edges[:-1] + edges[1:])).tolist(), "density": density.tolist(),
+            "samples": int(values.size)}
+
+
+def measure(record: str | os.PathLike, average_from: float = 0.0, threshold: float = 0.8,
+            sample_height: float | None = None) -> dict:
+    """The paper's measurements of the bed of `record` over the frames and chunks at
+    t >= `average_from` (s): means with errors of the coordination, the pressure drop (beside
+    the bed's weight per area), the bed height and the central-bubble count; PDFs of the
+    coordination, the central-bubble volumes and rise velocities (bubbles: ε > `threshold`,
+    tracked between frames; with `sample_height` (m) also of those crossing it, Fig. 14) and,
+    for a record with contacts, of the force ratio; the wall time per simulated second."""
+    meta = io.read_metadata(record)["config"]
+    series, times = io.read_series(record), io.frame_times(record)
+    late = series["time"] >= average_from
+    frames = [io.read_frame(record, k) for k in np.flatnonzero(times >= average_from)]
+    if len(frames) < 2 or late.sum() < 2:
+        raise ValueError(f"{record}: fewer than two frames after t = {average_from} s")
+    out = {"t_start": float(average_from), "t_end": float(series["time"][-1]),
+           "frames": len(frames),
+           "mean_coordination": _average(series["mean_coordination"][late]),
+           "bed_height": _average([bed_height(f["position"], f["radius"]) for f in frames]),
+           "wall_seconds_per_simulated_second": float(
+               np.median(series["wall_seconds"][late]
+                         / np.diff(series["time"], prepend=0.0)[late]))}
+    counts = np.concatenate([f["coordination"] for f in frames])
+    k, p = coordination_pdf(counts)
+    out["coordination_pdf"] = {"x": k.tolist(), "density": p.tolist(), "samples": int(counts.size)}
+    if "pressure_drop" in series:
+        out["pressure_drop"] = _average(series["pressure_drop"][late])
+        radius = frames[0]["radius"]
+        masses = meta["material"]["density"] * 4.0 / 3.0 * np.pi * radius**3
+        box = [meta["box"][a] for a in ("lx", "ly", "lz")]
+        out["weight_per_area"] = bed_weight_per_area(masses, box, meta["dem"]["gravity"])
+        out.update(_bubbles(frames, meta, threshold, sample_height))
+    if "contacts" in frames[-1]:
+        out["force_ratio_pdf"] = _force_ratios(frames, meta)
+    return out
+
+
+def _bubbles(frames: list[dict], meta: dict, threshold: float, height: float | None) -> dict:
+    """Central bubbles of every frame, their volumes, and their rise velocities tracked (and
+    sampled where they cross `height`)."""
+    periodic = (bool(meta["gas"].get("periodic_x")), False, False)
+    found = [bubbles.central(bubbles.find(f["grid"]["gas_fraction"],
+                                          float(np.atleast_1d(f["grid"]["spacing"])[0]),
+                                          threshold, periodic)) for f in frames]
+    h = found[0].cell_size
+    tracks = bubbles.track(found, [f["time"] for f in frames], gate=BUBBLE_GATE_CELLS * h)
+    volumes = np.concatenate([b.volume for b in found])
+    order = np.argsort(tracks.link_frame, kind="stable")
+    out = {"bubble_count": _average([len(b) for b in found]),
+           "bubble_volume": _average(volumes), "bubble_volume_pdf": _pdf(volumes),
+           "bubble_velocity": _average(tracks.rise_velocity[order]),
+           "bubble_velocity_pdf": _pdf(tracks.rise_velocity)}
+    if height is not None:
+        crossing = bubbles.sample_at_height(tracks, height)
+        out["velocity_at_height"] = _average(crossing.rise_velocity[np.argsort(crossing.time)])
+        out["velocity_at_height_pdf"] = _pdf(crossing.rise_velocity)
+    return out
+
+
+def _force_ratios(frames: list[dict], meta: dict) -> dict:
+    """|f_t|/(μ F_pull-off) of every particle–particle contact of the frames (Fig. 13)."""
+    friction = meta["material"]["friction"]
+    ratios = np.concatenate([contact_force_ratios(f["contacts"], friction) for f in frames])
+    return _pdf(ratios, bins=np.linspace(0.0, 1.05, 43))
+
+
+SCALARS = ("mean_coordination", "pressure_drop", "bed_height", "bubble_count", "bubble_volume",
+           "bubble_velocity", "velocity_at_height")
+LABELS = {"mean_coordination": "mean coordination", "pressure_drop": "pressure drop (Pa)",
+          "bed_height": "bed height (m)", "bubble_count": "central bubbles per frame",
+          "bubble_volume": "central bubble volume (m³)",
+          "bubble_velocity": "central bubble rise velocity (m/s)",
+          "velocity_at_height": "rise velocity at the sampling height (m/s)",
+          "velocity_at_height_pdf": "rise velocity at the sampling height (m/s)",
+          "coordination_pdf": "coordination number", "bubble_volume_pdf": "bubble volume (m³)",
+          "bubble_velocity_pdf": "bubble rise velocity (m/s)",
+          "force_ratio_pdf": "|f_t| / (μ F_pull-off)"}
+
+
+def study_report(out_dir: str | os.PathLike, threshold: float = 0.8) -> list[Path]:
+    """`out_dir/report.json` (every member's settings, state and `measure`), `summary.csv`
+    (a row per member: its settings, means and errors) and the study's figures (PDFs and
+    means against the first varied value) for the folder of `jaxbed study run`. Members not
+    run, or run for less than two frames past `average_from`, are listed without measures."""
+    from jaxbed.plots import plot_study_means, plot_study_pdfs
+
+    out_dir = Path(out_dir)
+    plan = read_plan(out_dir)
+    rows = [_member_row(out_dir, member, plan, threshold) for member in plan["members"]]
+    report = out_dir / "report.json"
+    report.write_text(json.dumps({"study": plan, "members": rows}, indent=1))
+    written = [report, _write_summary(rows, list(plan["vary"]), out_dir / "summary.csv")]
+    measured = [r for r in rows if "measures" in r]
+    for key in ("coordination_pdf", "bubble_volume_pdf", "bubble_velocity_pdf",
+                "velocity_at_height_pdf", "force_ratio_pdf"):
+        if any(key in r["measures"] for r in measured):
+            written.append(plot_study_pdfs(measured, key, LABELS[key], out_dir / f"{key}.png",
+                                           plan["name"]))
+    if measured and plan["vary"]:
+        written.append(plot_study_means(measured, list(plan["vary"]), SCALARS, LABELS,
+                                        out_dir / "means.png", plan["name"]))
+    return written
+
+
+def _member_row(out_dir: Path, member: dict, plan: dict, threshold: float) -> dict:
+    folder, name = out_dir / member["name"], member["name"]
+    record = folder / f"{name}.h5"
+    row = {"name": name, "settings": member["settings"],
+           "finished": (folder / f"{name}_final.h5").exists()}
+    if not record.exists():
+        return {**row, "status": "not run"}
+    try:
+        return {**row, "status": "finished" if row["finished"] else "running or interrupted",
+                "measures": measure(record, plan["average_from"], threshold,
+                                    plan["sample_height"])}
+    except ValueError as err:
+        return {**row, "status": f"not measurable yet: {err}"}
+
+
+def _write_summary(rows: list[dict], varied: list[str], path: Path) -> Path:
+    with path.open("w", newline="") as f:
+        out = csv.writer(f)
+        out.writerow(["member", "status", "t_end", *varied,
+                      *[f"{k}_{s}" for k in SCALARS for s in ("mean", "error")],
+                      "weight_per_area", "wall_seconds_per_simulated_second"])
+        for r in rows:
+            m = r.get("measures", {})
+            out.writerow([r["name"], r["status"], m.get("t_end", ""),
+                          *[r["settings"][k] for k in varied],
+                          *[m.get(k, {}).get(s, "") for k in SCALARS for s in ("mean", "error")],
+                          m.get("weight_per_area", ""),
+                          m.get("wall_seconds_per_simulated_second", "")])
+    return path

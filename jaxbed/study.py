@@ -1,0 +1,187 @@
+"""Parameter studies (docs/studies.md): a study file names a base scene, an optional settling
+of its bed without gas that every member branches from, the values to vary (a grid over any
+scene value, as `jaxbed run --set` names them) and the duration. `run_study` runs every
+member, each checkpointed after every chunk, and a rerun resumes where it stopped;
+`jaxbed.study_report` reads the records into tables and figures."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import tomllib
+from importlib import resources
+from pathlib import Path
+
+from jaxbed.scenes import Scene, SceneError, load_scene, scene_from_dict, with_settings
+
+_KEYS = ("name", "description", "scene", "settle", "t_end", "average_from", "sample_height", "set",
+         "vary")
+SETTLED = "settled.h5"  # the bed every member branches from, in the study's folder
+AT_REST = 1e-16  # J per particle: the settling stops below this mean kinetic energy
+_NOT_VARIED_AFTER_SETTLING = ("particles", "box", "initial", "run.seed")
+
+
+@dataclasses.dataclass(frozen=True)
+class Member:
+    """One run of a study: its name (`<study>-<k>`), the values it sets and its scene."""
+
+    name: str
+    settings: dict
+    scene: Scene
+
+
+@dataclasses.dataclass(frozen=True)
+class Study:
+    """A validated study: `scene` is the base scene with the study's fixed `set` values;
+    `vary` maps scene keys to the values to combine; `settle` (s) is the settling without gas
+    before the members start, or None to start from the scene's own initial bed;
+    `sample_height` (m), where the report samples the bubbles' rise velocity (Fig. 14)."""
+
+    name: str
+    description: str
+    scene: Scene
+    vary: dict
+    t_end: float
+    average_from: float
+    settle: float | None = None
+    sample_height: float | None = None
+
+    def __post_init__(self):
+        if not 0 <= self.average_from < self.t_end:
+            raise SceneError(f"study {self.name}: average_from = {self.average_from} must lie in "
+                             f"[0, t_end = {self.t_end}) s")
+        if self.settle is not None and not self.settle > 0:
+            raise SceneError(f"study {self.name}: settle = {self.settle} must be > 0 s")
+        if self.sample_height is not None and not 0 < self.sample_height < self.scene.dem.box[2]:
+            raise SceneError(f"study {self.name}: sample_height = {self.sample_height} must lie "
+                             f"inside the box (0, {self.scene.dem.box[2]}) m")
+        for key, values in self.vary.items():
+            if not isinstance(values, list) or not values:
+                raise SceneError(f"study {self.name}: vary.{key} must be a non-empty array")
+            if self.settle is not None and key.startswith(_NOT_VARIED_AFTER_SETTLING):
+                raise SceneError(f"study {self.name}: vary.{key}: the members branch from one "
+                                 "settled bed, so its particles, box and seed are the study's")
+        self.members()  # every member a valid scene
+
+    def members(self, settled: str | Path | None = None) -> list[Member]:
+        """Every combination of the varied values, in the order of the file (the last key
+        varying fastest); with `settled`, each member branches from that checkpoint."""
+        keys = list(self.vary)
+        out = []
+        for k, values in enumerate(itertools.product(*(self.vary[key] for key in keys))):
+            settings = dict(zip(keys, values))
+            name = f"{self.name}-{k:02d}"
+            fixed = {"name": name, "run.t_end": self.t_end}
+            if settled is not None:
+                fixed["initial"] = str(Path(settled).resolve())
+            out.append(Member(name, settings, with_settings(self.scene, {**settings, **fixed},
+                                                            f"study {self.name}, member {name}")))
+        return out
+
+    def settling_scene(self) -> Scene:
+        """The base scene without its gas, run for `settle` seconds: the members' bed."""
+        data = self.scene.as_dict()
+        data.pop("gas", None)
+        data["name"] = f"{self.name}-settle"
+        data["run"].update(t_end=self.settle, frame_interval=self.settle)
+        return scene_from_dict(data)
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "description": self.description, "t_end": self.t_end,
+                "average_from": self.average_from, "settle": self.settle,
+                "sample_height": self.sample_height, "vary": self.vary,
+                "scene": self.scene.as_dict()}
+
+
+def list_studies() -> dict[str, str]:
+    """Built-in study names and their descriptions."""
+    return {name: load_study(name).description for name in sorted(_builtin_files())}
+
+
+def _builtin_files() -> dict:
+    folder = resources.files("jaxbed.studies")
+    return {f.name[:-5]: f for f in folder.iterdir() if f.name.endswith(".toml")}
+
+
+def load_study(name_or_path: str | Path) -> Study:
+    """A built-in study by name, or a study TOML file by path; its `scene` is a built-in scene
+    or a scene file (a path relative to the study file)."""
+    path = Path(name_or_path)
+    if not path.is_file():
+        builtins = _builtin_files()
+        if str(name_or_path) not in builtins:
+            raise SceneError(f"unknown study {str(name_or_path)!r}: no such file, and not a "
+                             f"built-in ({', '.join(sorted(builtins))})")
+        path = Path(str(builtins[str(name_or_path)]))
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
+        raise SceneError(f"{path}: cannot read the study: {err}") from None
+    unknown = sorted(set(data) - set(_KEYS))
+    if unknown:
+        raise SceneError(f"{path}: unknown key {unknown[0]!r}; a study allows: {', '.join(_KEYS)}")
+    if "scene" not in data:
+        raise SceneError(f"{path}: missing key 'scene' (a built-in scene or a scene file)")
+    local = path.parent / data["scene"]
+    scene = load_scene(local if local.is_file() else data["scene"])
+    scene = with_settings(scene, data.get("set", {}), f"{path}: set")
+    t_end = float(data.get("t_end", scene.run.t_end))
+    return Study(name=data.get("name", path.stem), description=data.get("description", ""),
+                 scene=scene, vary=data.get("vary", {}), t_end=t_end,
+                 average_from=float(data.get("average_from", 0.0)),
+                 settle=_optional(data, "settle"), sample_height=_optional(data, "sample_height"))
+
+
+def _optional(data: dict, key: str) -> float | None:
+    return None if data.get(key) is None else float(data[key])
+
+
+def run_study(study: Study, out_dir: str | Path, progress: bool = True) -> list[Path]:
+    """Run every member of `study` into `out_dir/<member>/` (`simulate.run_scene`, a checkpoint
+    after every chunk); members already finished are kept, an interrupted one resumes from
+    its newest checkpoint, so a rerun loses at most one chunk. Returns the members' records."""
+    from jaxbed.simulate import run_scene, settled_bed
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _write_plan(study, out_dir)
+    settled = None
+    if study.settle is not None:
+        settled = settled_bed(study.settling_scene(), out_dir / SETTLED, AT_REST, progress)
+    records = []
+    for member in study.members(settled):
+        folder = out_dir / member.name
+        record = member.scene.record_path(folder)
+        if not (folder / f"{member.name}_final.h5").exists():
+            resume = record.exists() and _has_checkpoint(folder, member.name)
+            run_scene(member.scene, folder, progress=progress, resume=resume,
+                      overwrite=not resume, checkpoint_seconds=None, checkpoint_chunks=1)
+        records.append(record)
+    return records
+
+
+def _has_checkpoint(folder: Path, name: str) -> bool:
+    from jaxbed.driver import Checkpoints
+
+    return bool(Checkpoints.paths(folder, name))
+
+
+def _write_plan(study: Study, out_dir: Path) -> None:
+    """`out_dir/study.json`: the study and its members' settings; a folder holding another
+    study's runs is refused."""
+    plan = json.loads(json.dumps({**study.as_dict(), "members": [
+        {"name": m.name, "settings": m.settings} for m in study.members()]}))
+    path = out_dir / "study.json"
+    if path.exists() and json.loads(path.read_text()) != plan:
+        raise ValueError(f"{out_dir}: holds the runs of another study (or of this one with "
+                         "other values): use another --out")
+    path.write_text(json.dumps(plan, indent=1))
+
+
+def read_plan(out_dir: str | Path) -> dict:
+    """The plan `run_study` wrote into `out_dir` (the study and its members' settings)."""
+    path = Path(out_dir) / "study.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{out_dir}: no study.json (not a folder of `jaxbed study run`)")
+    return json.loads(path.read_text())

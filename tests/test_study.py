@@ -1,0 +1,135 @@
+"""Parameter studies: the study file, the members' runs (resumed after an interruption) and
+the report, on a tiny coupled bed; block averaging against processes of known error."""
+
+import json
+
+import numpy as np
+import pytest
+
+from jaxbed import io, report
+from jaxbed.analysis.statistics import block_average
+from jaxbed.model import load_state
+from jaxbed.scenes import SceneError
+from jaxbed.study import load_study, run_study
+
+STUDY = """
+name = "tiny"
+scene = "demo"
+settle = 0.002
+t_end = 0.004
+average_from = 0.001
+[set]
+"particles.count" = 60
+"run.frame_interval" = 1e-3
+[vary]
+"material.youngs_modulus" = [3.162e6, 1e7]
+"material.friction" = [0.35, 0.1]
+"""
+
+
+def _study_file(folder, text=STUDY):
+    path = folder / "tiny.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture(scope="module")
+def ran(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("study")
+    study = load_study(_study_file(folder))
+    return study, folder / "out", run_study(study, folder / "out", progress=False)
+
+
+def test_a_study_runs_every_member_from_one_settled_bed(ran):
+    study, out, records = ran
+    members = study.members()
+    assert [m.name for m in members] == ["tiny-00", "tiny-01", "tiny-02", "tiny-03"]
+    assert [m.settings for m in members][1] == {"material.youngs_modulus": 3.162e6,
+                                                "material.friction": 0.1}
+    settled = load_state(out / "settled.h5").particles
+    for member, record in zip(members, records):
+        config = io.read_metadata(record)["config"]
+        assert config["material"]["youngs_modulus"] == member.settings["material.youngs_modulus"]
+        assert config["material"]["friction"] == member.settings["material.friction"]
+        assert config["initial"] == str((out / "settled.h5").resolve())
+        assert io.read_series(record)["time"][-1] == pytest.approx(study.t_end, rel=1e-6)
+        # every member starts from the settled bed: its first frame is that bed, a chunk on
+        first = io.read_frame(record, 0)
+        assert first["radius"].tolist() == np.asarray(settled.bodies.radius).tolist()
+    assert json.loads((out / "study.json").read_text())["members"][3]["settings"] == {
+        "material.youngs_modulus": 1e7, "material.friction": 0.1}
+
+
+def test_a_rerun_keeps_finished_members_and_resumes_an_interrupted_one(ran):
+    study, out, records = ran
+    final = out / "tiny-03" / "tiny-03_final.h5"
+    kept = out / "tiny-00" / "tiny-00_final.h5"
+    before = load_state(final).particles.bodies.position
+    stamp = kept.stat().st_mtime_ns
+    final.unlink()  # as if killed after its last checkpoint
+    run_study(study, out, progress=False)
+    assert kept.stat().st_mtime_ns == stamp
+    np.testing.assert_array_equal(np.asarray(load_state(final).particles.bodies.position),
+                                  np.asarray(before))
+
+
+def test_a_folder_of_another_study_is_refused(ran, tmp_path):
+    _, out, _ = ran
+    other = load_study(_study_file(tmp_path, STUDY.replace("1e7]", "2e7]")))
+    with pytest.raises(ValueError, match="another study"):
+        run_study(other, out, progress=False)
+
+
+def test_the_report_measures_every_member(ran):
+    study, out, _ = ran
+    written = report.study_report(out)
+    names = {p.name for p in written}
+    assert {"report.json", "summary.csv", "coordination_pdf.png", "means.png"} <= names
+    rows = json.loads((out / "report.json").read_text())["members"]
+    assert [r["status"] for r in rows] == ["finished"] * 4
+    for row, record in zip(rows, (out / f"tiny-0{k}" / f"tiny-0{k}.h5" for k in range(4))):
+        m = row["measures"]
+        series = io.read_series(record)
+        late = series["time"] >= study.average_from
+        assert m["mean_coordination"]["mean"] == pytest.approx(
+            np.mean(series["mean_coordination"][late]))
+        assert m["mean_coordination"]["samples"] == late.sum()
+        pdf = m["coordination_pdf"]
+        assert sum(pdf["density"]) == pytest.approx(1.0)
+        assert pdf["samples"] == 60 * m["frames"]
+        assert m["weight_per_area"] > 0 and "bubble_count" in m
+    lines = (out / "summary.csv").read_text().splitlines()
+    assert len(lines) == 5 and lines[0].startswith("member,status,t_end,material.youngs_modulus")
+
+
+@pytest.mark.parametrize("change, replacement", [
+    ('average_from = 0.001', 'average_from = 0.01'),  # after t_end
+    ('"material.friction"', '"particles.count"'),  # the settled bed's particles varied
+    ('scene = "demo"', 'scene = "demo"\ncolour = "red"'),  # an unknown key
+    ('"material.youngs_modulus" = [3.162e6, 1e7]', '"material.youngs_modulus" = [-1.0]'),
+])
+def test_bad_studies_are_refused(tmp_path, change, replacement):
+    with pytest.raises(SceneError):
+        load_study(_study_file(tmp_path, STUDY.replace(change, replacement)))
+
+
+def test_block_average_of_independent_samples_is_the_naive_error():
+    x = np.random.default_rng(0).normal(2.0, 3.0, 4096)
+    avg = block_average(x)
+    assert avg.mean == pytest.approx(np.mean(x))
+    assert avg.error == pytest.approx(3.0 / np.sqrt(x.size), rel=0.15)
+    assert avg.independent
+
+
+def test_block_average_of_a_correlated_process_finds_its_larger_error():
+    """AR(1), x_k = φ x_(k-1) + η_k: the mean's variance is Var(x) (1 + φ)/(1 − φ)/n."""
+    phi, n = 0.9, 2**15
+    rng = np.random.default_rng(1)
+    eta, x = rng.normal(size=n), np.empty(n)
+    x[0] = eta[0] / np.sqrt(1 - phi**2)
+    for k in range(1, n):
+        x[k] = phi * x[k - 1] + eta[k]
+    exact = np.sqrt(1 / (1 - phi**2) * (1 + phi) / (1 - phi) / n)
+    avg = block_average(x)
+    assert avg.error == pytest.approx(exact, rel=0.25)
+    assert avg.error > 3 * np.std(x) / np.sqrt(n)  # the naive error is far too small
