@@ -18,6 +18,7 @@ nav:
   - Home: index.md
   - The model: model.md
   - Scenes: scenes.md
+  - Parameter studies: studies.md
   - Outputs and ParaView: outputs.md
   - Measured facts: facts.md
   - Architecture: architecture.md
