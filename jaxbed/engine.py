@@ -69,6 +69,7 @@ class Engine:
     gas: GasConfig | None
     step: Callable  # dem.make_dem_step (not jitted), for user scans
     chunk: Callable  # (State, Materials, n) -> (State, Report); n particle steps, or gas steps
+    ensemble_chunk: Callable  # the chunk over a leading member axis of State and Materials
     gas_update: Callable | None  # (gas_state, bodies) -> (gas_state, ExternalForce, GasInfo)
     probe: Callable  # (particles, Materials, n, length, external) -> per-step trace (failures)
     prime: Callable  # (particles, Materials) -> particles with forces at their positions
@@ -126,8 +127,10 @@ def _build(config: DEMConfig, fns, gas: GasConfig | None) -> Engine:
         return fields
 
     gas_update = None if gas is None else jax.jit(coupled.make_gas_update(gas))
+    chunk = _make_chunk(config, fns, gas)
     return Engine(
-        config, fns, gas, step, jit(_make_chunk(config, fns, gas)), gas_update,
+        config, fns, gas, step, jit(chunk), jit(jax.vmap(chunk, in_axes=(0, 0, None))),
+        gas_update,
         jit(_make_probe(config, step), static_argnames="length"),
         jit(_on_particles(dem.make_prime(config))),
         jax.jit(_on_particles(lambda s, m, w: dem.stable_timestep(config, s, m, w))),

@@ -66,14 +66,16 @@ class Model:
         minimum = neighbors.Capacities(*(
             max(room, 2 * size if g else size) for room, size, g in
             zip(neighbors.headroom(need, self.config.capacity_factor), old, grown)))
-        return self._allocated(start, minimum)
+        return self.allocated(start, minimum)
 
     def compact(self, state: State) -> tuple[Model, State]:
         """Buffers fitted to the occupancy of `state` × capacity_factor (springs carried), e.g.
         after settling: every empty pair slot costs as much per step as a full one."""
-        return self._allocated(state, None)
+        return self.allocated(state, None)
 
-    def _allocated(self, state: State, minimum) -> tuple[Model, State]:
+    def allocated(self, state: State, minimum: neighbors.Capacities | None) -> tuple[Model, State]:
+        """`state` in buffers of its occupancy × capacity_factor and at least `minimum`
+        (springs carried), and the model of those buffers."""
         p = state.particles
         fns, nb = neighbors.allocate(self.fns.spec, p.bodies.position, p.bodies.radius,
                                      self.config.capacity_factor, minimum)

@@ -1,0 +1,232 @@
+"""Ensembles: B members of one model — other materials, other initial beds — advanced together
+as one compiled, `vmap`-ped chunk, the member axis sharded over the available devices
+(docs/ensembles.md).
+
+Decisions (docs/ensembles.md says why):
+- One Δt for the batch, the smallest of the members' §7 steps (members stay in lockstep, the
+  gas steps of all members coincide); a Δt retry applies to all.
+- List rebuilds stay per member: under `vmap` the rebuild loop of `dem.make_dem_steps` runs
+  until every member has reached its own next rebuild, so each member rebuilds at the steps
+  it would alone (the others wait, masked).
+- One set of buffers for all, sized for the largest member's need and grown for all.
+- A member that fails is dropped with its error located and named; the others go on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import time as _time
+from types import SimpleNamespace
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from jaxbed import coupled, guard
+from jaxbed.driver import ProgressBar, _fitted, _steps_left
+from jaxbed.engine import Engine, Materials, State
+from jaxbed.materials import Material
+from jaxbed.model import Model
+
+AXIS = "member"
+
+
+def stack(trees) -> Any:
+    """One pytree with a leading member axis from a sequence of equal-shaped pytrees."""
+    return jax.tree.map(lambda *leaves: jnp.stack(leaves), *trees)
+
+
+def member(tree, b: int) -> Any:
+    """Member `b` of a batched pytree."""
+    return jax.tree.map(lambda leaf: leaf[b], tree)
+
+
+def sweep(material: Material, **fields) -> Material:
+    """`material` with a leading member axis: each named field takes its list of values (all
+    lists of one length B), the others are repeated B times. E.g.
+    `sweep(Material(), youngs_modulus=[3.16e6, 3.16e7])`."""
+    sizes = {len(v) for v in fields.values()}
+    if len(sizes) != 1:
+        raise ValueError(f"sweep: give every field the same number of values (got {sorted(sizes)})")
+    size = sizes.pop()
+    members = [dataclasses.replace(material, **{k: v[b] for k, v in fields.items()})
+               for b in range(size)]
+    return stack(members)
+
+
+def size_of(materials: Materials) -> int:
+    """The number of members B of batched materials (the leading axis of their fields)."""
+    return int(jax.tree.leaves(materials.particle)[0].shape[0])
+
+
+def mesh(devices=None) -> Mesh:
+    """A one-axis mesh named `member` over `devices` (default: all of them)."""
+    return Mesh(np.asarray(devices if devices is not None else jax.devices()), (AXIS,))
+
+
+def shard(tree, over: Mesh) -> Any:
+    """`tree` with its leading member axis split over `over` (B must divide evenly)."""
+    return jax.device_put(tree, NamedSharding(over, PartitionSpec(AXIS)))
+
+
+@functools.lru_cache(maxsize=None)
+def _batched(engine: Engine) -> tuple:
+    """The engine's chunk, §7 Δt and measurements over a member axis (compiled lazily)."""
+    chunk = engine.ensemble_chunk
+    timestep = jax.jit(jax.vmap(engine.timestep))
+    measure = jax.jit(jax.vmap(engine.measure))
+    return chunk, timestep, measure
+
+
+class EnsembleResult(NamedTuple):
+    model: Model  # with the buffers the run ended with
+    state: State  # the members still running, batched, in the order of `members`
+    members: tuple[int, ...]  # their indices in the input
+    series: dict  # name -> (chunks, B) array over all B members; NaN after a member failed
+    failures: dict  # member index -> the SimulationError that stopped it
+
+
+def run_ensemble(model: Model, state: State, materials: Materials, *, t_end: float | None = None,
+                 n_steps: int | None = None, dt: float | None = None, chunk_steps: int = 1000,
+                 devices=None, max_retries: int = 20, progress: bool = False) -> EnsembleResult:
+    """Advance B members to `t_end` (s) or by `n_steps` (gas steps with a gas) in compiled
+    chunks of `chunk_steps`. `materials`: batched (`sweep`, or `stack` of Materials); `state`:
+    one State, the start of every member, or a batched one (`stack`). The member axis is
+    sharded over `devices` (default all) when B is a multiple of their number. `dt`: a fixed
+    particle Δt, or None for the smallest of the members' §7 steps, refreshed every chunk."""
+    size = size_of(materials)
+    batched = state if state.particles.bodies.position.ndim == 3 else stack([state] * size)
+    if batched.particles.bodies.position.shape[0] != size:
+        raise ValueError(f"run_ensemble: {batched.particles.bodies.position.shape[0]} states "
+                         f"for {size} members")
+    over = mesh(devices)
+    place = (lambda tree: shard(tree, over)) if size % over.devices.size == 0 else (lambda t: t)
+    if dt is not None:
+        batched = _with_dt_all(batched, _fitted(model, dt))
+    alive, failures, rows = list(range(size)), {}, []
+    dt_limit, taken = math.inf, 0
+    bar = ProgressBar(_time_of(batched), t_end, n_steps) if progress else None
+    while alive:
+        chunk, timestep, measure = _batched(model.engine)
+        if dt is None:
+            limit = min(float(jnp.min(timestep(batched.particles, materials))), dt_limit)
+            batched = _with_dt_all(batched, _fitted(model, limit))
+        left = _steps_left(model, member(batched, 0), t_end, n_steps, taken)
+        if left <= 0:
+            break
+        n = min(chunk_steps, left)
+        model, batched, materials, alive, dt_limit, wall = _chunk(
+            model, place(batched), place(materials), n, dt is None, max_retries, alive,
+            failures, dt_limit)
+        taken += n
+        rows.append(_row(model, batched, materials, measure, alive, size, n, wall))
+        if bar is not None and alive:
+            bar(model, None, SimpleNamespace(
+                time=_time_of(batched), dt=float(batched.particles.dt[0]), gas={},
+                steps=n * (coupled.sub_steps(model.gas, float(batched.particles.dt[0]))
+                           if model.gas is not None else 1),
+                particle_steps_per_second=float(rows[-1]["particle_steps_per_second"][0]),
+                contacts=int(np.nansum(rows[-1]["contacts"]))))
+    if bar is not None:
+        bar.close()
+    series = {k: np.stack([r[k] for r in rows]) for k in rows[0]} if rows else {}
+    return EnsembleResult(model, batched, tuple(alive), series, failures)
+
+
+def _time_of(batched: State) -> float:
+    return float(batched.particles.time[0])
+
+
+def _with_dt_all(batched: State, dt: float) -> State:
+    size = batched.particles.bodies.position.shape[0]
+    return batched._replace(particles=batched.particles._replace(
+        dt=jnp.full((size,), dt, dtype=jnp.float64)))
+
+
+def _chunk(model, start, materials, n, adaptive, max_retries, alive, failures, dt_limit):
+    """One kept chunk of the live members: failing members dropped, buffers grown for all or
+    Δt lowered for all and the chunk rerun, as `guard.judge` says of each member."""
+    for _ in range(max_retries + 1):
+        chunk = _batched(model.engine)[0]
+        tic = _time.perf_counter()
+        end, report = chunk(start, materials, n)
+        report = jax.device_get(report)
+        wall = _time.perf_counter() - tic
+        verdicts = [guard.judge(model.engine, member(start, b), member(end, b), member(report, b),
+                                adaptive) for b in range(len(alive))]
+        failed = [b for b, v in enumerate(verdicts) if isinstance(v, guard.Fail)]
+        for b in failed:
+            v = verdicts[b]
+            located = guard.locate(model.engine, member(start, b), member(materials, b), n) \
+                if v.locate else None
+            failures[alive[b]] = located or v.error
+        if failed:
+            keep = np.array([b for b in range(len(alive)) if b not in failed], dtype=int)
+            alive = [alive[b] for b in keep]
+            if not alive:
+                return model, start, materials, alive, dt_limit, wall
+            start, end, report, materials = (jax.tree.map(lambda x: x[keep], t)
+                                             for t in (start, end, report, materials))
+            verdicts = [verdicts[b] for b in keep]
+        if any(isinstance(v, guard.Reallocate) for v in verdicts):
+            model, start = _reallocate(model, start, end)
+        elif any(isinstance(v, guard.Retry) for v in verdicts):
+            dt_limit = min(v.dt_limit for v in verdicts if isinstance(v, guard.Retry))
+            start = _with_dt_all(start, _fitted(model, dt_limit))
+        else:
+            return model, end, materials, alive, dt_limit * 1.1, wall
+    raise guard.StabilityError(f"ensemble chunk at step {int(start.particles.step[0])} still "
+                               f"failing after {max_retries} re-allocations or Δt reductions")
+
+
+def _reallocate(model: Model, start: State, end: State) -> tuple[Model, State]:
+    """Buffers for every member at the largest that any member needs (`Model.reallocate`)."""
+    size = start.particles.bodies.position.shape[0]
+    grown = [model.reallocate(member(start, b), member(end, b))[0].capacities
+             for b in range(size)]
+    minimum = type(grown[0])(*(max(c) for c in zip(*grown)))
+    sized = [model.allocated(member(start, b), minimum)[0].capacities for b in range(size)]
+    minimum = type(minimum)(*(max(c) for c in zip(*sized)))  # the members' own needs may differ
+    pairs = [model.allocated(member(start, b), minimum) for b in range(size)]
+    return pairs[0][0], stack([s for _, s in pairs])
+
+
+def _row(model, batched, materials, measure, alive, size, n, wall) -> dict:
+    """The series values of a chunk for all `size` members (NaN for those not alive)."""
+    out = {}
+    if alive:
+        m = jax.device_get(measure(batched.particles, materials))
+        steps = n * (coupled.sub_steps(model.gas, float(batched.particles.dt[0]))
+                     if model.gas is not None else 1)
+        values = {"time": np.asarray(batched.particles.time), "dt": np.asarray(batched.particles.dt),
+                  **{k: np.asarray(v, dtype=float) for k, v in m.items()}}
+        for k, v in values.items():
+            full = np.full(size, np.nan)
+            full[alive] = v
+            out[k] = full
+        out["wall_seconds"] = np.full(size, wall)
+        out["particle_steps_per_second"] = np.full(
+            size, len(alive) * batched.particles.bodies.radius.shape[1] * steps / max(wall, 1e-12))
+    return out
+
+
+def save(path, result: EnsembleResult, meta: dict | None = None):
+    """One HDF5 file of an ensemble run: the final states of the members still running (a
+    checkpoint with a leading member axis, `io.load_checkpoint`), the series as (chunks, B)
+    datasets of group `series`, and each failed member's error in the attribute `failures`."""
+    import h5py
+
+    from jaxbed import io
+
+    path = io.save_checkpoint(path, result.state, {
+        **(meta or {}), "members": list(result.members),
+        "capacities": [int(c) for c in result.model.capacities],
+        "failures": {str(b): f"{type(e).__name__}: {e}" for b, e in result.failures.items()}})
+    with h5py.File(path, "a") as f:
+        for name, values in result.series.items():
+            f.create_dataset(f"series/{name}", data=values)
+    return path

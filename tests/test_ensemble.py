@@ -1,0 +1,119 @@
+"""Ensembles: B members in one vmapped chunk equal B runs one by one; a failing member is
+named and dropped while the others go on; the member axis sharded over two devices gives the
+same members (a subprocess with two XLA host devices)."""
+
+import dataclasses
+import os
+import subprocess
+import sys
+import textwrap
+
+import h5py
+import numpy as np
+import pytest
+
+import jaxbed
+from jaxbed import ensemble
+from jaxbed.engine import Materials
+from jaxbed.guard import SimulationError
+from jaxbed.scenes import load_scene
+
+DT = 2e-7  # s
+MODULI = [3.162e6, 1e7]
+
+
+def _bed(fallen: bool = True):
+    """60 particles settling (no gas); `fallen`: two thousand steps in, some in contact."""
+    scene = load_scene("settle")
+    scene = dataclasses.replace(scene, particles=dataclasses.replace(scene.particles, count=60))
+    model, state = jaxbed.build(scene)
+    if not fallen:
+        return model, state
+    return model, jaxbed.run(model, state, n_steps=2000, chunk_steps=1000, dt=DT,
+                             progress=False).state
+
+
+@pytest.fixture(scope="module")
+def bed():
+    return _bed()
+
+
+def _alone(model, state, modulus, n_steps):
+    material = dataclasses.replace(model.materials.particle, youngs_modulus=modulus)
+    return jaxbed.run(model, state, n_steps=n_steps, chunk_steps=500, dt=DT, progress=False,
+                      materials=Materials(material))
+
+
+def test_members_equal_their_runs_alone(bed, tmp_path):
+    model, state = bed
+    materials = Materials(ensemble.sweep(model.materials.particle, youngs_modulus=MODULI))
+    result = ensemble.run_ensemble(model, state, materials, n_steps=1000, chunk_steps=500, dt=DT)
+    assert result.members == (0, 1) and not result.failures
+    assert result.series["time"].shape == (2, 2)
+    for b, modulus in enumerate(MODULI):
+        alone = _alone(model, state, modulus, 1000)
+        mine = ensemble.member(result.state, b).particles.bodies
+        np.testing.assert_allclose(np.asarray(mine.position),
+                                   np.asarray(alone.state.particles.bodies.position),
+                                   rtol=0, atol=1e-15)
+        np.testing.assert_allclose(np.asarray(mine.velocity),
+                                   np.asarray(alone.state.particles.bodies.velocity),
+                                   rtol=1e-9, atol=1e-12)
+        assert result.series["contacts"][-1, b] == alone.series["contacts"][-1]
+    # the members differ: E matters
+    a, b = (np.asarray(ensemble.member(result.state, k).particles.bodies.velocity) for k in (0, 1))
+    assert np.max(np.abs(a - b)) > 1e-6
+    path = ensemble.save(tmp_path / "ensemble.h5", result, {"scene": "demo"})
+    with h5py.File(path) as f:
+        assert f["series/time"].shape == (2, 2)
+        assert f.attrs["scene"] == "demo"
+
+
+def test_a_failing_member_is_named_and_the_others_go_on(bed):
+    model, state = bed
+    b = state.particles.bodies
+    thrown = b.velocity.at[:, 2].add(50.0)  # every particle up at 50 m/s: out through the top
+    states = ensemble.stack([state, state._replace(particles=state.particles._replace(
+        bodies=b._replace(velocity=thrown)))])
+    materials = Materials(ensemble.sweep(model.materials.particle, youngs_modulus=MODULI))
+    result = ensemble.run_ensemble(model, states, materials, n_steps=1000, chunk_steps=500, dt=DT)
+    assert result.members == (0,)
+    assert isinstance(result.failures[1], SimulationError)
+    assert np.isnan(result.series["kinetic_energy"][-1, 1])
+    alone = _alone(model, state, MODULI[0], 1000)
+    np.testing.assert_allclose(np.asarray(result.state.particles.bodies.position[0]),
+                               np.asarray(alone.state.particles.bodies.position), atol=1e-15)
+
+
+SHARDED = textwrap.dedent("""
+    import os, sys
+    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+    sys.path.insert(0, {tests!r})
+    import jax, numpy as np
+    import jaxbed
+    from jaxbed import ensemble
+    from jaxbed.engine import Materials
+    from test_ensemble import DT, MODULI, _bed
+    assert len(jax.devices()) == 2
+    model, state = _bed(fallen=False)
+    materials = Materials(ensemble.sweep(model.materials.particle, youngs_modulus=MODULI))
+    runs = {{}}
+    for name, devices in (("sharded", jax.devices()), ("one device", jax.devices()[:1])):
+        result = ensemble.run_ensemble(model, state, materials, n_steps=1000, chunk_steps=500,
+                                       dt=DT, devices=devices)
+        used = len(result.state.particles.bodies.velocity.sharding.device_set)
+        runs[name] = (used, np.asarray(result.state.particles.bodies.velocity))
+    (two, a), (one, b) = runs["sharded"], runs["one device"]
+    print("RESULT", two, one, np.max(np.abs(a - b)))
+""")
+
+
+def test_the_member_axis_shards_over_two_devices():
+    code = SHARDED.format(tests=os.path.dirname(__file__))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=600, env={**os.environ, "JAX_PLATFORMS": "cpu"})
+    assert out.returncode == 0, out.stderr[-2000:]
+    result = next(line for line in out.stdout.splitlines() if line.startswith("RESULT"))
+    two, one, difference = result.split()[1:]
+    assert (int(two), int(one)) == (2, 1)  # the members really were on two devices
+    assert float(difference) <= 1e-12
