@@ -19,6 +19,7 @@ nav:
   - The model: model.md
   - Scenes: scenes.md
   - Parameter studies: studies.md
+  - Ensembles: ensembles.md
   - Outputs and ParaView: outputs.md
   - Measured facts: facts.md
   - Architecture: architecture.md

@@ -120,11 +120,12 @@ def make_coupled_step(config: dem.DEMConfig, gas: GasConfig, fns, n_sub: int):
     return step
 
 
-def make_coupled_steps(config: dem.DEMConfig, gas: GasConfig, fns):
+def make_coupled_steps(config: dem.DEMConfig, gas: GasConfig, fns, member_axis: str | None = None):
     """steps(state, gas_state, material, wall_material, n) -> (state, gas_state, StepInfo,
     GasReport): `n` (traced) coupled steps, each with its Δt_f/Δt particle steps of
-    `dem.make_dem_steps` (forward only; `make_coupled_step` is the differentiable form)."""
-    stages = _make_stages(config, gas, dem.make_dem_steps(config, fns))
+    `dem.make_dem_steps` (forward only; `make_coupled_step` is the differentiable form);
+    `member_axis`: for a batch under `vmap` (`dem.make_refresh`)."""
+    stages = _make_stages(config, gas, dem.make_dem_steps(config, fns, member_axis))
 
     def steps(state: dem.ParticleState, gas_state: GasState, material, wall_material, n):
         n_sub = jnp.round(gas.dt / state.dt).astype(jnp.int32)

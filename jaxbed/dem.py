@@ -200,18 +200,29 @@ def drifted_position(config: DEMConfig, state: ParticleState):
     return neighbors.wrap_x(b.position + state.dt * b.velocity, config.box)
 
 
-def make_refresh(config: DEMConfig, fns: neighbors.NeighborFns):
+def any_member(member_axis: str | None):
+    """flag -> whether the flag is set for any member of the batch mapped over `member_axis`
+    (`jax.vmap(..., axis_name=member_axis)`), the same for all; the flag itself for None. A
+    branch on such a flag stays a branch under `vmap` instead of running both sides."""
+    if member_axis is None:
+        return lambda flag: flag
+    return lambda flag: jax.lax.pmax(flag.astype(jnp.int32), member_axis) > 0
+
+
+def make_refresh(config: DEMConfig, fns: neighbors.NeighborFns, member_axis: str | None = None):
     """refresh(state) -> state whose lists hold every pair that can touch at the coming step's
     force evaluation: rebuilt there (springs carried over, §5) when some particle will have moved
-    more than skin/2 since the last rebuild. needs(state) -> bool says whether it would rebuild."""
+    more than skin/2 since the last rebuild. needs(state) -> bool says whether it would rebuild.
+    With `member_axis` (a batch under `vmap`) every member rebuilds when any needs to."""
+    across = any_member(member_axis)
 
     def needs(state: ParticleState):
-        return fns.needs_rebuild(state.neighbors, drifted_position(config, state))
+        return across(fns.needs_rebuild(state.neighbors, drifted_position(config, state)))
 
     def refresh(state: ParticleState):
         nb, pair_history, wall_history = fns.update(
             state.neighbors, drifted_position(config, state), state.bodies.radius,
-            state.pair_history, state.wall_history)
+            state.pair_history, state.wall_history, across)
         return state._replace(neighbors=nb, pair_history=pair_history, wall_history=wall_history)
 
     return refresh, needs
@@ -272,14 +283,14 @@ def make_dem_step(config: DEMConfig, fns: neighbors.NeighborFns):
     return step
 
 
-def make_dem_steps(config: DEMConfig, fns: neighbors.NeighborFns):
+def make_dem_steps(config: DEMConfig, fns: neighbors.NeighborFns, member_axis: str | None = None):
     """steps(state, material, wall_material, n, external=None) -> (state, StepInfo over the
     steps): `n` (traced) steps of `make_dem_step`, the same rebuilds at the same steps. The
     rebuild test is the condition of an inner `while_loop` whose body is the bare `advance`, and
     `refresh` runs between inner loops: a `lax.cond` in every step would copy the lists and
     springs each step (≈ 20 % of the step on XLA:CPU). Forward only (reverse-mode AD needs the
-    scan of `make_dem_step`)."""
-    refresh, needs = make_refresh(config, fns)
+    scan of `make_dem_step`). `member_axis`: for a batch under `vmap` (`make_refresh`)."""
+    refresh, needs = make_refresh(config, fns, member_axis)
     advance = make_advance(config)
 
     def steps(state: ParticleState, material: Material, wall_material: Material | None, n,

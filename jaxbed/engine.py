@@ -69,7 +69,8 @@ class Engine:
     gas: GasConfig | None
     step: Callable  # dem.make_dem_step (not jitted), for user scans
     chunk: Callable  # (State, Materials, n) -> (State, Report); n particle steps, or gas steps
-    ensemble_chunk: Callable  # the chunk over a leading member axis of State and Materials
+    ensemble_chunk: Callable  # the chunk over a leading member axis of State and Materials;
+    # every member rebuilds its lists when any needs to (`dem.make_refresh`)
     gas_update: Callable | None  # (gas_state, bodies) -> (gas_state, ExternalForce, GasInfo)
     probe: Callable  # (particles, Materials, n, length, external) -> per-step trace (failures)
     prime: Callable  # (particles, Materials) -> particles with forces at their positions
@@ -97,15 +98,18 @@ def _on_particles(fn):
     return lambda particles, m, *args: fn(particles, m.particle, m.wall, *args)
 
 
-def _make_chunk(config: DEMConfig, fns, gas: GasConfig | None):
+MEMBER_AXIS = "member"  # the vmapped axis of `Engine.ensemble_chunk`
+
+
+def _make_chunk(config: DEMConfig, fns, gas: GasConfig | None, member_axis: str | None = None):
     if gas is None:
-        steps = dem.make_dem_steps(config, fns)
+        steps = dem.make_dem_steps(config, fns, member_axis)
 
         def chunk(state: State, m: Materials, n):
             particles, info = steps(state.particles, m.particle, m.wall, n)
             return State(particles, None), Report(info, None)
     else:
-        steps = coupled.make_coupled_steps(config, gas, fns)
+        steps = coupled.make_coupled_steps(config, gas, fns, member_axis)
 
         def chunk(state: State, m: Materials, n):
             particles, gas_state, info, gas_report = steps(state.particles, state.gas,
@@ -127,10 +131,10 @@ def _build(config: DEMConfig, fns, gas: GasConfig | None) -> Engine:
         return fields
 
     gas_update = None if gas is None else jax.jit(coupled.make_gas_update(gas))
-    chunk = _make_chunk(config, fns, gas)
+    batched = jax.vmap(_make_chunk(config, fns, gas, MEMBER_AXIS), in_axes=(0, 0, None),
+                       axis_name=MEMBER_AXIS)
     return Engine(
-        config, fns, gas, step, jit(chunk), jit(jax.vmap(chunk, in_axes=(0, 0, None))),
-        gas_update,
+        config, fns, gas, step, jit(_make_chunk(config, fns, gas)), jit(batched), gas_update,
         jit(_make_probe(config, step), static_argnames="length"),
         jit(_on_particles(dem.make_prime(config))),
         jax.jit(_on_particles(lambda s, m, w: dem.stable_timestep(config, s, m, w))),

@@ -5,9 +5,11 @@ as one compiled, `vmap`-ped chunk, the member axis sharded over the available de
 Decisions (docs/ensembles.md says why):
 - One Δt for the batch, the smallest of the members' §7 steps (members stay in lockstep, the
   gas steps of all members coincide); a Δt retry applies to all.
-- List rebuilds stay per member: under `vmap` the rebuild loop of `dem.make_dem_steps` runs
-  until every member has reached its own next rebuild, so each member rebuilds at the steps
-  it would alone (the others wait, masked).
+- Every member rebuilds its lists when any member needs to (`dem.make_refresh` with the
+  member axis): the rebuild test and the cell-list test stay branches, where per-member flags
+  under `vmap` would run both sides of each in every member (the cell list at every rebuild)
+  and copy the whole state at every step of the rebuild loop. A rebuild too early changes the
+  order of the slots, not the physics: a member's results equal its run alone to round-off.
 - One set of buffers for all, sized for the largest member's need and grown for all.
 - A member that fails is dropped with its error located and named; the others go on.
 """
@@ -28,11 +30,11 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxbed import coupled, guard
 from jaxbed.driver import ProgressBar, _fitted, _steps_left
-from jaxbed.engine import Engine, Materials, State
+from jaxbed.engine import MEMBER_AXIS, Engine, Materials, State
 from jaxbed.materials import Material
 from jaxbed.model import Model
 
-AXIS = "member"
+AXIS = MEMBER_AXIS
 
 
 def stack(trees) -> Any:

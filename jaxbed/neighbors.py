@@ -257,7 +257,9 @@ def check_cell_list(box, cutoff: float) -> None:
 @dataclasses.dataclass(frozen=True, eq=False)
 class NeighborFns:
     """For one spec: rebuild(nb, position, radius) -> nb; needs_rebuild(nb, position) -> bool;
-    update(nb, position, radius, pair_memory, wall_memory) -> (nb, pair_memory, wall_memory)."""
+    update(nb, position, radius, pair_memory, wall_memory, any_member=None) -> (nb, pair_memory,
+    wall_memory); `any_member` turns a flag into "any member's flag" in a batch (see
+    `jaxbed.ensemble`), so that the rebuild stays a branch there."""
 
     spec: NeighborSpec
     rebuild: Callable
@@ -386,19 +388,20 @@ def _build_functions(spec: NeighborSpec, n: int, template) -> NeighborFns:
         """Some particle moved more than skin/2 since the last slot rebuild."""
         return moved_sq(nb.reference_position, position) > half_skin_sq
 
-    def update(nb: Neighbors, position, radius, pair_memory, wall_memory):
+    def update(nb: Neighbors, position, radius, pair_memory, wall_memory, any_member=None):
         """Rebuild the slots if `needs_rebuild` (and the candidates first if some particle has
         moved more than (list_skin − skin)/2 since they were built), carrying the memories to
         the new slots. Returns (nb, pair_memory, wall_memory)."""
+        across = any_member or (lambda flag: flag)
 
         def fresh(args):
             nb, pair_memory, wall_memory = args
-            stale = moved_sq(nb.candidate_reference, position) > spare_sq
+            stale = across(moved_sq(nb.candidate_reference, position) > spare_sq)
             new = jax.lax.cond(stale, lambda nb: candidates(nb, position), lambda nb: nb, nb)
             new = slots(new, position, radius)
             return (new, *remap_memories(nb, new, pair_memory, wall_memory, n))
 
-        return jax.lax.cond(needs_rebuild(nb, position), fresh, lambda args: args,
+        return jax.lax.cond(across(needs_rebuild(nb, position)), fresh, lambda args: args,
                             (nb, pair_memory, wall_memory))
 
     return NeighborFns(spec, rebuild, needs_rebuild, update)
