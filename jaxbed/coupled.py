@@ -120,6 +120,32 @@ def make_coupled_step(config: dem.DEMConfig, gas: GasConfig, fns, n_sub: int):
     return step
 
 
+def make_coupled_rollout(config: dem.DEMConfig, gas: GasConfig, fns, n_sub: int, n_gas: int,
+                         remat: bool = True):
+    """rollout(state, gas_state, material, wall_material=None) -> (state, gas_state, converged):
+    `n_gas` gas steps of `make_coupled_step` (each with `n_sub` particle steps of
+    Δt = Δt_f/n_sub, the state's Δt) in a `lax.scan`, for `jax.grad`. With `remat` each gas
+    step is a `jax.checkpoint`: reverse mode keeps one state per gas step and recomputes one gas
+    step's sub-steps at a time on the way back, so its memory grows with n_gas + n_sub instead
+    of n_gas × n_sub. `converged`: (n_gas,) whether each pressure solve met its tolerance. No
+    host checks run inside: size the list buffers generously and check
+    `state.neighbors.error` after (an overflow drops contacts)."""
+    step = make_coupled_step(config, gas, fns, n_sub)
+    if remat:
+        step = jax.checkpoint(step)
+
+    def rollout(state: dem.ParticleState, gas_state: GasState, material, wall_material=None):
+        def body(carry, _):
+            state, gas_state, info = step(*carry, material, wall_material)
+            return (state, gas_state), info.converged
+
+        (state, gas_state), converged = jax.lax.scan(body, (state, gas_state), None,
+                                                     length=n_gas)
+        return state, gas_state, converged
+
+    return rollout
+
+
 def make_coupled_steps(config: dem.DEMConfig, gas: GasConfig, fns, member_axis: str | None = None):
     """steps(state, gas_state, material, wall_material, n) -> (state, gas_state, StepInfo,
     GasReport): `n` (traced) coupled steps, each with its Δt_f/Δt particle steps of
