@@ -20,12 +20,16 @@ nav:
   - Scenes: scenes.md
   - Parameter studies: studies.md
   - Ensembles: ensembles.md
+  - Gradients through beds: gradients.md
+  - One bed over many devices: decomposition.md
   - Outputs and ParaView: outputs.md
   - Measured facts: facts.md
   - Architecture: architecture.md
   - Notebooks:
       - Single collisions: notebooks/01_single_collisions.ipynb
       - A fluidized bed: notebooks/02_fluidized_bed.ipynb
+      - Parameter studies: notebooks/03_parameter_studies.ipynb
+      - Bubbles and the jet: notebooks/04_bubbles_and_jet.ipynb
   - API reference: api.md
 
 validation:

@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from jaxbed import io
-from jaxbed.analysis import bed_height, bed_weight_per_area, bubbles, coordination_pdf
+from jaxbed.analysis import (bed_height, bed_weight_per_area, bubbles, coordination_pdf,
+                             records)
 from jaxbed.analysis.forces import contact_force_ratios
 from jaxbed.analysis.statistics import block_average
 from jaxbed.study import read_plan
@@ -142,6 +143,26 @@ def study_report(out_dir: str | os.PathLike, threshold: float = 0.8) -> list[Pat
         written.append(plot_study_means(measured, list(plan["vary"]), SCALARS, LABELS,
                                         out_dir / "means.png", plan["name"]))
     return written
+
+
+def export_fields(record: str | os.PathLike, path: str | os.PathLike) -> Path:
+    """A small `.npz` of a coupled run for notebooks and plots without the record: the frames'
+    times, gas fractions (frames, nx, ny, nz; float32), cell size and bed heights, and the
+    series' times and pressure drops beside the bed's weight per area."""
+    meta = io.read_metadata(record)["config"]
+    times, fields, cell = records.gas_fractions(record)
+    frames = [io.read_frame(record, k) for k in range(len(times))]
+    series = io.read_series(record)
+    radius = frames[0]["radius"]
+    masses = meta["material"]["density"] * 4.0 / 3.0 * np.pi * radius**3
+    box = [meta["box"][a] for a in ("lx", "ly", "lz")]
+    np.savez_compressed(
+        path, times=times, gas_fraction=np.stack(fields).astype(np.float32), cell_size=cell,
+        bed_height=[bed_height(f["position"], f["radius"]) for f in frames],
+        series_time=series["time"], pressure_drop=series["pressure_drop"],
+        weight_per_area=bed_weight_per_area(masses, box, meta["dem"]["gravity"]),
+        periodic_x=bool(meta["gas"].get("periodic_x")))
+    return Path(path)
 
 
 def _member_row(out_dir: Path, member: dict, plan: dict, threshold: float) -> dict:
