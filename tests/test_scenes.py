@@ -17,8 +17,8 @@ from jaxbed.dem import DEMConfig
 from jaxbed.gas import GasConfig, Inlet
 from jaxbed.scenes import Particles, Scene, SceneError, list_scenes, load_scene, scene_from_dict
 
-BUILTINS = ("demo", "jet", "jet_small", "pressure_ramp", "pressure_ramp_small", "settle",
-            "settle_4400", "wilson2016")
+BUILTINS = ("bubbling", "demo", "jet", "jet_small", "pressure_ramp", "pressure_ramp_small",
+            "settle", "settle_4400", "wilson2016")
 BOX = (0.36e-3, 1.8e-3, 3.6e-3)  # whole gas cells of 0.18 mm: 2 x 10 x 20
 
 
@@ -420,7 +420,7 @@ def test_file_errors_say_which_file(tmp_path):
     with pytest.raises(SceneError, match=r"wrong.toml: unknown key particles.size"):
         load_scene(wrong)
     with pytest.raises(SceneError,
-                       match=r"unknown scene 'nosuch': no such file, and not a built-in \(demo, jet"):
+                       match=r"unknown scene 'nosuch': no such file, and not a built-in \(bubbling, demo, jet"):
         load_scene("nosuch")
 
 
