@@ -17,6 +17,7 @@ from jaxbed import io
 from jaxbed.analysis import (bed_height, bed_weight_per_area, bubbles, coordination_pdf,
                              records)
 from jaxbed.analysis.forces import contact_force_ratios
+from jaxbed.contact import adhesion
 from jaxbed.analysis.statistics import block_average
 from jaxbed.study import read_plan
 
@@ -73,7 +74,7 @@ def measure(record: str | os.PathLike, average_from: float = 0.0, threshold: flo
         box = [meta["box"][a] for a in ("lx", "ly", "lz")]
         out["weight_per_area"] = bed_weight_per_area(masses, box, meta["dem"]["gravity"])
         out.update(_bubbles(frames, meta, threshold, sample_height))
-    if "contacts" in frames[-1]:
+    if "contacts" in frames[-1] and adhesion.get(meta["contact"]["adhesion"]).adhesive:
         out["force_ratio_pdf"] = _force_ratios(frames, meta)
     return out
 
