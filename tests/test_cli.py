@@ -134,3 +134,36 @@ def test_cli_version(capsys):
         cli.main(["--version"])
     assert exit_.value.code == 0 and capsys.readouterr().out.startswith("jaxbed ")
 
+
+
+def test_cli_lists_the_builtin_studies(capsys):
+    assert cli.main(["studies"]) == 0
+    out = capsys.readouterr().out
+    for name in ("elastic_modulus", "friction", "jet", "pressure_ramp", "restitution"):
+        assert f"{name}: " in out
+    assert "members of bubbling" in out and "here" in out
+
+
+def test_cli_study_runs_the_study_then_reports(monkeypatch, tmp_path, capsys):
+    """`jaxbed study run` hands the loaded study to run_study (and the report with --report);
+    `jaxbed study report DIR` writes the report of a folder."""
+    calls = []
+    monkeypatch.setattr("jaxbed.study.run_study",
+                        lambda study, out: calls.append(("run", study.name, out)) or [out / "a.h5"])
+    monkeypatch.setattr("jaxbed.report.study_report",
+                        lambda out: calls.append(("report", out)) or [out / "report.json"])
+    assert cli.main(["study", "run", "restitution", "--out", str(tmp_path), "--report"]) == 0
+    assert cli.main(["study", "report", str(tmp_path)]) == 0
+    assert calls == [("run", "restitution", tmp_path), ("report", tmp_path), ("report", tmp_path)]
+    assert "study restitution: 4 members of scene bubbling" in capsys.readouterr().err
+
+
+def test_cli_bad_study_is_one_line_and_nonzero(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["study", "run", "nosuch", "--out", str(tmp_path)])
+    assert exit_.value.code == cli.EXIT_USAGE
+    assert capsys.readouterr().err.strip().startswith("jaxbed: error: unknown study 'nosuch'")
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["study", "report", str(tmp_path)])
+    assert exit_.value.code == cli.EXIT_USAGE
+    assert "no study.json" in capsys.readouterr().err
