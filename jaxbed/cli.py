@@ -110,12 +110,11 @@ def _version() -> str:
         return "unknown"
 
 
-def _check_out(args) -> None:
-    """The output directory and record, checked before anything heavy is imported."""
-    out: Path = args.out
+def _check_out(out: Path, resume: bool = False) -> None:
+    """The output directory, checked before anything heavy is imported."""
     if out.exists() and not out.is_dir():
         raise FileExistsError(f"--out {out}: is a file; name a directory")
-    if args.resume and not out.is_dir():
+    if resume and not out.is_dir():
         raise FileNotFoundError(f"--out {out}: no such directory, nothing to resume")
 
 
@@ -175,7 +174,7 @@ def _duration(seconds: float) -> str:
 
 
 def _run(args) -> int:
-    _check_out(args)
+    _check_out(args.out, args.resume)
     scene = _scene(args)
     record = scene.record_path(args.out)
     if record.exists() and not (args.resume or args.overwrite):
@@ -218,7 +217,7 @@ def _study(args) -> int:
 
         written = study_report(args.out)
     else:
-        _check_out(argparse.Namespace(out=args.out, resume=False))
+        _check_out(args.out)
         study = load_study(args.study)
         print(f"study {study.name}: {len(study.members())} members of scene "
               f"{study.scene.name}; each: {summary(study.members()[0].scene)}", file=sys.stderr)

@@ -106,7 +106,10 @@ def run_ensemble(model: Model, state: State, materials: Materials, *, t_end: flo
         raise ValueError(f"run_ensemble: {batched.particles.bodies.position.shape[0]} states "
                          f"for {size} members")
     over = mesh(devices)
-    place = (lambda tree: shard(tree, over)) if size % over.devices.size == 0 else (lambda t: t)
+
+    def place(tree):  # sharded while the live members divide evenly over the devices
+        return shard(tree, over) if len(alive) % over.devices.size == 0 else tree
+
     if dt is not None:
         batched = _with_dt_all(batched, _fitted(model, dt))
     alive, failures, rows = list(range(size)), {}, []
