@@ -45,9 +45,7 @@ def settled_bed(scene: Scene, path, kinetic_energy_per_particle: float, progress
     model, state = build(scene)
     model, state = settle(model, state, duration=scene.run.t_end, progress=progress,
                           kinetic_energy_per_particle=kinetic_energy_per_particle)
-    partial = path.with_suffix(".partial.h5")
-    save_state(partial, model, state, {"scene": plan, "time": state.time})
-    return partial.replace(path)
+    return save_state(path, model, state, {"scene": plan, "time": state.time})  # atomic
 
 
 def run_scene(scene: Scene, out_dir, t_end: float | None = None, progress: bool = True, *,
