@@ -17,8 +17,8 @@ from jaxbed import io
 from jaxbed.analysis import (bed_height, bed_weight_per_area, bubbles, coordination_pdf,
                              records)
 from jaxbed.analysis.forces import contact_force_ratios
-from jaxbed.contact import adhesion
 from jaxbed.analysis.statistics import block_average
+from jaxbed.contact import adhesion
 from jaxbed.study import read_plan
 
 BUBBLE_GATE_CELLS = 3.0  # a bubble's centroid moves less than this many cells between frames
@@ -69,14 +69,18 @@ def measure(record: str | os.PathLike, average_from: float = 0.0, threshold: flo
     out["coordination_pdf"] = {"x": k.tolist(), "density": p.tolist(), "samples": int(counts.size)}
     if "pressure_drop" in series:
         out["pressure_drop"] = _average(series["pressure_drop"][late])
-        radius = frames[0]["radius"]
-        masses = meta["material"]["density"] * 4.0 / 3.0 * np.pi * radius**3
-        box = [meta["box"][a] for a in ("lx", "ly", "lz")]
-        out["weight_per_area"] = bed_weight_per_area(masses, box, meta["dem"]["gravity"])
+        out["weight_per_area"] = _weight_per_area(meta, frames[0]["radius"])
         out.update(_bubbles(frames, meta, threshold, sample_height))
     if "contacts" in frames[-1] and adhesion.get(meta["contact"]["adhesion"]).adhesive:
         out["force_ratio_pdf"] = _force_ratios(frames, meta)
     return out
+
+
+def _weight_per_area(config: dict, radius) -> float:
+    """The bed's weight per cross-section (Pa) of a record's scene and particle radii."""
+    masses = config["material"]["density"] * 4.0 / 3.0 * np.pi * np.asarray(radius) ** 3
+    box = [config["box"][a] for a in ("lx", "ly", "lz")]
+    return bed_weight_per_area(masses, box, config["dem"]["gravity"])
 
 
 def _bubbles(frames: list[dict], meta: dict, threshold: float, height: float | None) -> dict:
@@ -154,14 +158,11 @@ def export_fields(record: str | os.PathLike, path: str | os.PathLike) -> Path:
     times, fields, cell = records.gas_fractions(record)
     frames = [io.read_frame(record, k) for k in range(len(times))]
     series = io.read_series(record)
-    radius = frames[0]["radius"]
-    masses = meta["material"]["density"] * 4.0 / 3.0 * np.pi * radius**3
-    box = [meta["box"][a] for a in ("lx", "ly", "lz")]
     np.savez_compressed(
         path, times=times, gas_fraction=np.stack(fields).astype(np.float32), cell_size=cell,
         bed_height=[bed_height(f["position"], f["radius"]) for f in frames],
         series_time=series["time"], pressure_drop=series["pressure_drop"],
-        weight_per_area=bed_weight_per_area(masses, box, meta["dem"]["gravity"]),
+        weight_per_area=_weight_per_area(meta, frames[0]["radius"]),
         periodic_x=bool(meta["gas"].get("periodic_x")))
     return Path(path)
 
