@@ -98,6 +98,9 @@ def test_the_report_measures_every_member(ran):
         assert sum(pdf["density"]) == pytest.approx(1.0)
         assert pdf["samples"] == 60 * m["frames"]
         assert m["weight_per_area"] > 0 and "bubble_count" in m
+    sampled = report.measure(out / "tiny-00" / "tiny-00.h5", study.average_from,
+                             sample_height=1e-3)
+    assert sampled["velocity_at_height"]["samples"] == sampled["velocity_at_height_pdf"]["samples"]
     fields = np.load(report.export_fields(out / "tiny-00" / "tiny-00.h5", out / "fields.npz"))
     assert fields["gas_fraction"].shape[1:] == (2, 2, 12)
     assert fields["weight_per_area"] == pytest.approx(rows[0]["measures"]["weight_per_area"])
