@@ -15,6 +15,7 @@ from jaxbed.scenes import load_scene
 N_SUB, N_GAS = 200, 3  # 600 particle steps of 1e-6 s under 3 gas steps
 
 
+@pytest.mark.slow  # ≈ 75 s, nearly all compilation: CI's ten minutes run the DEM and gas gradients
 def test_the_gradient_of_the_bed_height_through_gas_steps_is_the_central_difference():
     """d(mean particle height after 3 gas steps)/d(log E) for 60 adhesive particles of the
     demo bed released on its floor into the gas. The map is piecewise smooth (contacts start
