@@ -11,7 +11,6 @@ the best of `repeats` compiled chunks of `gas_steps` gas steps. Usage, from the 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 
 import numpy as np
 
