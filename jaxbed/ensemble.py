@@ -193,9 +193,8 @@ def _reallocate(model: Model, start: State, end: State) -> tuple[Model, State]:
     size = start.particles.bodies.position.shape[0]
     grown = [model.reallocate(member(start, b), member(end, b))[0].capacities
              for b in range(size)]
+    # each member's grown buffers hold its own need, so their maximum holds every member's
     minimum = type(grown[0])(*(max(c) for c in zip(*grown)))
-    sized = [model.allocated(member(start, b), minimum)[0].capacities for b in range(size)]
-    minimum = type(minimum)(*(max(c) for c in zip(*sized)))  # the members' own needs may differ
     pairs = [model.allocated(member(start, b), minimum) for b in range(size)]
     return pairs[0][0], stack([s for _, s in pairs])
 
