@@ -1,7 +1,9 @@
 """Run time against error of the two-body collision, per steps per contact period N_c (§7).
 
-For each N_c and precision (float64, float32) this measures, for the Table 1 pair of 60 µm
-spheres (docs/model.md §1):
+For each N_c and variant (float64 and float32 with the default swept contact law, float64 with
+the point law `ContactModel(swept=False)`, docs/model.md §6) this measures, for the Table 1 pair of 60 µm
+spheres (docs/model.md §1), at each of `PHASES` (where inside a step the contact starts,
+`collision.oblique(lead=...)`; the error reported is the worst phase's):
 - the restitution without adhesion, rebound/speed − e (the α(e) table is the truth, §3);
 - the rebound speed of adhesive head-on impacts (constant adhesion, §4) at multiples of v_c;
 - the critical sticking velocity v_c (`collision.critical_velocity`, §10);
@@ -38,20 +40,23 @@ DIAMETER = 60e-6  # m, both spheres
 RESTITUTION_SPEEDS = (1e-3, 1e-2, 1e-1)  # m/s, impacts without adhesion
 VC_MULTIPLES = (2.0, 5.0, 20.0)  # adhesive impact speeds, in units of the reference v_c
 VC_TOLERANCE = 0.005  # the default N_c keeps |v_c error| below this
-PRECISIONS = ("float64", "float32")
+PHASES = (0.5, 0.75, 1.0, 1.25)  # steps of free flight before contact: one step's phases
+# (precision, law): the default, its float32 run, and the point law it replaced
+VARIANTS = (("float64", "swept"), ("float32", "swept"), ("float64", "point"))
+REFERENCE = ("float64", "swept")
 
 
 @dataclasses.dataclass(frozen=True)
 class Settings:
-    grid: tuple[int, ...]  # N_c measured in both precisions
+    grid: tuple[int, ...]  # N_c measured in every variant
     ladder: tuple[int, ...]  # N_c of the float64 reference, each twice the one before
     batch: int  # impacts per timed batch
     repeats: int  # timed repeats (best kept)
 
 
-FULL = Settings(grid=(10, 20, 50, 100, 200, 400, 800, 1600), ladder=(3200, 6400, 12800, 25600),
+FULL = Settings(grid=(10, 20, 25, 35, 50, 100, 200, 400, 800, 1600), ladder=(1600, 3200, 6400),
                 batch=4096, repeats=5)
-QUICK = Settings(grid=(10, 50, 200), ladder=(800, 1600, 3200), batch=512, repeats=2)
+QUICK = Settings(grid=(10, 50, 200), ladder=(400, 800, 1600), batch=512, repeats=2)
 
 
 def _library():
@@ -73,33 +78,46 @@ def _rebound_key(multiple):
     return f"rebound_at_{multiple:g}vc"
 
 
-def measure(n_c: int, vc_reference: float) -> dict:
-    """Restitution, adhesive rebounds and v_c at `n_c` steps per period, current precision."""
-    _, jnp, jaxbed, collision = _library()
+def measure(n_c: int, vc_reference: float, law: str = "swept") -> dict:
+    """Restitution, adhesive rebounds and v_c at `n_c` steps per period, current precision,
+    contact `law`; each a list over `PHASES`."""
+    jax, jnp, jaxbed, collision = _library()
     material = jaxbed.Material()
-    speeds = jnp.asarray(RESTITUTION_SPEEDS)
+    swept = law == "swept"
+    lead = jnp.asarray(PHASES)
+    speeds = jnp.asarray(RESTITUTION_SPEEDS)[:, None]
     elastic = collision.head_on(material, DIAMETER, DIAMETER, speeds,
-                                model=jaxbed.ContactModel(adhesion="none"), steps_per_period=n_c)
-    adhesive_speeds = vc_reference * jnp.asarray(VC_MULTIPLES)
-    adhesive = collision.head_on(material, DIAMETER, DIAMETER, adhesive_speeds,
-                                 steps_per_period=n_c)
-    vc = collision.critical_velocity(material, DIAMETER, DIAMETER, steps_per_period=n_c)
-    restitution = elastic.rebound / speeds
+                                model=jaxbed.ContactModel(adhesion="none", swept=swept),
+                                steps_per_period=n_c, lead=lead)
+    model = jaxbed.ContactModel(swept=swept)
+    adhesive = collision.head_on(material, DIAMETER, DIAMETER,
+                                 vc_reference * jnp.asarray(VC_MULTIPLES)[:, None], model=model,
+                                 steps_per_period=n_c, lead=lead)
+    vc = jax.vmap(lambda k: collision.critical_velocity(material, DIAMETER, DIAMETER, model=model,
+                                                        steps_per_period=n_c, lead=k))(lead)
+    restitution = np.asarray(elastic.rebound) / np.asarray(speeds)
     return {
-        **{_restitution_key(v): float(x) for v, x in zip(RESTITUTION_SPEEDS, restitution)},
-        **{_rebound_key(m): float(x) for m, x in zip(VC_MULTIPLES, adhesive.rebound)},
-        "vc": float(vc.velocity),
-        "vc_bracketed": bool(vc.bracketed),
-        "vc_resolution": float(vc.upper / vc.lower - 1.0),
+        **{_restitution_key(v): x.tolist() for v, x in zip(RESTITUTION_SPEEDS, restitution)},
+        **{_rebound_key(m): np.asarray(x).tolist() for m, x in zip(VC_MULTIPLES, adhesive.rebound)},
+        "vc": np.asarray(vc.velocity).tolist(),
+        "vc_bracketed": bool(np.all(vc.bracketed)),
+        "vc_resolution": float(np.max(vc.upper / vc.lower) - 1.0),
     }
 
 
-def time_batch(n_c: int, vc_reference: float, batch: int, repeats: int) -> float:
+def _worst(errors) -> float:
+    """The error of largest magnitude, with its sign."""
+    errors = np.asarray(errors, dtype=float).ravel()
+    return float(errors[np.argmax(np.abs(errors))])
+
+
+def time_batch(n_c: int, vc_reference: float, batch: int, repeats: int, law: str) -> float:
     """Best wall time (s) of `batch` adhesive head-on impacts, speeds 2–20 v_c, after compiling."""
     jax, jnp, jaxbed, collision = _library()
     material = jaxbed.Material()
     speeds = jnp.geomspace(VC_MULTIPLES[0] * vc_reference, VC_MULTIPLES[-1] * vc_reference, batch)
-    run = jax.jit(lambda v: collision.head_on(material, DIAMETER, DIAMETER, v,
+    model = jaxbed.ContactModel(swept=law == "swept")
+    run = jax.jit(lambda v: collision.head_on(material, DIAMETER, DIAMETER, v, model=model,
                                               steps_per_period=n_c))
     return common.best_time(lambda: run(speeds), repeats)
 
@@ -110,25 +128,27 @@ def steps_per_impact(n_c: int) -> int:
     return int(math.ceil(collision.DEFAULT_PERIODS * n_c))
 
 
-def run_worker(settings: Settings, vc_reference: float) -> list[dict]:
-    """All grid measurements in this process's precision."""
+def run_worker(settings: Settings, vc_reference: float, law: str) -> list[dict]:
+    """All grid measurements in this process's precision, with the contact `law`."""
     _, _, jaxbed, _ = _library()
     rows = []
     for n_c in settings.grid:
-        row = {"n_c": n_c, "precision": jaxbed.PRECISION, **measure(n_c, vc_reference)}
-        row["time_s"] = time_batch(n_c, vc_reference, settings.batch, settings.repeats)
+        row = {"n_c": n_c, "precision": jaxbed.PRECISION, "law": law,
+               **measure(n_c, vc_reference, law)}
+        row["time_s"] = time_batch(n_c, vc_reference, settings.batch, settings.repeats, law)
         row["ns_per_collision_step"] = 1e9 * row["time_s"] / (settings.batch * steps_per_impact(n_c))
-        print(f"  {jaxbed.PRECISION} N_c = {n_c}: done", file=sys.stderr, flush=True)
+        print(f"  {jaxbed.PRECISION} {law} N_c = {n_c}: done", file=sys.stderr, flush=True)
         rows.append(row)
     return rows
 
 
-def spawn_worker(precision: str, settings: Settings, quick: bool, vc_reference: float) -> list[dict]:
+def spawn_worker(precision: str, law: str, settings: Settings, quick: bool,
+                 vc_reference: float) -> list[dict]:
     """Run `run_worker` in a fresh process with JAXBED_PRECISION=`precision`."""
     with tempfile.TemporaryDirectory() as tmp:
         out = pathlib.Path(tmp) / "rows.json"
         command = [sys.executable, "-m", "benchmarks.collision_accuracy", "--worker",
-                   "--vc-reference", repr(vc_reference), "--out", str(out)]
+                   "--vc-reference", repr(vc_reference), "--law", law, "--out", str(out)]
         if quick:
             command.append("--quick")
         env = {**os.environ, "JAXBED_PRECISION": precision}
@@ -168,11 +188,13 @@ def reference(settings: Settings) -> dict:
                                                    steps_per_period=n).velocity)
                  for n in settings.ladder]
     vc = richardson(settings.ladder, vc_values)
-    rebounds = [measure(n, vc["value"]) for n in settings.ladder]
+    rebounds = [measure(n, vc["value"]) for n in settings.ladder]  # phases agree there to 1e-7
     out = {"vc": vc, "rebound": [],
-           "restitution_finest": [rebounds[-1][_restitution_key(v)] for v in RESTITUTION_SPEEDS]}
+           "restitution_finest": [float(np.median(rebounds[-1][_restitution_key(v)]))
+                                  for v in RESTITUTION_SPEEDS]}
     for m in VC_MULTIPLES:
-        out["rebound"].append(richardson(settings.ladder, [r[_rebound_key(m)] for r in rebounds]))
+        out["rebound"].append(richardson(settings.ladder,
+                                         [float(np.median(r[_rebound_key(m)])) for r in rebounds]))
     # the period of the v_c impact sets the timestep a bed needs for this accuracy (§7)
     c = jaxbed.materials.pair_constants(material, 0.5 * DIAMETER, 0.5 * DIAMETER)
     out["vc_period_s"] = float(jaxbed.timestep.collision_timestep(
@@ -180,31 +202,46 @@ def reference(settings: Settings) -> dict:
     return out
 
 
-def add_errors(rows: list[dict], ref: dict, restitution: float) -> None:
-    """Signed errors: restitution absolute (worst speed), rebound and v_c relative."""
+def add_errors(rows: list[dict], ref: dict, restitution: float) -> dict:
+    """Signed errors of the worst phase: restitution absolute (worst speed too), rebound and v_c
+    relative; the per-phase values are replaced by their medians and returned, per row."""
+    per_phase = {}
     for row in rows:
-        e_err = np.array([row[_restitution_key(v)] for v in RESTITUTION_SPEEDS]) - restitution
-        row["restitution_error"] = float(e_err[np.argmax(np.abs(e_err))])
+        keys = [_restitution_key(v) for v in RESTITUTION_SPEEDS] + [
+            _rebound_key(m) for m in VC_MULTIPLES] + ["vc"]
+        per_phase[f"{row['precision']} {row['law']} N_c={row['n_c']}"] = {k: row[k] for k in keys}
+        row["restitution_error"] = _worst([np.asarray(row[_restitution_key(v)]) - restitution
+                                           for v in RESTITUTION_SPEEDS])
         for multiple, r_ref in zip(VC_MULTIPLES, ref["rebound"]):
-            row[f"rebound_error_{multiple:g}vc"] = row[_rebound_key(multiple)] / r_ref["value"] - 1.0
-        row["vc_error"] = row["vc"] / ref["vc"]["value"] - 1.0
+            row[f"rebound_error_{multiple:g}vc"] = _worst(
+                np.asarray(row[_rebound_key(multiple)]) / r_ref["value"] - 1.0)
+        row["vc_error"] = _worst(np.asarray(row["vc"]) / ref["vc"]["value"] - 1.0)
+        row["vc_phase_spread"] = float(np.max(row["vc"]) / np.min(row["vc"]) - 1.0)
+        for k in keys:
+            row[k] = float(np.median(row[k]))
+    return per_phase
 
 
-def fitted_order(rows: list[dict], key: str, n_min: int = 50) -> float | None:
-    """Least-squares slope of −log|error| against log N_c for N_c >= n_min (float64 rows)."""
-    pts = [(math.log(r["n_c"]), math.log(abs(r[key]))) for r in rows
-           if r["precision"] == "float64" and r["n_c"] >= n_min and r[key] != 0.0]
+def _of(rows: list[dict], variant=REFERENCE) -> list[dict]:
+    """The rows of one (precision, law) variant, by N_c."""
+    return sorted((r for r in rows if (r["precision"], r["law"]) == tuple(variant)),
+                  key=lambda r: r["n_c"])
+
+
+def fitted_order(rows: list[dict], key: str, variant=REFERENCE, n_min: int = 50) -> float | None:
+    """Least-squares slope of −log|error| against log N_c for N_c >= n_min."""
+    pts = [(math.log(r["n_c"]), math.log(abs(r[key]))) for r in _of(rows, variant)
+           if r["n_c"] >= n_min and r[key] != 0.0]
     if len(pts) < 2:
         return None
     x, y = np.array(pts).T
     return float(-np.polyfit(x, y, 1)[0])
 
 
-def choose_default(rows: list[dict]) -> int | None:
-    """Cheapest float64 N_c whose |v_c error| and that of every larger N_c are within tolerance."""
-    f64 = sorted((r for r in rows if r["precision"] == "float64"), key=lambda r: r["n_c"])
+def choose_default(rows: list[dict], variant=REFERENCE) -> int | None:
+    """Cheapest N_c whose |v_c error| and that of every larger N_c are within tolerance."""
     choice = None
-    for row in reversed(f64):
+    for row in reversed(_of(rows, variant)):
         if abs(row["vc_error"]) > VC_TOLERANCE:
             break
         choice = row["n_c"]
@@ -222,35 +259,36 @@ def plot(rows: list[dict], path: pathlib.Path) -> None:
                for k, m in enumerate(VC_MULTIPLES)]
     series += [("vc_error", "v_c (relative)", "k")]
     fig, axes = plt.subplots(1, 2, figsize=(12, 5.5), sharey=True)
-    for precision, style in zip(PRECISIONS, ("-", "--")):
-        sel = sorted((r for r in rows if r["precision"] == precision), key=lambda r: r["n_c"])
+    styles = dict(zip(VARIANTS, ("-", "--", ":")))
+    for variant, style in styles.items():
+        sel = _of(rows, variant)
         for key, label, color in series:
             err = [max(abs(r[key]), 1e-12) for r in sel]
             kw = dict(color=color, ls=style, marker="o", ms=3)
             axes[0].loglog([r["time_s"] for r in sel], err, label=label, **kw)
             axes[1].loglog([r["n_c"] for r in sel], err, **kw)
-        if precision == "float64":
+        if variant == REFERENCE:
             for r in sel:
                 axes[0].annotate(str(r["n_c"]), (r["time_s"], abs(r["vc_error"])), fontsize=7,
                                  textcoords="offset points", xytext=(3, 3))
     for ax in axes:
-        ax.axhline(VC_TOLERANCE, color="grey", ls=":", lw=1)
+        ax.axhline(VC_TOLERANCE, color="grey", ls="-.", lw=1)
         ax.grid(True, which="both", alpha=0.3)
     axes[0].set_xlabel(f"wall time per batch of {rows[0]['batch']} impacts (s)")
     axes[1].set_xlabel("steps per contact period N_c")
     axes[0].set_ylabel("|error| against the converged float64 reference")
     handles = axes[0].get_lines()[:len(series)]
-    handles += [plt.Line2D([], [], color="grey", ls=style, label=precision)
-                for precision, style in zip(PRECISIONS, ("-", "--"))]
+    handles += [plt.Line2D([], [], color="grey", ls=style, label=" ".join(variant))
+                for variant, style in styles.items()]
     fig.legend(handles=handles, loc="lower center", ncol=4, fontsize=8)
     fig.suptitle("Two-body head-on collision, Table 1 pair of 60 µm spheres "
-                 f"(labels: N_c; dotted: {VC_TOLERANCE:.1%})")
+                 f"(labels: N_c; dash-dotted: {VC_TOLERANCE:.1%})")
     fig.tight_layout(rect=(0, 0.1, 1, 1))
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
 
-COLUMNS = [("n_c", "N_c", "d"), ("precision", "prec", "s"),
+COLUMNS = [("n_c", "N_c", "d"), ("precision", "prec", "s"), ("law", "law", "s"),
            ("restitution_error", "e err", "+.2e")]
 COLUMNS += [(f"rebound_error_{m:g}vc", f"reb {m:g}vc", "+.2e") for m in VC_MULTIPLES]
 COLUMNS += [("vc_error", "v_c err", "+.2e"), ("time_s", "batch (s)", ".4f"),
@@ -263,10 +301,11 @@ def main(argv=None) -> None:
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--vc-reference", type=float, help=argparse.SUPPRESS)
     parser.add_argument("--out", type=pathlib.Path, help=argparse.SUPPRESS)
+    parser.add_argument("--law", default="swept", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     settings = QUICK if args.quick else FULL
     if args.worker:
-        args.out.write_text(json.dumps(run_worker(settings, args.vc_reference)))
+        args.out.write_text(json.dumps(run_worker(settings, args.vc_reference, args.law)))
         return
 
     if os.environ.get("JAXBED_PRECISION", "float64") != "float64":
@@ -276,29 +315,37 @@ def main(argv=None) -> None:
     print(f"reference: float64, N_c = {settings.ladder}", file=sys.stderr, flush=True)
     ref = reference(settings)
     rows = []
-    for precision in PRECISIONS:
-        rows += spawn_worker(precision, settings, args.quick, ref["vc"]["value"])
+    for precision, law in VARIANTS:
+        rows += spawn_worker(precision, law, settings, args.quick, ref["vc"]["value"])
     restitution = float(jaxbed.Material().restitution)
-    add_errors(rows, ref, restitution)
+    per_phase = add_errors(rows, ref, restitution)
     for row in rows:
         row["batch"] = settings.batch
         row["steps_per_impact"] = steps_per_impact(row["n_c"])
 
-    f64 = [r for r in rows if r["precision"] == "float64" and r["n_c"] >= 100]
-    vc_coefficient = float(np.median([r["vc_error"] * r["n_c"] for r in f64])) if f64 else None
-    orders = {key: fitted_order(rows, key) for key, _, _ in COLUMNS[2:-2]}
-    choice = choose_default(rows)
+    summary = {}  # per float64 law: observed orders, the v_c error's C/N_c^p, the cheapest N_c
+    for variant in (v for v in VARIANTS if v[0] == "float64"):
+        orders = {key: fitted_order(rows, key, variant) for key, _, _ in COLUMNS[3:-2]}
+        p = round(orders["vc_error"]) if orders["vc_error"] else None
+        mid = [r for r in _of(rows, variant) if 50 <= r["n_c"] <= 400]
+        summary[" ".join(variant)] = {
+            "observed_orders": orders, "vc_error_order": p,
+            "vc_error_times_n_c_to_the_order": (float(np.median(
+                [r["vc_error"] * r["n_c"] ** p for r in mid])) if mid and p else None),
+            "cheapest_n_c": choose_default(rows, variant)}
+    choice = summary[" ".join(REFERENCE)]["cheapest_n_c"]
     extra = {
         "reference": ref,
-        "observed_orders_float64": orders,
-        "vc_error_times_n_c_float64": vc_coefficient,
+        "summary": summary,
         "default_n_c": choice,
         "load_average_at_start": list(load_start),
+        "per_phase": per_phase,
     }
     settings_doc = {**dataclasses.asdict(settings), "diameter_m": DIAMETER,
                     "restitution": restitution, "restitution_speeds_m_s": RESTITUTION_SPEEDS,
                     "vc_multiples": VC_MULTIPLES, "vc_tolerance": VC_TOLERANCE,
-                    "timed_model": "ContactModel() (constant adhesion, friction)",
+                    "phases_steps_before_contact": PHASES,
+                    "timed_model": "ContactModel(swept=law) (constant adhesion, friction)",
                     "timed_speeds": "geomspace(2 v_c, 20 v_c, batch)"}
     name = f"{NAME}_quick" if args.quick else NAME  # a smoke run keeps the real results
     json_path, _ = common.write_results(name, rows, settings_doc, extra)
@@ -314,19 +361,23 @@ def main(argv=None) -> None:
     print(f"e at N_c = {settings.ladder[-1]}: "
           + ", ".join(f"{x - restitution:+.1e}" for x in ref["restitution_finest"]))
     print(common.format_table(rows, COLUMNS))
-    print("orders seen (float64, fit over N_c >= 50): "
-          + ", ".join(f"{k}: {v:.2f}" for k, v in orders.items() if v is not None))
-    if vc_coefficient is not None:
-        n_needed = vc_coefficient / VC_TOLERANCE
-        print(f"float64 v_c error ≈ {vc_coefficient:+.2f}/N_c: |error| <= {VC_TOLERANCE:.1%} needs "
-              f"N_c >= {n_needed:.0f}, i.e. dt <= T(v_c)/{n_needed:.0f} = "
-              f"{ref['vc_period_s'] / n_needed:.2e} s for this pair (T(v_c) = "
-              f"{ref['vc_period_s']:.3e} s)")
+    for name, result in summary.items():
+        print(f"{name}: orders seen (fit over N_c >= 50): "
+              + ", ".join(f"{k}: {v:.2f}" for k, v in result["observed_orders"].items()
+                          if v is not None))
+        coefficient, p = result["vc_error_times_n_c_to_the_order"], result["vc_error_order"]
+        if coefficient is not None:
+            n_needed = (abs(coefficient) / VC_TOLERANCE) ** (1.0 / p)
+            print(f"  v_c error ≈ {coefficient:+.2f}/N_c^{p}: |error| <= {VC_TOLERANCE:.1%} needs "
+                  f"N_c >= {n_needed:.0f}, i.e. dt <= T(v_c)/{n_needed:.0f} = "
+                  f"{ref['vc_period_s'] / n_needed:.2e} s for this pair (T(v_c) = "
+                  f"{ref['vc_period_s']:.3e} s); cheapest on the grid: {result['cheapest_n_c']}")
     print(f"wrote {json_path}, {json_path.with_suffix('.csv')}, {json_path.with_suffix('.png')}")
     if choice is None:
-        print(f"default N_c: none of {settings.grid} keeps v_c within {VC_TOLERANCE:.1%} (float64)")
+        print(f"default N_c: none of {settings.grid} keeps v_c within {VC_TOLERANCE:.1%}")
     else:
-        print(f"default N_c (cheapest keeping float64 v_c within {VC_TOLERANCE:.1%}): {choice}")
+        print(f"default N_c (cheapest keeping float64 swept v_c within {VC_TOLERANCE:.1%} at "
+              f"every phase): {choice}")
 
 
 if __name__ == "__main__":

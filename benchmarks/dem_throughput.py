@@ -334,7 +334,7 @@ def breakdown(config, state, material, repeats: int = 10) -> list[dict]:
 
     f = jnp.ones((nb.i.shape[0], 3))
     pair_slots = assembly.make_pair_slots(neighbors.periodic_x_displacement(config.box))
-    geometry, constants = pair_slots(b, nb.i, nb.j, nb.j < n, material)
+    geometry, constants = pair_slots(b, nb.i, nb.j, nb.j < n, material, state.dt)
     laws = {friction: jit(make_contact_force(dataclasses.replace(config.model,
                                                                       friction=friction)))
             for friction in (True, False)}

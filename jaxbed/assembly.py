@@ -14,7 +14,7 @@ from jaxbed import materials
 from jaxbed.contact import (ContactForces, ContactGeometry, ContactHistory, ContactModel,
                             make_contact_force, pair_geometry, plane_geometry)
 from jaxbed.contact.vector import cross
-from jaxbed.integrate import Bodies
+from jaxbed.integrate import Bodies, predicted
 from jaxbed.materials import Material, PairConstants
 
 
@@ -32,26 +32,31 @@ class SlotForces(NamedTuple):
 
 
 def make_pair_slots(displacement: Callable):
-    """pair_slots(bodies, i, j, valid, material) -> (ContactGeometry, PairConstants) of the
-    sphere pairs (i, j) (index arrays); `displacement(x_j, x_i)` is x_j − x_i (the minimum image
-    in a periodic box); slots where `valid` is False never touch (§2)."""
+    """pair_slots(bodies, i, j, valid, material, dt) -> (ContactGeometry, PairConstants) of the
+    sphere pairs (i, j) (index arrays), with the velocities predicted at the force time of a
+    step of `dt` (§6); `displacement(x_j, x_i)` is x_j − x_i (the minimum image in a periodic
+    box); slots where `valid` is False never touch (§2)."""
 
-    def pair_slots(b: Bodies, i, j, valid, material: Material):
+    def pair_slots(b: Bodies, i, j, valid, material: Material, dt):
         separation = displacement(b.position[j], b.position[i])
         r_i, r_j = b.radius[i], b.radius[j]
+        v, w = predicted(b, dt)
         g = pair_geometry(separation, b.velocity[i], b.velocity[j], b.spin[i], b.spin[j], r_i,
-                          r_j, valid)
+                          r_j, valid, (v[i], v[j], w[i], w[j]))
         return g, materials.pair_constants(material, r_i, r_j)
 
     return pair_slots
 
 
 def wall_slots(b: Bodies, p, point, inward_normal, valid, material: Material,
-               wall_material: Material | None):
+               wall_material: Material | None, dt):
     """(ContactGeometry, PairConstants) of spheres p (index array) against the planes through
-    `point` with `inward_normal` (per slot); slots where `valid` is False never touch (§2)."""
+    `point` with `inward_normal` (per slot), velocities predicted as in `make_pair_slots`;
+    slots where `valid` is False never touch (§2)."""
     r = b.radius[p]
-    g = plane_geometry(b.position[p], b.velocity[p], b.spin[p], r, point, inward_normal)
+    v, w = predicted(b, dt)
+    g = plane_geometry(b.position[p], b.velocity[p], b.spin[p], r, point, inward_normal,
+                       (v[p], w[p]))
     g = g._replace(overlap=jnp.where(valid, g.overlap, -1.0))
     return g, materials.wall_constants(material, r, wall_material)
 
@@ -62,7 +67,7 @@ def make_pair_forces(model: ContactModel, displacement: Callable):
     pair_slots, contact_force = make_pair_slots(displacement), make_contact_force(model)
 
     def pair_forces(b: Bodies, i, j, valid, history: ContactHistory, material: Material, dt):
-        g, c = pair_slots(b, i, j, valid, material)
+        g, c = pair_slots(b, i, j, valid, material, dt)
         return SlotForces(contact_force(c, g, history, dt), g, c)
 
     return pair_forces
@@ -75,7 +80,7 @@ def make_wall_forces(model: ContactModel):
 
     def wall_forces(b: Bodies, p, point, inward_normal, valid, history: ContactHistory,
                     material: Material, wall_material: Material | None, dt):
-        g, c = wall_slots(b, p, point, inward_normal, valid, material, wall_material)
+        g, c = wall_slots(b, p, point, inward_normal, valid, material, wall_material, dt)
         return SlotForces(contact_force(c, g, history, dt), g, c)
 
     return wall_forces

@@ -6,19 +6,16 @@ of `damping.alpha_from_restitution`. `fit_adhesion` finds (α, Δγ) that reprod
 curve, or Δγ that reproduces a target critical velocity v_c (§4, §10). Every fit minimises in
 log variables with optax L-BFGS inside one jitted `lax.while_loop` (`minimize`).
 
-The discrete collision is a rough function of its parameters (docs/facts.md 'Gradients'): contact
-exit falls between steps, so the rebound carries a step-phase error that changes as a parameter
-moves. Without adhesion the forces vanish at δ = 0 and the error is small (for e = 0.85 up to
-1.4e-5 at N_c = 5000, 9e-7 at 40 000, 3.5e-7 at 80 000); AD gradients are sound (de/dα within
-0.13 % of the DOP853 table's at N_c = 2000), so `fit_alpha` only refines N_c in stages.
-The constant adhesion switches off within one step: the rebound jumps by ≈ F_a Δt/m* whenever
-the number of touching steps changes, and AD, which sees a fixed step count, misses the
-adhesion impulse's change with the contact time. Measured at v = 2 v_c (α = 0.2, Δγ = 1e-4)
-at every N_c from 200 to 5000: AD ∂r/∂ln α = −2.8e-4 and ∂r/∂ln Δγ = +1.8e-5 m/s, against
-−4.1e-4 and −2.2e-4 from the slope across many steps; L-BFGS on the raw rebounds converged
-20–50 % away from the true (α, Δγ). `exit_smoothed` removes that phase (jitter about a smooth
-fit 20× smaller; AD mostly within 10 % of the slope, with rare spikes: 1.8× at one of 11
-points), and `fit_adhesion` fits the smoothed curve.
+The discrete collision is a smooth function of its parameters because the contact law resolves
+contact events inside a step (docs/model.md §6): a contact's start and end move continuously
+with a parameter instead of adding or dropping whole steps. Without adhesion AD gradients were
+already sound (de/dα within 0.13 % of the DOP853 table's at N_c = 2000); with the constant
+adhesion the point law's rebound jumped by ≈ F_a Δt/m* whenever the number of touching steps
+changed, and AD, seeing a fixed step count, missed the adhesion impulse's change with the
+contact time (AD ∂r/∂ln Δγ = +1.8e-5 m/s against −2.2e-4 from the slope across many steps;
+L-BFGS converged 20–50 % away from the true (α, Δγ)). With the swept law, at v = 2 v_c (α = 0.2,
+Δγ = 1e-4, N_c = 200), the rebound lies within 5e-6 (relative) of a quadratic over ±2 % in Δγ
+and AD matches its slope to 1 % at every point.
 """
 
 from __future__ import annotations
@@ -31,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from jaxbed import collision, materials
+from jaxbed import collision
 from jaxbed.contact import ContactModel
 from jaxbed.materials import Material
 
@@ -163,43 +160,19 @@ class AdhesionFit(NamedTuple):
     converged: bool  # as `Minimum.converged`
 
 
-def exit_smoothed(out: collision.Collision, jump, n_steps: int) -> collision.Collision:
-    """`out`, a two-sphere collision run for `n_steps`, with its rebound freed of the exit-step
-    phase of a force that jumps by `jump` (N/kg: force over m*) when δ falls through 0, as the
-    constant adhesion does (§4).
-
-    The run applies that force for contact_time = kΔt. After the exit the spheres fly apart at
-    the rebound speed, and in velocity Verlet already across the step that crosses δ = 0, so
-    the final gap extrapolated back to zero gives the crossing t_exit in [kΔt, (k+1)Δt] (δ
-    interpolated linearly over that step). Subtracting jump·(t_exit − kΔt − Δt/2) from the
-    rebound leaves the phase-averaged discrete map: continuous in the parameters, with the
-    exit's share of d(rebound)/d(parameter) that a fixed count of touching steps misses.
-    """
-    x, r = out.final.position, out.final.radius
-    gap = jnp.linalg.norm(x[..., 0, :] - x[..., 1, :], axis=-1) - r[..., 0] - r[..., 1]
-    speed = jnp.where(out.stuck, 1.0, out.rebound)
-    late = n_steps * out.dt - gap / speed - out.contact_time - 0.5 * out.dt
-    return out._replace(rebound=jnp.where(out.stuck, 0.0, out.rebound - jump * late))
-
-
 def make_rebound_curve(material: Material = Material(), d=60e-6, speeds=0.01, *,
                        model: ContactModel = CONSTANT_ADHESION,
                        steps_per_period: int = 200):
     """Build rebound_curve(alpha, work_of_adhesion) -> Collision of head-on impacts of two
     spheres of diameter `d` (m) at each of `speeds` (m/s), §3–§4 (paper Fig. 5), run for
-    `collision.DEFAULT_PERIODS` contact periods, with the rebound `exit_smoothed` for the
-    constant adhesion's jump at δ = 0."""
+    `collision.DEFAULT_PERIODS` contact periods."""
     speeds = jnp.asarray(speeds, dtype=float)
     n_steps = int(math.ceil(collision.DEFAULT_PERIODS * steps_per_period))
 
     def rebound_curve(alpha, work_of_adhesion):
         m = material.replace(alpha=alpha, work_of_adhesion=work_of_adhesion)
-        out = collision.head_on(m, d, d, speeds, model=model, steps_per_period=steps_per_period,
-                                n_steps=n_steps)
-        if not model.adhesion_model.step_at_contact:
-            return out
-        c = materials.pair_constants(m, 0.5 * d, 0.5 * d)
-        return exit_smoothed(out, materials.pull_off_force(c) / c.m_eff, n_steps)
+        return collision.head_on(m, d, d, speeds, model=model,
+                                 steps_per_period=steps_per_period, n_steps=n_steps)
 
     return rebound_curve
 
@@ -234,9 +207,8 @@ def fit_adhesion(material: Material = Material(), d=60e-6, *, speeds=None, rebou
     - `speeds`, `rebounds` (m/s): a rebound curve (paper Fig. 5). Both α and Δγ are fitted by
       L-BFGS on (ln α, ln Δγ) with the loss of `make_rebound_loss`, which is smooth only away
       from v_c (rebound ∝ √(v − v_c) there, and 0 below): use samples in the bouncing regime,
-      v ≳ 1.5 v_c. The model is the discrete map at `steps_per_period` with its rebound
-      `exit_smoothed` (module docstring): its remaining error is O(Δt) (≈ 1.5 % of the rebound
-      at N_c = 200, 0.3 % at 1000), so fit data measured with a like map, or raise N_c.
+      v ≳ 1.5 v_c. The model is the discrete map at `steps_per_period`, whose error is
+      O(Δt²) (docs/model.md §6), so fit data measured with a like map, or raise N_c.
     - `critical_velocity` (m/s): the smallest sticking-free head-on speed (paper Fig. 4). One
       number fixes one parameter, so α is held (`alpha_init`, else the material's) and Δγ is
       fitted. `collision.critical_velocity` is a bisection, not differentiable; instead the

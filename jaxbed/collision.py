@@ -1,9 +1,9 @@
 """Two-body collision studies (paper 'Individual contacts'; docs/model.md §2–§7, §10).
 
 Each study integrates a sphere–sphere (or sphere–wall, `d2=None`) pair with the same contact
-function and integrator the bed uses. The frame: the projectile (1) starts at the origin, its
-target below it, the relative velocity of 1 against its target is
-`speed · (−ẑ + tan(angle) x̂)`; speeds are relative normal approach speeds (m/s), angles are
+function and integrator the bed uses. The frame: the projectile (1) starts `lead` steps of
+approach above its target (the phase inside a step at which the interaction starts), the
+relative velocity of 1 against its target is `speed · (−ẑ + tan(angle) x̂)`; speeds are relative normal approach speeds (m/s), angles are
 from the normal (rad). Unless `dt` is given, Δt follows §7 from the impact's largest overlap
 with `steps_per_period` (N_c) steps per equivalent-spring period, and the run lasts
 `periods` such periods. Scalar arguments are broadcast: array speeds, angles or diameters give
@@ -26,9 +26,10 @@ from jaxbed.materials import Material
 
 DEFAULT_PERIODS = 3.0
 # N_c of the two-body studies: the cheapest of benchmarks/collision_accuracy.py's grid that keeps
-# v_c within 0.5 % of its converged value (v_c error ≈ +3.25/N_c at e = 0.85, first order: the
-# constant adhesion switches on and off within a step). The bed keeps §7's N_c ≈ 50.
-DEFAULT_STEPS_PER_PERIOD = 800
+# v_c within 0.5 % of its converged value at every contact phase (second order, §6; it was 800
+# while the constant adhesion's switch inside a step left a first-order error). The bed's too.
+DEFAULT_STEPS_PER_PERIOD = 50
+DEFAULT_LEAD = 0.5  # steps of free flight before the interaction starts: the contact begins mid-step
 
 
 class Collision(NamedTuple):
@@ -45,7 +46,7 @@ class Collision(NamedTuple):
     history: Any  # per step (time, overlap, normal force f_n, tangential force) if asked, else None
 
 
-def _setup(material, d1, d2, speed, angle, wall_material, model, steps_per_period, dt):
+def _setup(material, d1, d2, speed, angle, wall_material, model, steps_per_period, dt, lead):
     r1 = 0.5 * d1
     start = model.adhesion_model.interaction_start(materials.wall_constants(material, r1))
     rel = jnp.stack([speed * jnp.tan(angle), 0.0 * speed, -speed])
@@ -67,6 +68,7 @@ def _setup(material, d1, d2, speed, angle, wall_material, model, steps_per_perio
     if dt is None:
         f_adh = model.adhesion_model.pull_off_force(c)
         dt = timestep.collision_timestep(speed, c, f_adh, steps_per_period)
+    position = position.at[0, 2].add(lead * speed * dt)  # the interaction starts `lead` steps in
     zeros = jnp.zeros_like(position)
     bodies = Bodies(position, velocity, zeros, radius, mass, zeros, zeros)
     return bodies, start, dt
@@ -96,11 +98,11 @@ def _make_forces(model: ContactModel, wall: bool, start):
 
 @functools.partial(jax.jit, static_argnames=("model", "steps_per_period", "periods", "n_steps",
                                              "history"))
-def _impact(material, d1, d2, speed, angle, wall_material, dt, model, steps_per_period, periods,
-            n_steps, history):
+def _impact(material, d1, d2, speed, angle, wall_material, dt, lead, model, steps_per_period,
+            periods, n_steps, history):
     wall = d2 is None
     bodies, start, dt = _setup(material, d1, d2, speed, angle, wall_material, model,
-                               steps_per_period, dt)
+                               steps_per_period, dt, lead)
     n_steps = n_steps or int(math.ceil(periods * steps_per_period))
     forces = _make_forces(model, wall, start)
     step = make_velocity_verlet(lambda b, hist, dt: forces(b, hist, material, wall_material, dt))
@@ -149,15 +151,16 @@ def oblique(material: Material, d1, d2, speed, angle, *, model: ContactModel = C
             wall_material: Material | None = None,
             steps_per_period: int = DEFAULT_STEPS_PER_PERIOD,
             periods: float = DEFAULT_PERIODS, dt=None, n_steps: int | None = None,
-            history: bool = False) -> Collision:
-    """Impact at normal approach `speed` (m/s) and `angle` from the normal (rad); d2=None: a wall."""
+            history: bool = False, lead=DEFAULT_LEAD) -> Collision:
+    """Impact at normal approach `speed` (m/s) and `angle` from the normal (rad); d2=None: a wall.
+    The interaction starts `lead` steps after t = 0 (its phase inside a step; array: broadcast)."""
     if d2 is None:
-        fn = lambda a, v, th: _impact(material, a, None, v, th, wall_material, dt, model,
-                                      steps_per_period, periods, n_steps, history)
-        return _broadcast_call(fn, d1, speed, angle)
-    fn = lambda a, b, v, th: _impact(material, a, b, v, th, wall_material, dt, model,
-                                     steps_per_period, periods, n_steps, history)
-    return _broadcast_call(fn, d1, d2, speed, angle)
+        fn = lambda a, v, th, k: _impact(material, a, None, v, th, wall_material, dt, k, model,
+                                         steps_per_period, periods, n_steps, history)
+        return _broadcast_call(fn, d1, speed, angle, lead)
+    fn = lambda a, b, v, th, k: _impact(material, a, b, v, th, wall_material, dt, k, model,
+                                        steps_per_period, periods, n_steps, history)
+    return _broadcast_call(fn, d1, d2, speed, angle, lead)
 
 
 def head_on(material: Material, d1, d2, speed, **options) -> Collision:

@@ -27,7 +27,7 @@ from jax.ops import segment_sum
 from jaxbed import assembly, materials, neighbors, timestep
 from jaxbed.contact import ContactHistory, ContactModel
 from jaxbed.contact.normal import hertz_energy
-from jaxbed.integrate import Bodies, half_kick, kinetic_energy, make_velocity_verlet
+from jaxbed.integrate import Bodies, half_kick, kinetic_energy, make_velocity_verlet, predicted
 from jaxbed.materials import GRAVITY, Material
 
 
@@ -209,6 +209,17 @@ def any_member(member_axis: str | None):
     return lambda flag: jax.lax.pmax(flag.astype(jnp.int32), member_axis) > 0
 
 
+def kick_sweep(config: DEMConfig, state: ParticleState):
+    """Bound on the overlap w = ½|v̂_n|Δt a slot's kick window sweeps at the coming step (§6):
+    Δt max_k |v̂_k| (the predicted velocities; spins move no contact point along n̂); 0 for the
+    point law."""
+    if not config.model.swept:
+        return 0.0
+    b = half_kick(state.bodies, state.dt)
+    velocity, _ = predicted(jax.lax.stop_gradient(b), state.dt)
+    return state.dt * jnp.sqrt(jnp.max(jnp.sum(velocity * velocity, -1)))
+
+
 def make_refresh(config: DEMConfig, fns: neighbors.NeighborFns, member_axis: str | None = None):
     """refresh(state) -> state whose lists hold every pair that can touch at the coming step's
     force evaluation: rebuilt there (springs carried over, §5) when some particle will have moved
@@ -217,12 +228,13 @@ def make_refresh(config: DEMConfig, fns: neighbors.NeighborFns, member_axis: str
     across = any_member(member_axis)
 
     def needs(state: ParticleState):
-        return across(fns.needs_rebuild(state.neighbors, drifted_position(config, state)))
+        return across(fns.needs_rebuild(state.neighbors, drifted_position(config, state),
+                                        kick_sweep(config, state)))
 
     def refresh(state: ParticleState):
         nb, pair_history, wall_history = fns.update(
             state.neighbors, drifted_position(config, state), state.bodies.radius,
-            state.pair_history, state.wall_history, across)
+            state.pair_history, state.wall_history, across, kick_sweep(config, state))
         return state._replace(neighbors=nb, pair_history=pair_history, wall_history=wall_history)
 
     return refresh, needs
@@ -342,9 +354,10 @@ def contacts(config: DEMConfig, state: ParticleState, material: Material,
     """Overlaps δ and pair constants on the lists (§2)."""
     b, nb = state.bodies, state.neighbors
     pair_slots = assembly.make_pair_slots(neighbors.periodic_x_displacement(config.box))
-    g, pc = pair_slots(b, nb.i, nb.j, nb.j < b.position.shape[0], material)
+    g, pc = pair_slots(b, nb.i, nb.j, nb.j < b.position.shape[0], material, 0.0)
     if config.walls:
-        gw, cw = assembly.wall_slots(b, *_wall_arrays(config, b, nb), material, wall_material)
+        gw, cw = assembly.wall_slots(b, *_wall_arrays(config, b, nb), material, wall_material,
+                                     0.0)
         return Contacts(g.overlap, pc, gw.overlap, cw)
     empty = jnp.zeros((0,))
     return Contacts(g.overlap, pc, empty, materials.wall_constants(material, empty, wall_material))

@@ -30,6 +30,14 @@ def half_kick(b: Bodies, dt) -> Bodies:
                       spin=b.spin + h * b.torque / inertia(b)[:, None])
 
 
+def predicted(b: Bodies, dt):
+    """(velocity, spin) at the force time of a step, predicted from the half-step ones and the
+    last forces, v + ½Δt F/m (§6): what the dashpots see."""
+    h = 0.5 * dt
+    return (b.velocity + h * b.force / b.mass[:, None],
+            b.spin + h * b.torque / inertia(b)[:, None])
+
+
 def make_velocity_verlet(force_fn: Callable):
     """step(bodies, aux, dt) -> (bodies, aux, extra).
 

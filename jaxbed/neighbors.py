@@ -21,7 +21,8 @@ A small skin makes few slots (a settled Table 1 bed: 3.4 pairs per particle with
 cheap (the `settle` scene runs 1.6× faster at skin 2 µm, list_skin 12 µm than at 12 µm, 12 µm:
 benchmarks/list_skins.py).
 The slots are rebuilt from the candidates when some particle has moved more than skin/2 since the
-last slot rebuild (a filter and a sort: about one step's cost); the candidates are rebuilt with the
+last slot rebuild (less half the overlap a kick window sweeps, docs/model.md §6: a pair that close
+already feels the contact it starts inside the step) (a filter and a sort: about one step's cost); the candidates are rebuilt with the
 cell list (≈ ten steps' cost) only at a slot rebuild where some particle has moved more than
 (list_skin − skin)/2 since the last cell-list build. A pair missing from the candidates was
 farther apart than 2 r_max + reach + list_skin then, so it is still farther than
@@ -256,9 +257,9 @@ def check_cell_list(box, cutoff: float) -> None:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class NeighborFns:
-    """For one spec: rebuild(nb, position, radius) -> nb; needs_rebuild(nb, position) -> bool;
-    update(nb, position, radius, pair_memory, wall_memory, any_member=None) -> (nb, pair_memory,
-    wall_memory); `any_member` turns a flag into "any member's flag" in a batch (see
+    """For one spec: rebuild(nb, position, radius) -> nb; needs_rebuild(nb, position, sweep=0)
+    -> bool; update(nb, position, radius, pair_memory, wall_memory, any_member=None, sweep=0)
+    -> (nb, pair_memory, wall_memory); `any_member` turns a flag into "any member's flag" in a batch (see
     `jaxbed.ensemble`), so that the rebuild stays a branch there."""
 
     spec: NeighborSpec
@@ -296,11 +297,12 @@ def _jax_md_lists(box: tuple, cutoff: float, all_pairs: bool):
         format=partition.NeighborListFormat.OrderedSparse)
 
 
-def _close_pairs(spec: NeighborSpec, position, radius, receiver, sender):
-    """Of jax-md's candidates, those closer than r_i + r_j + reach + skin."""
+def _close_pairs(spec: NeighborSpec, position, radius, receiver, sender, margin=None):
+    """Of jax-md's candidates, those closer than r_i + r_j + reach + margin (default: skin)."""
     n = position.shape[0]
     d = periodic_x_displacement(spec.box)(position[receiver], position[sender])
-    reach = radius[sender] + radius[receiver] + spec.reach + spec.skin
+    margin = spec.skin if margin is None else margin
+    reach = radius[sender] + radius[receiver] + spec.reach + margin
     return (receiver < n) & (jnp.sum(d * d, -1) < reach * reach)
 
 
@@ -325,17 +327,17 @@ def _make_candidates(spec: NeighborSpec, template):
 
 
 def _make_wall_slots(spec: NeighborSpec, n: int):
-    """wall_slots(position, radius) -> (particle, wall, overflow) of the spheres within the
-    skin (and the adhesion reach) of a wall, in particle order."""
+    """wall_slots(position, radius, margin) -> (particle, wall, overflow) of the spheres within
+    `margin` (and the adhesion reach) of a wall, in particle order."""
     points, normals = wall_planes(spec.box)
     _, empty_wall = empty_keys(n)
 
-    def wall_slots(position, radius):
+    def wall_slots(position, radius, margin):
         if not spec.walls:
             return jnp.zeros((0,), jnp.int32), jnp.zeros((0,), jnp.int32), jnp.array(False)
         gap = (jnp.einsum("nk,wk->nw", position, normals) - jnp.sum(points * normals, -1)
                - radius[:, None])
-        near = (gap < spec.skin + spec.reach).reshape(-1)
+        near = (gap < margin + spec.reach).reshape(-1)
         (flat,) = jnp.nonzero(near, size=spec.capacities.walls, fill_value=empty_wall)
         flat = flat.astype(jnp.int32)
         return flat // N_WALLS, flat % N_WALLS, jnp.sum(near) > spec.capacities.walls
@@ -344,14 +346,16 @@ def _make_wall_slots(spec: NeighborSpec, n: int):
 
 
 def _make_slots(spec: NeighborSpec, n: int):
-    """slots(nb, position, radius) -> nb with the pair and wall slots at `position` from the
-    candidates, sorted by pair, overflow flags accumulated."""
+    """slots(nb, position, radius, margin=None) -> nb with the pair and wall slots at `position`
+    from the candidates (gaps below reach + margin, default the skin), sorted by pair, overflow
+    flags accumulated."""
     caps = spec.capacities
     empty_pair, _ = empty_keys(n)
     wall_slots = _make_wall_slots(spec, n)
 
-    def slots(nb: Neighbors, position, radius) -> Neighbors:
-        keep = _close_pairs(spec, position, radius, nb.candidate_j, nb.candidate_i)
+    def slots(nb: Neighbors, position, radius, margin=None) -> Neighbors:
+        margin = spec.skin if margin is None else margin
+        keep = _close_pairs(spec, position, radius, nb.candidate_j, nb.candidate_i, margin)
         keys = jnp.sort(jnp.where(keep, nb.candidate_i.astype(jnp.int64) * (n + 1)
                                   + nb.candidate_j, empty_pair))
         if keys.shape[0] < caps.pairs:
@@ -359,7 +363,7 @@ def _make_slots(spec: NeighborSpec, n: int):
         keys = keys[:caps.pairs]
         i, j = (keys // (n + 1)).astype(jnp.int32), (keys % (n + 1)).astype(jnp.int32)
         table, partner_overflow = partner_table(i, j, n, caps.partners)
-        wall_particle, wall, wall_overflow = wall_slots(position, radius)
+        wall_particle, wall, wall_overflow = wall_slots(position, radius, margin)
         error = (nb.error
                  | jnp.where(jnp.sum(keep) > caps.pairs, jnp.uint8(OVERFLOW.pairs), jnp.uint8(0))
                  | jnp.where(wall_overflow, jnp.uint8(OVERFLOW.walls), jnp.uint8(0))
@@ -374,8 +378,6 @@ def _make_slots(spec: NeighborSpec, n: int):
 def _build_functions(spec: NeighborSpec, n: int, template) -> NeighborFns:
     candidates, slots = _make_candidates(spec, template), _make_slots(spec, n)
     displacement = periodic_x_displacement(spec.box)
-    half_skin_sq = (0.5 * spec.skin) ** 2
-    spare_sq = (0.5 * (spec.candidate_skin - spec.skin)) ** 2
 
     def rebuild(nb: Neighbors, position, radius) -> Neighbors:
         """Fresh candidates and slots at `position` (x already wrapped)."""
@@ -384,24 +386,34 @@ def _build_functions(spec: NeighborSpec, n: int, template) -> NeighborFns:
     def moved_sq(reference, position):
         return jnp.max(jnp.sum(displacement(position, reference) ** 2, -1))
 
-    def needs_rebuild(nb: Neighbors, position):
-        """Some particle moved more than skin/2 since the last slot rebuild."""
-        return moved_sq(nb.reference_position, position) > half_skin_sq
+    def moved_beyond(reference, position, distance):
+        """Some particle moved more than `distance` (>= 0; always, if negative)."""
+        return (distance < 0) | (moved_sq(reference, position) > distance * distance)
 
-    def update(nb: Neighbors, position, radius, pair_memory, wall_memory, any_member=None):
-        """Rebuild the slots if `needs_rebuild` (and the candidates first if some particle has
-        moved more than (list_skin − skin)/2 since they were built), carrying the memories to
-        the new slots. Returns (nb, pair_memory, wall_memory)."""
+    def needs_rebuild(nb: Neighbors, position, sweep=0.0):
+        """Some particle moved more than (skin − sweep)/2 since the last slot rebuild: then a
+        pair outside the slots may be closer than `sweep`, the overlap a step's kick window
+        sweeps (docs/model.md §6), at `position`."""
+        return moved_beyond(nb.reference_position, position, 0.5 * (spec.skin - sweep))
+
+    def update(nb: Neighbors, position, radius, pair_memory, wall_memory, any_member=None,
+               sweep=0.0):
+        """Rebuild the slots if `needs_rebuild`, within max(skin, sweep) of touching (and the
+        candidates first if some particle has moved more than (list_skin − that)/2 since they
+        were built), carrying the memories to the new slots. Returns (nb, pair_memory,
+        wall_memory)."""
         across = any_member or (lambda flag: flag)
+        margin = jnp.maximum(spec.skin, sweep)
 
         def fresh(args):
             nb, pair_memory, wall_memory = args
-            stale = across(moved_sq(nb.candidate_reference, position) > spare_sq)
+            stale = across(moved_beyond(nb.candidate_reference, position,
+                                        0.5 * (spec.candidate_skin - margin)))
             new = jax.lax.cond(stale, lambda nb: candidates(nb, position), lambda nb: nb, nb)
-            new = slots(new, position, radius)
+            new = slots(new, position, radius, margin)
             return (new, *remap_memories(nb, new, pair_memory, wall_memory, n))
 
-        return jax.lax.cond(across(needs_rebuild(nb, position)), fresh, lambda args: args,
+        return jax.lax.cond(across(needs_rebuild(nb, position, sweep)), fresh, lambda args: args,
                             (nb, pair_memory, wall_memory))
 
     return NeighborFns(spec, rebuild, needs_rebuild, update)

@@ -54,19 +54,21 @@ def test_restitution_gradient_matches_the_table_slope():
     assert float(slope) == pytest.approx(float(table), rel=5e-3)  # measured: 1.3e-3
 
 
-def test_smoothed_rebound_gradient_matches_the_slope_across_many_steps():
-    # Over ±2 % in Δγ the contact gains and loses dozens of steps; the raw rebound jumps by
-    # ≈ F_a Δt/m* at each and its AD gradient is −1.3e-5 m/s per unit ln Δγ against a slope of
-    # −2.2e-4 (residual about the fit 9.4e-4 of the rebound). The smoothed rebound: residual
-    # 4.7e-5; AD within 10 % of the slope at most points (one spike of 1.8× in 11), median 0.95.
-    curve = calibrate.make_rebound_curve(Material(), D, 2 * 5.6e-4, steps_per_period=1000)
+def test_rebound_gradient_matches_the_slope_across_many_steps():
+    # Over ±2 % in Δγ the contact gains and loses dozens of steps. The point law's rebound
+    # jumped by ≈ F_a Δt/m* at each (residual about a quadratic 9.4e-4 of the rebound, AD
+    # −1.3e-5 m/s per unit ln Δγ against a slope of −2.2e-4). The swept law (docs/model.md §6)
+    # moves the contact's end continuously: measured residual 5e-6, AD within 0.3 % of the
+    # quadratic's local slope at every point.
+    curve = calibrate.make_rebound_curve(Material(), D, 2 * 5.6e-4, steps_per_period=200)
     rebound = lambda log_gamma: curve(TRUE_ALPHA, TRUE_GAMMA * jnp.exp(log_gamma)).rebound
     h = jnp.linspace(-0.02, 0.02, 21)
     values = np.asarray(jax.vmap(rebound)(h))
     quadratic = np.polyfit(np.asarray(h), values, 2)
-    assert np.std(values - np.polyval(quadratic, h)) < 2e-4 * values.mean()
+    assert np.std(values - np.polyval(quadratic, h)) < 2e-5 * values.mean()
     gradients = np.asarray(jax.vmap(jax.grad(rebound))(h))
-    assert np.median(gradients) == pytest.approx(np.polyval(np.polyder(quadratic), 0.0), rel=0.1)
+    np.testing.assert_allclose(gradients, np.polyval(np.polyder(quadratic), np.asarray(h)),
+                               rtol=0.02)
 
 
 @pytest.fixture(scope="module")
@@ -81,12 +83,13 @@ def target_curve():
 
 
 def test_fit_adhesion_recovers_alpha_and_work_of_adhesion(target_curve):
-    # The targets carry the raw map's exit-step jitter (±F_a Δt/2m*, ≈ 0.4 % of the rebound
-    # at N_c = 200), which the smoothed model does not: measured errors 0.18 % in α, 0.77 % in Δγ.
+    # The targets are the same discrete map the fit runs (N_c = 200, swept law, smooth in its
+    # parameters): measured errors 1.2e-9 in α, 4.1e-9 in Δγ (the point law's exit-step jitter
+    # had left 0.18 % and 0.77 % after smoothing).
     speeds, rebounds = target_curve
     fit = calibrate.fit_adhesion(Material(), D, speeds=speeds, rebounds=rebounds)
-    assert fit.alpha == pytest.approx(TRUE_ALPHA, rel=5e-3)
-    assert fit.work_of_adhesion == pytest.approx(TRUE_GAMMA, rel=2e-2)
+    assert fit.alpha == pytest.approx(TRUE_ALPHA, rel=1e-6)
+    assert fit.work_of_adhesion == pytest.approx(TRUE_GAMMA, rel=1e-6)
     assert fit.loss_history[-1] < 1e-3 * fit.loss_history[0]
     history = fit.loss_history
     # non-increasing up to the smoothed rebound's rounding (≈ 1e-7 of the loss at the floor)

@@ -22,7 +22,7 @@ NO_ADHESION = ContactModel(adhesion="none")
 
 # --- restitution without adhesion (§3) ---------------------------------------------------------
 
-FINE_STEPS = 40000  # N_c for the restitution tests: see test_restitution_is_e_at_every_scale
+FINE_STEPS = 2000  # N_c for the restitution tests: see test_restitution_is_e_at_every_scale
 FINE_PERIODS = 0.6  # the contact lasts < 0.48 equivalent periods for e >= 0.85
 
 _fine_pair = jax.jit(jax.vmap(lambda e_mod, e, d1, d2, v: collision.head_on(
@@ -59,11 +59,10 @@ def test_restitution_is_e_at_every_scale(fine_runs):
 
     Scaling δ by (m* v²/K_n)^{2/5} and time by (m*²/(K_n² v))^{1/5} maps every such impact, and
     the §7 timestep with it, onto one dimensionless discrete problem, so the ratio is the same
-    for all samples to rounding (checked to 1e-9). Its distance from e comes from contact exit
-    falling inside a step, where the force ∝ δ^{1/4}: the error is irregular in N_c, within an
-    envelope measured as 0.4–0.5 N_c^{-1.25} for e = 0.85 (max over N_c in 8000–16000: 5.9e-6;
-    16000–32000: 1.6e-6; 32000–64000: 6.2e-7; 3.4e-7 at 40000), so N_c = 40000 meets §3's 1e-6
-    wherever the exit lands; α = 0 (e = 1) converges much faster (~2e-11 here).
+    for all samples to rounding (checked to 1e-9). Its distance from e is second order,
+    ≈ 0.15/N_c² for e = 0.85 with the swept law (docs/model.md §6; the point law's was irregular
+    in N_c, within 0.4–0.5 N_c^{-1.25}, and needed N_c = 40 000 for §3's 1e-6), so N_c = 2000
+    meets 1e-6 wherever the contact starts and ends (measured 3.5e-8; e = 1: 5e-12).
     """
     for runs in (fine_runs["pair"], fine_runs["wall"]):
         ratio = np.asarray(runs.rebound) / fine_runs["v"]
@@ -193,18 +192,22 @@ def test_angular_momentum_balance(oblique_runs):
     mass, radius = np.asarray(b.mass), np.asarray(b.radius)
     x, v, w = np.asarray(b.position), np.asarray(b.velocity), np.asarray(b.spin)
     final = np.sum(mass[..., None] * np.cross(x, v) + np.asarray(inertia(b))[..., None] * w, axis=1)
-    # start: 1 at the origin, 2 touching below it, zero total momentum: L = m*(x₁ − x₂)×v_rel
-    m_eff = mass[:, 0] * mass[:, 1] / mass.sum(1)
-    initial_y = m_eff * (radius[:, 0] + radius[:, 1]) * SPEED * np.tan(np.asarray(ANGLES))
+    # start: 1 at `lead` steps of approach above touching 2, zero total momentum:
+    # L = m*(x₁ − x₂)×v_rel
     time, overlap, f_n, f_t = (np.asarray(x) for x in oblique_runs.history)
     dt = np.asarray(oblique_runs.dt)
     np.testing.assert_allclose(time[:, 0], dt)
-    contact = radius[:, 0] + radius[:, 1]  # it did start touching: after one free drift,
-    drifted = np.hypot(contact - SPEED * dt, SPEED * np.tan(np.asarray(ANGLES)) * dt)
+    contact = radius[:, 0] + radius[:, 1]
+    m_eff = mass[:, 0] * mass[:, 1] / mass.sum(1)
+    lead = collision.DEFAULT_LEAD * SPEED * dt
+    initial_y = m_eff * (contact + lead) * SPEED * np.tan(np.asarray(ANGLES))
+    # the first free drift takes it (1 − lead) steps into the contact
+    drifted = np.hypot(contact + lead - SPEED * dt, SPEED * np.tan(np.asarray(ANGLES)) * dt)
     np.testing.assert_allclose(overlap[:, 0], contact - drifted, rtol=1e-6)
     predicted = dt * np.sum(np.where(overlap > 0, overlap, 0.0) * _normal_cross_tangential(f_t), -1)
     change = final[:, 1] - initial_y
-    np.testing.assert_allclose(change, predicted, rtol=1e-9)  # measured 3e-11
+    # measured 2e-9 of the change, 6e-14 of L itself: the rounding of initial_y
+    np.testing.assert_allclose(change, predicted, rtol=1e-8, atol=1e-12 * np.abs(initial_y).max())
     assert np.all(np.abs(predicted) > 1e-5 * np.abs(initial_y))  # 3.5e-5, 5e-4: far above rounding
     assert np.all(np.abs(final[:, [0, 2]]) <= 1e-12 * np.abs(initial_y)[:, None])
 
@@ -277,10 +280,11 @@ def _dimensionless_critical_velocity(alpha):
 
 def test_critical_velocity_converges(critical):
     """Under Δt refinement v_c converges to the continuous problem's V_c(α) × velocity_scale
-    (V_c by DOP853, independent of the library's integrator), at first order, since the
-    constant adhesion switches on and off as a step in δ: the error halves with each halving
-    of Δt (measured ratios 1.94, 1.95 and 2.02 from N_c = 25 to 200, 1.6 % left at N_c = 200;
-    V_c(α(0.85)) = 0.9452248, v_c = 0.2163 mm/s for the Table 1 pair)."""
+    (V_c by DOP853, independent of the library's integrator) at second order: the forces are
+    swept over each kick window and the dashpot solved at the force time (§6), so the constant
+    adhesion's switch inside a step no longer leaves a first-order error (before that: ratios
+    ≈ 2, 1.6 % left at N_c = 200). V_c(α(0.85)) = 0.9452248, v_c = 0.2163 mm/s for the Table 1
+    pair."""
     for r in critical.values():
         assert np.all(np.asarray(r.bracketed))
         assert np.all(np.asarray(r.upper / r.lower) < 1 + 1e-6)  # bisection resolution
@@ -289,13 +293,12 @@ def test_critical_velocity_converges(critical):
         Material(youngs_modulus=e, work_of_adhesion=g, density=rho), s * VC_D1, s * VC_D2))(
         VC_E, VC_DGAMMA, VC_RHO, VC_SIZE))
     v = np.array([np.asarray(critical[n].velocity) for n in VC_STEPS]) / scale  # (N_c, rows)
-    error = v - limit
-    assert np.all(error > 0)  # the discrete pair sticks a little more
+    error = v / limit - 1.0
     ratio = error[:-1] / error[1:]
-    assert np.all((ratio > 1.7) & (ratio < 2.3))
-    assert np.all(error[-1] < 0.02 * limit)
-    richardson = 2 * v[-1] - v[-2]  # removes the first-order term
-    np.testing.assert_allclose(richardson, limit, rtol=1e-3)
+    assert np.all((ratio > 3.0) & (ratio < 5.5)), (error, ratio)
+    assert np.all(np.abs(error[VC_STEPS.index(50)]) < 0.005), error
+    richardson = (4 * v[-1] - v[-2]) / 3  # removes the second-order term
+    np.testing.assert_allclose(richardson, limit, rtol=1e-4)  # measured 3.8e-5; raw 2e-4 at 200
 
 
 def test_critical_velocity_scaling(critical):
@@ -378,3 +381,30 @@ def test_gradients_match_finite_differences():
     assert np.all(np.isfinite(jac))
     assert np.all(np.abs(jac[:, :, 0]) > 0)  # the rebound depends on every parameter
     assert np.all(jac[:, 0, 1] == 0)  # head-on: no tangential velocity at all
+
+
+# --- contact events inside a step (§6) ---------------------------------------------------------
+
+def test_rebound_is_smooth_in_the_phase_of_contact_start():
+    """Where inside a step the contact starts (`lead`, in steps) must not matter, and AD must
+    see what finite differences see as the start moves across step boundaries. Adhesive
+    head-on at 2 v_c, N_c = 50: the swept law's rebound varies by 0.094 % over the phases and
+    AD matches central differences to 1.3e-4; the point law (`swept=False`) varies by 7.8 %
+    and jumps where a step boundary passes (there FD −3.7e-2 m/s per step against AD 3.4e-5)."""
+    leads = np.linspace(0.55, 1.45, 7)
+    h = 1e-4
+
+    def rebound(swept):
+        model = ContactModel(swept=swept)
+        return jax.jit(jax.vmap(jax.value_and_grad(lambda k: collision.head_on(
+            TABLE1, 60e-6, 60e-6, 2 * 2.1635e-4, steps_per_period=50, lead=k,
+            model=model).rebound)))
+
+    value, ad = (np.asarray(x) for x in rebound(True)(leads))
+    upper, _ = rebound(True)(leads + h)
+    lower, _ = rebound(True)(leads - h)
+    fd = (np.asarray(upper) - np.asarray(lower)) / (2 * h)
+    assert np.ptp(value) < 2e-3 * value.mean()
+    np.testing.assert_allclose(ad, fd, rtol=0, atol=1e-3 * np.abs(fd).max())
+    point, _ = rebound(False)(leads)
+    assert np.ptp(np.asarray(point)) > 3e-2 * np.mean(point)

@@ -11,7 +11,7 @@ from scipy.integrate import quad
 
 from jaxbed import ContactModel, Material, materials
 from jaxbed.contact import (ContactGeometry, ContactHistory, adhesion, make_contact_force, normal,
-                            pair_geometry, plane_geometry, tangential, torques)
+                            pair_geometry, plane_geometry, tangential, torques, window)
 
 TABLE1 = Material()
 R1, R2 = 27e-6, 33e-6
@@ -56,15 +56,17 @@ def _touching_geometry(overlap, approach, slide):
 @pytest.mark.parametrize("coulomb", ["tsuji", "net", "offset"])
 def test_slip_caps_tangential_force(coulomb):
     """Sliding fast: |f_t| = μ_f × (f_n, f_n − F_a or f_n + 2F_a), f_t opposes the slip, and the
-    spring keeps the whole Coulomb force, ξ = −f_t/k_t."""
+    spring keeps the whole Coulomb force, ξ = −f_t/k_t. (f_n is the force-time value, §6:
+    within 1 % of the point value here, w/δ = 1e-2.)"""
     overlap, approach = 2e-8, 0.05
-    fn = PAIR.k_n * overlap**1.5 + PAIR.alpha * math.sqrt(PAIR.m_eff * PAIR.k_n) * overlap**0.25 * approach
+    point = PAIR.k_n * overlap**1.5 + PAIR.alpha * math.sqrt(PAIR.m_eff * PAIR.k_n) * overlap**0.25 * approach
     fa = 2 * math.pi * PAIR.r_eff * PAIR.work_of_adhesion
-    limit = {"tsuji": fn, "net": abs(fn - fa), "offset": fn + 2 * fa}[coulomb]
     f = make_contact_force(ContactModel(coulomb=coulomb))(
         PAIR, _touching_geometry(overlap, approach, 1.0), ContactHistory.zeros(), DT)
+    fn = float(f.normal_force)
+    limit = {"tsuji": fn, "net": abs(fn - fa), "offset": fn + 2 * fa}[coulomb]
     assert bool(f.slipping)
-    assert float(f.normal_force) == pytest.approx(fn, rel=1e-13)
+    assert fn == pytest.approx(point, rel=1e-2) and fn != point
     assert float(f.adhesion) == pytest.approx(fa, rel=1e-13)
     assert float(jnp.linalg.norm(f.tangential)) == pytest.approx(PAIR.friction * limit, rel=1e-12)
     assert float(f.tangential[0]) < 0 and float(abs(f.tangential[1]) + abs(f.tangential[2])) == 0
@@ -87,11 +89,13 @@ def test_sticking_spring_is_mindlin_with_dashpot():
 
 @pytest.mark.parametrize("model", adhesion.MODELS)
 def test_no_spring_and_no_friction_outside_contact(model):
-    """A stored ξ is dropped once δ <= 0; DMT still attracts along n̂ there, the others give 0."""
+    """A stored ξ is dropped once δ <= 0; DMT still attracts along n̂ there, the others give 0
+    (sliding without approach: the kick window sweeps no overlap, §6)."""
     contact_force = make_contact_force(ContactModel(adhesion=model))
     history = ContactHistory(jnp.array([[1e-9, 2e-9, 0.0]] * 3), jnp.array([[0.0, 0.0, 1.0]] * 3))
     n = jnp.array([[0.0, 0.0, 1.0]] * 3)
-    g = ContactGeometry(n, jnp.array([0.0, -1e-9, -1e-6]), jnp.full((3, 3), 0.1), jnp.ones((3, 3)))
+    g = ContactGeometry(n, jnp.array([0.0, -1e-9, -1e-6]), jnp.array([[0.1, 0.1, 0.0]] * 3),
+                        jnp.ones((3, 3)))
     f = contact_force(PAIR, g, history, DT)
     assert np.all(np.asarray(f.history.spring) == 0) and np.all(np.asarray(f.tangential) == 0)
     assert not np.any(np.asarray(f.touching))
@@ -323,3 +327,53 @@ def test_finite_values_and_gradients_at_contact_edge(model):
     assert np.isfinite(float(value))
     for g in grads:
         assert np.all(np.isfinite(np.asarray(g)))
+
+
+# --- forces swept over the kick window (§6) ------------------------------------------------------
+
+@pytest.mark.parametrize("power", window.POWERS)
+def test_swept_power_is_the_mean_over_the_window(power):
+    """mean of δ₊^p over [δ − w, δ + w] by quadrature, across the contact start and deep in it;
+    w = 0 gives δ₊^p."""
+    w = 1e-9
+    overlaps = np.array([-2.0, -1.0, -0.4, 0.0, 0.3, 1.0, 1.7, 40.0, 1e3, 1e5]) * w
+    swept = np.asarray(window.swept_power(jnp.asarray(overlaps), w, power))
+    for d, value in zip(overlaps, swept):
+        lo, hi = max(d - w, 0.0), max(d + w, 0.0)
+        exact = quad(lambda x: x**power, lo, hi, epsabs=0, epsrel=1e-13)[0] / (2 * w) if hi > lo else 0.0
+        assert value == pytest.approx(exact, rel=1e-11, abs=1e-300)
+    point = np.asarray(window.swept_power(jnp.asarray(overlaps), 0.0, power))
+    np.testing.assert_array_equal(point, np.where(overlaps > 0, np.maximum(overlaps, 0) ** power, 0.0))
+
+
+@pytest.mark.parametrize("power", window.POWERS)
+def test_swept_power_is_continuous_and_differentiable(power):
+    """Continuous to round-off where the series takes over (w = ε^{1/5} δ), finite gradients at
+    δ = 0, at the window's edges and at w = 0."""
+    d = 1e-8
+    switch = float(jnp.finfo(jnp.float64).eps ** 0.2) * d
+    below, above = (float(window.swept_power(d, switch * f, power)) for f in (1 - 1e-9, 1 + 1e-9))
+    assert above == pytest.approx(below, rel=1e-12)
+    grad = jax.grad(window.swept_power, argnums=(0, 1))
+    for overlap, width in [(0.0, 1e-9), (-1e-9, 1e-9), (1e-9, 1e-9), (0.0, 0.0), (1e-8, 0.0)]:
+        assert np.all(np.isfinite(np.asarray(grad(overlap, width, power))))
+
+
+def test_constant_adhesion_ramps_over_the_window():
+    """A slot within w of touching feels F_a times the window's fraction in contact,
+    (δ + w)/(2w); the whole F_a once δ >= w; nothing below −w (§6)."""
+    fa = 2 * math.pi * PAIR.r_eff * PAIR.work_of_adhesion
+    w = 2e-10
+    overlap = jnp.array([-3e-10, -2e-10, -1e-10, 0.0, 1e-10, 2e-10, 5e-10])
+    got = np.asarray(adhesion.constant(overlap, PAIR, w))
+    np.testing.assert_allclose(got, fa * np.clip((np.asarray(overlap) + w) / (2 * w), 0, 1),
+                               rtol=1e-12)
+
+
+def test_point_law_is_the_swept_law_without_a_step():
+    """Δt = 0 (the priming evaluation): the swept law is the point law of §3–§5."""
+    g = _touching_geometry(2e-8, 0.05, 0.3)
+    swept = make_contact_force(ContactModel())(PAIR, g, ContactHistory.zeros(), 0.0)
+    point = make_contact_force(ContactModel(swept=False))(PAIR, g, ContactHistory.zeros(), 0.0)
+    for a, b in zip(jax.tree_util.tree_leaves(swept), jax.tree_util.tree_leaves(point)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-14)

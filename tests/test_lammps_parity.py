@@ -1,5 +1,5 @@
 """LAMMPS (the CPU peer of `benchmarks/`) runs jaxbed's model (docs/model.md §2–§6): its static
-forces, restitution and impacts equal jaxbed's. Skipped where LAMMPS is not installed
+forces, restitution and impacts equal jaxbed's point law (`ContactModel(swept=False)`). Skipped where LAMMPS is not installed
 (`pip install "lammps[mpi]"`, the `bench` extra)."""
 
 import math
@@ -23,6 +23,8 @@ BOX, C = (1e-3, 1e-3, 1e-3), 0.5e-3  # m: a box around the bodies, and its centr
 R1, R2, DELTA = 30e-6, 25e-6, 2e-7  # m: unequal radii, a static overlap of 0.2 µm
 RADII = np.array([R1, R2])
 V, DT, STEPS = 0.2, 1e-9, 20000  # impacts at 0.2 m/s, resolved by 1 ns steps
+# LAMMPS applies the point law at the half-step velocities: jaxbed's `swept=False`, from touching
+POINT = dict(lead=0.0, dt=DT, n_steps=STEPS)
 
 
 def _atoms(positions, fields, material=MATERIAL, radii=RADII, **options):
@@ -70,11 +72,11 @@ def test_pair_restitution_without_adhesion_is_e():
 
 
 def test_adhesive_impacts_rebound_as_jaxbed():
-    pair = collision.head_on(MATERIAL, 2 * R1, 2 * R2, V, dt=DT, n_steps=STEPS)
+    pair = collision.head_on(MATERIAL, 2 * R1, 2 * R2, V, model=ContactModel(swept=False), **POINT)
     assert _pair_impact(True) == pytest.approx(float(pair.rebound), rel=1e-9)
     out = _atoms([[C, C, R1]], ("vz",), velocities=np.array([[0, 0, -V]]), steps=STEPS, dt=DT,
                  adhesion=True)
-    wall = collision.head_on(MATERIAL, 2 * R1, None, V, dt=DT, n_steps=STEPS)
+    wall = collision.head_on(MATERIAL, 2 * R1, None, V, model=ContactModel(swept=False), **POINT)
     assert out[0, 0] == pytest.approx(float(wall.rebound), rel=1e-9)
 
 
@@ -91,7 +93,7 @@ def test_wall_impacts_match_jaxbed(material, degrees, exact):
                             velocities=np.array([[V * math.tan(angle), 0.0, -V]]), steps=STEPS,
                             dt=DT)[0]
     ref = collision.oblique(material, 2 * R1, None, V, angle,
-                            model=ContactModel(adhesion="none"), dt=DT, n_steps=STEPS)
+                            model=ContactModel(adhesion="none", swept=False), **POINT)
     assert vz == pytest.approx(float(ref.rebound), rel=1e-9)
     if degrees == 0.0:
         assert vz / V == pytest.approx(float(material.restitution), rel=1e-5)

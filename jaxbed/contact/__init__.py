@@ -24,6 +24,9 @@ class ContactModel:
     adhesion: str = "constant"  # "constant" | "dmt" | "none" (§4)
     friction: bool = True  # tangential spring, Coulomb slip and torques (§5)
     coulomb: str = "tsuji"  # normal force in the slip limit: "tsuji" | "net" | "offset" (§5)
+    # contact events resolved inside a step: forces swept over the kick window, dashpots at the
+    # force time (§6); False: the point law at the half-step velocities (LAMMPS' scheme)
+    swept: bool = True
 
     def __post_init__(self):
         adhesion.get(self.adhesion)  # raises for an unknown name
@@ -47,8 +50,14 @@ class ContactGeometry(NamedTuple):
 
     normal: Any  # n̂, (..., 3), from i to j
     overlap: Any  # δ, (...), > 0 in contact
-    velocity: Any  # v_ij at the contact point, (..., 3)
-    spin_sum: Any  # ω_i + ω_j, (..., 3)
+    velocity: Any  # v_ij at the contact point over the drift (half-step velocities), (..., 3)
+    spin_sum: Any  # ω_i + ω_j over the drift, (..., 3)
+    predicted: Any = None  # v_ij predicted at the force time (§6); None: `velocity`
+
+    @property
+    def kick_velocity(self):
+        """v_ij at the force time: what the dashpots see (§6)."""
+        return self.velocity if self.predicted is None else self.predicted
 
 
 class ContactHistory(NamedTuple):
@@ -73,24 +82,34 @@ class ContactForces(NamedTuple):
     history: ContactHistory
 
 
-def pair_geometry(separation, velocity_i, velocity_j, spin_i, spin_j, radius_i, radius_j, valid=True):
+def _pair_velocity(n, velocity_i, velocity_j, spin_i, spin_j, radius_i, radius_j):
+    lever = radius_i[..., None] * spin_i + radius_j[..., None] * spin_j
+    return velocity_i - velocity_j + cross(lever, n)
+
+
+def pair_geometry(separation, velocity_i, velocity_j, spin_i, spin_j, radius_i, radius_j,
+                  valid=True, predicted=None):
     """Geometry of spheres i, j with `separation` = x_j − x_i (minimum image). Invalid slots
-    (padding) get a negative overlap, so they never touch."""
+    (padding) get a negative overlap, so they never touch. `predicted`: the (velocity_i,
+    velocity_j, spin_i, spin_j) predicted at the force time (§6), if the dashpots should see
+    them."""
     distance = safe_norm(separation)
     n = separation * safe_divide(1.0, distance)[..., None]
     overlap = jnp.where(valid, radius_i + radius_j - distance, -1.0)
-    lever = radius_i[..., None] * spin_i + radius_j[..., None] * spin_j
-    v = velocity_i - velocity_j + cross(lever, n)
-    return ContactGeometry(n, overlap, v, spin_i + spin_j)
+    v = _pair_velocity(n, velocity_i, velocity_j, spin_i, spin_j, radius_i, radius_j)
+    kick = None if predicted is None else _pair_velocity(n, *predicted, radius_i, radius_j)
+    return ContactGeometry(n, overlap, v, spin_i + spin_j, kick)
 
 
-def plane_geometry(position, velocity, spin, radius, point, inward_normal):
+def plane_geometry(position, velocity, spin, radius, point, inward_normal, predicted=None):
     """Geometry of spheres against the plane through `point` with `inward_normal` (§2, §6):
-    the wall is a body at rest of infinite mass; n̂ points from the sphere into the wall."""
+    the wall is a body at rest of infinite mass; n̂ points from the sphere into the wall.
+    `predicted`: the (velocity, spin) predicted at the force time, as in `pair_geometry`."""
     n = -jnp.broadcast_to(inward_normal, position.shape)
     overlap = radius - dot(position - point, inward_normal)
     v = velocity + cross(radius[..., None] * spin, n)
-    return ContactGeometry(n, overlap, v, spin)
+    kick = None if predicted is None else predicted[0] + cross(radius[..., None] * predicted[1], n)
+    return ContactGeometry(n, overlap, v, spin, kick)
 
 
 def torques(forces: ContactForces, geometry: ContactGeometry, radius_i, radius_j=None):
@@ -105,18 +124,25 @@ def make_contact_force(model: ContactModel):
     adhesion_force = model.adhesion_model.force
 
     def contact_force(c: PairConstants, g: ContactGeometry, history: ContactHistory, dt):
-        approach = dot(g.velocity, g.normal)
-        f_n = normal.hertz_tsuji(g.overlap, approach, c)
-        f_adh = adhesion_force(g.overlap, c)
+        drift_approach = dot(g.velocity, g.normal)
+        if model.swept:
+            kick = g.kick_velocity
+            f_n, f_adh = normal.at_force_time(g.overlap, drift_approach, dot(kick, g.normal), c,
+                                              dt, adhesion_force)
+        else:
+            kick = g.velocity
+            f_n = normal.hertz_tsuji(g.overlap, drift_approach, c)
+            f_adh = adhesion_force(g.overlap, c, 0.0)
         force = -(f_n - f_adh)[..., None] * g.normal
         touching = g.overlap > 0
         if not model.friction:
             zero = jnp.zeros_like(force)
             return ContactForces(force, zero, f_n, f_adh, touching, jnp.zeros_like(touching), history)
-        v_t = g.velocity - approach[..., None] * g.normal
+        tangent = lambda v: v - dot(v, g.normal)[..., None] * g.normal
         spring = tangential.rotate_spring(history.spring, history.normal, g.normal, g.spin_sum, dt)
         limit = tangential.coulomb_normal(model.coulomb, f_n, f_adh)
-        f_t, spring, slipping = tangential.spring_force(spring, v_t, g.overlap, limit, c, dt)
+        f_t, spring, slipping = tangential.spring_force(spring, tangent(g.velocity), tangent(kick),
+                                                        g.overlap, limit, c, dt)
         history = ContactHistory(spring, jnp.where(touching[..., None], g.normal, history.normal))
         return ContactForces(force + f_t, f_t, f_n, f_adh, touching, slipping, history)
 

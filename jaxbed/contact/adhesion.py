@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbed import materials
+from jaxbed.contact.window import swept_power
 from jaxbed.materials import PairConstants
 
 DMT_RANGE = 50.0  # DMT attraction is cut where the gap exceeds DMT_RANGE ε₀ (Φ < 6e-4 there)
@@ -22,12 +23,13 @@ DMT_TABLE_PATH = pathlib.Path(__file__).parents[1] / "data" / "dmt_adhesion.npz"
 _DMT_MAX = 2e5  # δ/ε₀ beyond which Φ is held constant (δ > 0.1 mm for ε₀ = 0.5 nm)
 
 
-def constant(overlap, c: PairConstants):
-    """F_a = 2π r* Δγ while δ > 0 (paper eq. 7)."""
-    return jnp.where(overlap > 0, 2.0 * math.pi * c.r_eff * c.work_of_adhesion, 0.0)
+def constant(overlap, c: PairConstants, width=0.0):
+    """F_a = 2π r* Δγ while δ > 0 (paper eq. 7); with `width` w > 0 F_a times the fraction of
+    [δ − w, δ + w] in contact (§6: a ramp over the kick window where the contact starts)."""
+    return 2.0 * math.pi * c.r_eff * c.work_of_adhesion * swept_power(overlap, width, 0.0)
 
 
-def none(overlap, c: PairConstants):
+def none(overlap, c: PairConstants, width=0.0):
     return jnp.zeros_like(overlap)
 
 
@@ -86,8 +88,9 @@ def dmt_phi(scaled_overlap):
     return jnp.where(scaled_overlap > -DMT_RANGE, value, 0.0)
 
 
-def dmt(overlap, c: PairConstants):
-    """DMT (Muller–Derjaguin–Toporov) force 2π r* Δγ Φ(δ/ε₀), attracting before contact too."""
+def dmt(overlap, c: PairConstants, width=0.0):
+    """DMT (Muller–Derjaguin–Toporov) force 2π r* Δγ Φ(δ/ε₀), attracting before contact too.
+    Smooth at δ = 0, so it is evaluated at δ (`width` is not used)."""
     return 2.0 * math.pi * c.r_eff * c.work_of_adhesion * dmt_phi(overlap / c.equilibrium_distance)
 
 
@@ -96,7 +99,7 @@ class Adhesion:
     """An adhesion sub-model and what its callers need to know of it (static, hashable)."""
 
     name: str
-    force: Callable  # (overlap, PairConstants) -> F_adh (N), opposing the repulsion
+    force: Callable  # (overlap, PairConstants, width) -> F_adh (N), opposing the repulsion
     reach: float = 0.0  # acts from δ = −reach ε₀ (a gap), not only in contact
     adhesive: bool = True  # pulls at all; then its pull-off force is 2π r* Δγ (§4)
     step_at_contact: bool = False  # F_adh jumps from 0 to F_a at δ = 0 and has no length scale

@@ -1,23 +1,54 @@
-"""Hertz normal force with Tsuji damping (docs/model.md §3)."""
+"""Hertz normal force with Tsuji damping (docs/model.md §3), swept over a kick window (§6)."""
 
 from __future__ import annotations
 
 import jax.numpy as jnp
 
+from jaxbed.contact.window import half_width, swept_power
 from jaxbed.materials import PairConstants
 
 
-def hertz_tsuji(overlap, approach_speed, c: PairConstants):
+def hertz_tsuji(overlap, approach_speed, c: PairConstants, width=0.0):
     """Repulsive normal magnitude f_n = K_n δ^{3/2} + α √(m* K_n) δ^{1/4} v_n (N), for δ > 0.
 
-    Not clipped at zero (§3). Zero for δ <= 0, with finite gradients there: the powers are
-    taken of a safe substitute outside contact (δ^{3/2} as δ√δ, δ^{1/4} as √√δ, docs/facts.md).
+    Not clipped at zero (§3). With `width` w > 0 each power of δ is its mean over [δ − w, δ + w]
+    (`window.swept_power`, §6), so a slot at a gap below w already feels the contact it will
+    start inside the window; w = 0 gives the point values. Finite gradients everywhere.
     """
-    touching = overlap > 0
-    d = jnp.where(touching, overlap, 1.0)
-    root = jnp.sqrt(d)
-    f = c.k_n * d * root + c.alpha * jnp.sqrt(c.m_eff * c.k_n) * jnp.sqrt(root) * approach_speed
-    return jnp.where(touching, f, 0.0)
+    damping = c.alpha * jnp.sqrt(c.m_eff * c.k_n) * approach_speed
+    return (c.k_n * swept_power(overlap, width, 1.5)
+            + damping * swept_power(overlap, width, 0.25))
+
+
+def at_force_time(overlap, drift_approach, predicted_approach, c: PairConstants, dt,
+                  adhesion_force):
+    """(f_n, F_adh) of a slot at the force time of a Verlet step of `dt` (§6).
+
+    Hertz, dashpot and adhesion are swept over the kick window (w = ½|v̂|Δt, v̂ the
+    `predicted_approach`, from the last forces). The dashpot's velocity is the slot's own
+    trapezoidal solve: the prediction v̂ = v_drift + ½Δt a_old carries the slot's force at the
+    previous force time, which is recomputed there (overlap δ − v_drift Δt, Verlet velocity
+    v_old = 2 v_drift − v̂) and replaced by the new one, the dashpot implicitly:
+    v (1 + ½Δt η/m*) = v̂ + ½Δt (F_old − F_elastic+adhesive)/m*. Other slots' changes stay
+    predicted. For a lone pair this is the implicit trapezoidal rule; Δt = 0 gives the point
+    forces at the drift velocity.
+    """
+    dashpot = c.alpha * jnp.sqrt(c.m_eff * c.k_n)
+    width = half_width(predicted_approach, dt)
+    old_approach = 2.0 * drift_approach - predicted_approach
+    old_overlap = overlap - drift_approach * dt
+    old_width = half_width(old_approach, dt)
+
+    def parts(d, w):  # elastic − adhesive, dashpot coefficient, adhesion
+        f_adh = adhesion_force(d, c, w)
+        return c.k_n * swept_power(d, w, 1.5) - f_adh, dashpot * swept_power(d, w, 0.25), f_adh
+
+    static, eta, f_adh = parts(overlap, width)
+    old_static, old_eta, _ = parts(old_overlap, old_width)
+    h = 0.5 * dt / c.m_eff
+    approach = ((predicted_approach + h * (old_static + old_eta * old_approach - static))
+                / (1.0 + h * eta))
+    return static + f_adh + eta * approach, f_adh
 
 
 def hertz_energy(overlap, c: PairConstants):

@@ -39,8 +39,10 @@ def mindlin_stiffness(overlap, c: PairConstants):
     return jnp.where(touching, 8.0 * c.g_eff * jnp.sqrt(c.r_eff * jnp.where(touching, overlap, 1.0)), 0.0)
 
 
-def spring_force(spring, tangential_velocity, overlap, limit_force, c: PairConstants, dt):
-    """Advance ξ by v_t Δt, form f_t = −k_t ξ − η_t v_t and cap it at μ_f·limit (§5 steps 2–3).
+def spring_force(spring, tangential_velocity, kick_velocity, overlap, limit_force,
+                 c: PairConstants, dt):
+    """Advance ξ by v_t Δt (the drift's `tangential_velocity`), form f_t = −k_t ξ − η_t v_t
+    (the dashpot at the force time's `kick_velocity`, §6) and cap it at μ_f·limit (§5 steps 2–3).
 
     Returns (f_t on particle i, new ξ, slipping flag). Outside contact both are zero.
     """
@@ -48,7 +50,7 @@ def spring_force(spring, tangential_velocity, overlap, limit_force, c: PairConst
     k_t = mindlin_stiffness(overlap, c)
     eta_t = c.alpha * jnp.sqrt(c.m_eff * k_t)
     spring = spring + tangential_velocity * dt
-    trial = -k_t[..., None] * spring - eta_t[..., None] * tangential_velocity
+    trial = -k_t[..., None] * spring - eta_t[..., None] * kick_velocity
     magnitude = safe_norm(trial)
     cap = c.friction * limit_force
     slipping = touching & (magnitude > cap)
