@@ -33,6 +33,7 @@ from jaxbed.integrate import Bodies
 from jaxbed.model import make_state
 
 MODELS = {"full (adhesion + friction)": ContactModel(),
+          "full, point law (swept=False)": ContactModel(swept=False),
           "no adhesion (friction)": ContactModel(adhesion="none"),
           "normal only": ContactModel(adhesion="none", friction=False)}
 

@@ -331,32 +331,39 @@ def test_finite_values_and_gradients_at_contact_edge(model):
 
 # --- forces swept over the kick window (§6) ------------------------------------------------------
 
-@pytest.mark.parametrize("power", window.POWERS)
-def test_swept_power_is_the_mean_over_the_window(power):
-    """mean of δ₊^p over [δ − w, δ + w] by quadrature, across the contact start and deep in it;
-    w = 0 gives δ₊^p."""
+POWERS = {"step": 0.0, "quarter": 0.25, "three_halves": 1.5}
+
+
+def test_swept_powers_are_the_means_over_the_window():
+    """mean of δ₊^p over [δ − w, δ + w] by quadrature, across the contact start, deep in it and
+    for windows from 1e-12 δ to 1e3 δ (no cancellation); w = 0 gives δ₊^p."""
     w = 1e-9
-    overlaps = np.array([-2.0, -1.0, -0.4, 0.0, 0.3, 1.0, 1.7, 40.0, 1e3, 1e5]) * w
-    swept = np.asarray(window.swept_power(jnp.asarray(overlaps), w, power))
-    for d, value in zip(overlaps, swept):
-        lo, hi = max(d - w, 0.0), max(d + w, 0.0)
-        exact = quad(lambda x: x**power, lo, hi, epsabs=0, epsrel=1e-13)[0] / (2 * w) if hi > lo else 0.0
-        assert value == pytest.approx(exact, rel=1e-11, abs=1e-300)
-    point = np.asarray(window.swept_power(jnp.asarray(overlaps), 0.0, power))
-    np.testing.assert_array_equal(point, np.where(overlaps > 0, np.maximum(overlaps, 0) ** power, 0.0))
+    overlaps = np.array([-2.0, -1.0, -0.4, 0.0, 1e-9, 0.3, 1.0, 1.7, 40.0, 1e3, 1e12]) * w
+    swept = window.swept_powers(jnp.asarray(overlaps), w)
+    point = window.swept_powers(jnp.asarray(overlaps), 0.0)
+    for name, p in POWERS.items():
+        for d, value in zip(overlaps, np.asarray(getattr(swept, name))):
+            lo, hi = max(d - w, 0.0), max(d + w, 0.0)
+            exact = (hi ** (p + 1) - lo ** (p + 1)) / ((p + 1) * 2 * w) if hi > lo else 0.0
+            if lo > 0 and w < 1e-3 * d:  # the closed form cancels there: its series, to (w/δ)⁴
+                exact = d**p * (1 + p * (p - 1) / 6 * (w / d) ** 2)
+            assert value == pytest.approx(exact, rel=1e-12, abs=1e-300), (name, d)
+        np.testing.assert_allclose(np.asarray(getattr(point, name)),
+                                   np.where(overlaps > 0, np.maximum(overlaps, 0) ** p, 0.0),
+                                   rtol=1e-14)
 
 
-@pytest.mark.parametrize("power", window.POWERS)
-def test_swept_power_is_continuous_and_differentiable(power):
-    """Continuous to round-off where the series takes over (w = ε^{1/5} δ), finite gradients at
-    δ = 0, at the window's edges and at w = 0."""
-    d = 1e-8
-    switch = float(jnp.finfo(jnp.float64).eps ** 0.2) * d
-    below, above = (float(window.swept_power(d, switch * f, power)) for f in (1 - 1e-9, 1 + 1e-9))
-    assert above == pytest.approx(below, rel=1e-12)
-    grad = jax.grad(window.swept_power, argnums=(0, 1))
-    for overlap, width in [(0.0, 1e-9), (-1e-9, 1e-9), (1e-9, 1e-9), (0.0, 0.0), (1e-8, 0.0)]:
-        assert np.all(np.isfinite(np.asarray(grad(overlap, width, power))))
+def test_swept_powers_are_continuous_and_differentiable():
+    """Continuous where the window's lower edge crosses δ = 0, finite gradients at δ = 0, at the
+    window's edges and at w = 0."""
+    w = 1e-9
+    for name in POWERS:
+        edge = [float(getattr(window.swept_powers(w * (1 + f), w), name)) for f in (-1e-12, 1e-12)]
+        assert edge[0] == pytest.approx(edge[1], rel=1e-9), name
+        grad = jax.grad(lambda d, width: getattr(window.swept_powers(d, width), name),
+                        argnums=(0, 1))
+        for overlap, width in [(0.0, w), (-w, w), (w, w), (0.0, 0.0), (1e-8, 0.0)]:
+            assert np.all(np.isfinite(np.asarray(grad(overlap, width)))), (name, overlap, width)
 
 
 def test_constant_adhesion_ramps_over_the_window():

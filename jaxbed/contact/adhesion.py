@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbed import materials
-from jaxbed.contact.window import swept_power
+from jaxbed.contact.window import swept_powers
 from jaxbed.materials import PairConstants
 
 DMT_RANGE = 50.0  # DMT attraction is cut where the gap exceeds DMT_RANGE ε₀ (Φ < 6e-4 there)
@@ -26,7 +26,7 @@ _DMT_MAX = 2e5  # δ/ε₀ beyond which Φ is held constant (δ > 0.1 mm for ε�
 def constant(overlap, c: PairConstants, width=0.0):
     """F_a = 2π r* Δγ while δ > 0 (paper eq. 7); with `width` w > 0 F_a times the fraction of
     [δ − w, δ + w] in contact (§6: a ramp over the kick window where the contact starts)."""
-    return 2.0 * math.pi * c.r_eff * c.work_of_adhesion * swept_power(overlap, width, 0.0)
+    return 2.0 * math.pi * c.r_eff * c.work_of_adhesion * swept_powers(overlap, width).step
 
 
 def none(overlap, c: PairConstants, width=0.0):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from jaxbed.contact.window import half_width, swept_power
+from jaxbed.contact.window import half_width, swept_powers
 from jaxbed.materials import PairConstants
 
 
@@ -12,12 +12,12 @@ def hertz_tsuji(overlap, approach_speed, c: PairConstants, width=0.0):
     """Repulsive normal magnitude f_n = K_n δ^{3/2} + α √(m* K_n) δ^{1/4} v_n (N), for δ > 0.
 
     Not clipped at zero (§3). With `width` w > 0 each power of δ is its mean over [δ − w, δ + w]
-    (`window.swept_power`, §6), so a slot at a gap below w already feels the contact it will
+    (`window.swept_powers`, §6), so a slot at a gap below w already feels the contact it will
     start inside the window; w = 0 gives the point values. Finite gradients everywhere.
     """
+    powers = swept_powers(overlap, width)
     damping = c.alpha * jnp.sqrt(c.m_eff * c.k_n) * approach_speed
-    return (c.k_n * swept_power(overlap, width, 1.5)
-            + damping * swept_power(overlap, width, 0.25))
+    return c.k_n * powers.three_halves + damping * powers.quarter
 
 
 def at_force_time(overlap, drift_approach, predicted_approach, c: PairConstants, dt,
@@ -40,8 +40,8 @@ def at_force_time(overlap, drift_approach, predicted_approach, c: PairConstants,
     old_width = half_width(old_approach, dt)
 
     def parts(d, w):  # elastic − adhesive, dashpot coefficient, adhesion
-        f_adh = adhesion_force(d, c, w)
-        return c.k_n * swept_power(d, w, 1.5) - f_adh, dashpot * swept_power(d, w, 0.25), f_adh
+        powers, f_adh = swept_powers(d, w), adhesion_force(d, c, w)
+        return c.k_n * powers.three_halves - f_adh, dashpot * powers.quarter, f_adh
 
     static, eta, f_adh = parts(overlap, width)
     old_static, old_eta, _ = parts(old_overlap, old_width)

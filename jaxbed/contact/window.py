@@ -6,16 +6,24 @@ t_{n+1} + Δt/2] (the midpoint rule). The normal force terms are powers δ₊^p 
 p = 3/2 (Hertz), 1/4 (Tsuji damping), 0 (constant adhesion), which are not smooth at δ = 0, so
 the midpoint rule loses its second order over the windows where a contact starts or ends (the
 jump of the constant adhesion makes it first order). Over one window the overlap moves by
-about v_n Δt, so the force applied here is the mean of δ₊^p over [δ − w, δ + w], w = ½|v_n|Δt,
-from its antiderivative: exact for an overlap linear in time, the point value plus an O(w²)
-term inside a contact, and a ramp instead of a step where a contact starts.
+about v_n Δt, so the force applied here is the mean of δ₊^p over [δ − w, δ + w], w = ½|v_n|Δt:
+exact for an overlap linear in time, the point value plus an O(w²) term inside a contact, and
+a ramp instead of a step where a contact starts.
 """
 
 from __future__ import annotations
 
+from typing import Any, NamedTuple
+
 import jax.numpy as jnp
 
-POWERS = (0.0, 0.25, 1.5)  # adhesion step, Tsuji damping, Hertz
+
+class SweptPowers(NamedTuple):
+    """Means of δ₊^p over [δ − w, δ + w] for the three powers of the normal force."""
+
+    step: Any  # p = 0: the fraction of the window in contact (constant adhesion)
+    quarter: Any  # p = 1/4 (Tsuji damping)
+    three_halves: Any  # p = 3/2 (Hertz)
 
 
 def half_width(approach_speed, dt):
@@ -23,45 +31,33 @@ def half_width(approach_speed, dt):
     return 0.5 * jnp.abs(approach_speed) * dt
 
 
-def _rise(x, power):
-    """x₊^{p+1}/(p+1) (the antiderivative of x₊^p), with finite gradients at x = 0."""
-    positive = x > 0
-    s = jnp.where(positive, x, 1.0)
-    if power == 0.0:
-        value = s
-    elif power == 0.25:
-        value = 0.8 * s * jnp.sqrt(jnp.sqrt(s))
-    elif power == 1.5:
-        value = 0.4 * s * s * jnp.sqrt(s)
-    else:
-        raise ValueError(f"power {power}: choose one of {POWERS}")
-    return jnp.where(positive, value, 0.0)
+def swept_powers(overlap, width) -> SweptPowers:
+    """Means of δ₊^p over [δ − w, δ + w] (`width` = w >= 0); δ₊^p where w = 0.
 
-
-def _point(x, power):
-    """x₊^p at x > 0 (callers mask x <= 0)."""
-    if power == 0.0:
-        return jnp.ones_like(x)
-    root = jnp.sqrt(x)
-    return jnp.sqrt(root) if power == 0.25 else x * root
-
-
-def swept_power(overlap, width, power):
-    """Mean of δ₊^p over [δ − w, δ + w] (`width` = w >= 0), p in `POWERS`; δ₊^p where w = 0.
-
-    Where w is below ε^{1/5} δ (ε: the machine epsilon) the difference of antiderivatives would
-    cancel, so the series δ^p (1 + p(p−1)/6 (w/δ)²) is used; both are accurate to ≈ ε^{4/5}
-    there, so the switch is continuous to round-off. Finite gradients everywhere.
+    With a = δ + w, b = δ − w: mean = (a^{p+1} − b^{p+1})/((p+1)(a − b)). Where the window lies
+    inside the contact (b > 0) the difference quotient is written without cancellation, in
+    s = a^{1/4}, t = b^{1/4} (p = 1/4) and u = a^{1/2}, v = b^{1/2} (p = 3/2):
+    (s⁵ − t⁵)/(s⁴ − t⁴) = (s⁴ + s³t + s²t² + st³ + t⁴)/(s³ + s²t + st² + t³) and
+    (u⁵ − v⁵)/(u² − v²) = (u⁴ + u³v + u²v² + uv³ + v⁴)/(u + v), exact and finite at w = 0.
+    Where it straddles the contact's start (b <= 0 < a) the mean is a^{p+1}/((p+1)·2w); beyond
+    it (a <= 0) zero. Four square roots in all; finite gradients everywhere.
     """
     overlap = jnp.asarray(overlap)
-    tolerance = jnp.finfo(overlap.dtype).eps ** 0.2
-    series = width <= tolerance * overlap  # implies δ > 0 unless w = δ = 0
-    touching = overlap > 0
-    d = jnp.where(touching, overlap, 1.0)
-    ratio = jnp.where(series, width, 0.0) / d
-    point = _point(d, power) * (1.0 + power * (power - 1.0) / 6.0 * ratio * ratio)
-    point = jnp.where(touching, point, 0.0)
-    use_mean = ~series & (width > 0)
-    w = jnp.where(use_mean, width, 1.0)
-    mean = (_rise(overlap + w, power) - _rise(overlap - w, power)) / (2.0 * w)
-    return jnp.where(use_mean, mean, point)
+    a, b = overlap + width, overlap - width
+    inside, started = b > 0, a > 0
+    a_ = jnp.where(started, a, 1.0)
+    b_ = jnp.where(inside, b, 1.0)
+    u, v = jnp.sqrt(a_), jnp.sqrt(b_)
+    s, t = jnp.sqrt(u), jnp.sqrt(v)
+    quarter_inside = 0.8 * ((((s + t) * s + t * t) * s * s + (s + t) * t * t * t)
+                            / ((s * s + t * t) * (s + t)))
+    three_halves_inside = 0.4 * ((((u + v) * u + v * v) * u * u + (u + v) * v * v * v) / (u + v))
+    span = jnp.where(inside | ~started, 1.0, 2.0 * width)  # a − b = 2w > 0 where straddling
+    quarter_edge = 0.8 * a_ * s / span
+    three_halves_edge = 0.4 * a_ * a_ * u / span
+
+    def pick(inner, edge):
+        return jnp.where(inside, inner, jnp.where(started, edge, 0.0))
+
+    return SweptPowers(pick(1.0, a_ / span), pick(quarter_inside, quarter_edge),
+                       pick(three_halves_inside, three_halves_edge))
