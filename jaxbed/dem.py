@@ -299,7 +299,7 @@ def make_dem_steps(config: DEMConfig, fns: neighbors.NeighborFns, member_axis: s
     """steps(state, material, wall_material, n, external=None) -> (state, StepInfo over the
     steps): `n` (traced) steps of `make_dem_step`, the same rebuilds at the same steps. The
     rebuild test is the condition of an inner `while_loop` whose body is the bare `advance`, and
-    `refresh` runs between inner loops: a `lax.cond` in every step would copy the lists and
+    `refresh` and one step run between inner loops: a `lax.cond` in every step would copy the lists and
     springs each step (≈ 20 % of the step on XLA:CPU). Forward only (reverse-mode AD needs the
     scan of `make_dem_step`). `member_axis`: for a batch under `vmap` (`make_refresh`)."""
     refresh, needs = make_refresh(config, fns, member_axis)
@@ -312,10 +312,10 @@ def make_dem_steps(config: DEMConfig, fns: neighbors.NeighborFns, member_axis: s
             state, step_info = advance(state, material, wall_material, external)
             return state, k + 1, merge_info(info, step_info)
 
-        def outer(carry):
-            state, k, info = carry
+        def outer(carry):  # a step right after each refresh: progress even if it rebuilds
+            state, k, info = inner((refresh(carry[0]),) + carry[1:])  # at every step (skin < sweep)
             return jax.lax.while_loop(lambda c: (c[1] < n) & ~needs(c[0]), inner,
-                                      (refresh(state), k, info))
+                                      (state, k, info))
 
         state, _, info = jax.lax.while_loop(lambda c: c[1] < n, outer,
                                             (state, jnp.zeros((), jnp.int32), no_steps_info()))

@@ -403,7 +403,9 @@ def _build_functions(spec: NeighborSpec, n: int, template) -> NeighborFns:
         were built), carrying the memories to the new slots. Returns (nb, pair_memory,
         wall_memory)."""
         across = any_member or (lambda flag: flag)
-        margin = jnp.maximum(spec.skin, sweep)
+        # a sweep beyond the skins means a run gone unstable (the guard stops it at the chunk's
+        # end): capped halfway to the candidates' skin, so the cell list is not rebuilt per step
+        margin = jnp.maximum(spec.skin, jnp.minimum(sweep, 0.5 * (spec.skin + spec.candidate_skin)))
 
         def fresh(args):
             nb, pair_memory, wall_memory = args

@@ -400,9 +400,10 @@ def test_rebound_is_smooth_in_the_phase_of_contact_start():
             TABLE1, 60e-6, 60e-6, 2 * 2.1635e-4, steps_per_period=50, lead=k,
             model=model).rebound)))
 
-    value, ad = (np.asarray(x) for x in rebound(True)(leads))
-    upper, _ = rebound(True)(leads + h)
-    lower, _ = rebound(True)(leads - h)
+    swept = rebound(True)
+    value, ad = (np.asarray(x) for x in swept(leads))
+    upper, _ = swept(leads + h)
+    lower, _ = swept(leads - h)
     fd = (np.asarray(upper) - np.asarray(lower)) / (2 * h)
     assert np.ptp(value) < 2e-3 * value.mean()
     np.testing.assert_allclose(ad, fd, rtol=0, atol=1e-3 * np.abs(fd).max())

@@ -310,7 +310,7 @@ def test_particles_are_required_without_initial():
     ({"contact": {"adhesion": "jkr"}},
      r"\[contact\] adhesion model 'jkr': choose one of \('constant', 'dmt', 'none'\)"),
     ({"contact": {"coulomb": "x"}}, r"\[contact\] coulomb='x': choose one of \('tsuji', 'net', 'offset'\)"),
-    ({"contact": {"walls": True}}, r"unknown key contact.walls; \[contact\] allows: adhesion, friction, coulomb$"),
+    ({"contact": {"walls": True}}, r"unknown key contact.walls; \[contact\] allows: adhesion, friction, coulomb, swept$"),
     ({"dem": {"gravity": True}}, r"dem.gravity = True: must be a number"),
     ({"dem": {"gravity": -9.81}}, r"\[dem\] DEMConfig.gravity = -9.81: must be >= 0 m/s²"),
     ({"dem": {"skin": -1e-6}}, r"\[dem\] DEMConfig.skin = -1e-06: must be >= 0 m"),
