@@ -193,11 +193,17 @@ def make_forces(config: DEMConfig):
     return forces
 
 
-def drifted_position(config: DEMConfig, state: ParticleState):
-    """Where the coming velocity-Verlet step will evaluate the forces (half kick, drift, wrap:
-    the same arithmetic as the step, §6)."""
+def coming_step(config: DEMConfig, state: ParticleState):
+    """(position, sweep) of the coming velocity-Verlet step (§6): where it will evaluate the
+    forces (half kick, drift, wrap: the same arithmetic as the step), and a bound on the overlap
+    w = ½|v̂_n|Δt a slot's kick window sweeps there, Δt max_k |v̂_k| (the predicted velocities;
+    spins move no contact point along n̂; 0 for the point law)."""
     b = half_kick(state.bodies, state.dt)
-    return neighbors.wrap_x(b.position + state.dt * b.velocity, config.box)
+    position = neighbors.wrap_x(b.position + state.dt * b.velocity, config.box)
+    if not config.model.swept:
+        return position, 0.0
+    velocity, _ = predicted(jax.lax.stop_gradient(b), state.dt)
+    return position, state.dt * jnp.sqrt(jnp.max(jnp.sum(velocity * velocity, -1)))
 
 
 def any_member(member_axis: str | None):
@@ -209,32 +215,21 @@ def any_member(member_axis: str | None):
     return lambda flag: jax.lax.pmax(flag.astype(jnp.int32), member_axis) > 0
 
 
-def kick_sweep(config: DEMConfig, state: ParticleState):
-    """Bound on the overlap w = ½|v̂_n|Δt a slot's kick window sweeps at the coming step (§6):
-    Δt max_k |v̂_k| (the predicted velocities; spins move no contact point along n̂); 0 for the
-    point law."""
-    if not config.model.swept:
-        return 0.0
-    b = half_kick(state.bodies, state.dt)
-    velocity, _ = predicted(jax.lax.stop_gradient(b), state.dt)
-    return state.dt * jnp.sqrt(jnp.max(jnp.sum(velocity * velocity, -1)))
-
-
 def make_refresh(config: DEMConfig, fns: neighbors.NeighborFns, member_axis: str | None = None):
     """refresh(state) -> state whose lists hold every pair that can touch at the coming step's
     force evaluation: rebuilt there (springs carried over, §5) when some particle will have moved
-    more than skin/2 since the last rebuild. needs(state) -> bool says whether it would rebuild.
+    more than (skin − sweep)/2 since the last rebuild (`coming_step`, `neighbors`). needs(state) -> bool says whether it would rebuild.
     With `member_axis` (a batch under `vmap`) every member rebuilds when any needs to."""
     across = any_member(member_axis)
 
     def needs(state: ParticleState):
-        return across(fns.needs_rebuild(state.neighbors, drifted_position(config, state),
-                                        kick_sweep(config, state)))
+        return across(fns.needs_rebuild(state.neighbors, *coming_step(config, state)))
 
     def refresh(state: ParticleState):
+        position, sweep = coming_step(config, state)
         nb, pair_history, wall_history = fns.update(
-            state.neighbors, drifted_position(config, state), state.bodies.radius,
-            state.pair_history, state.wall_history, across, kick_sweep(config, state))
+            state.neighbors, position, state.bodies.radius, state.pair_history,
+            state.wall_history, across, sweep)
         return state._replace(neighbors=nb, pair_history=pair_history, wall_history=wall_history)
 
     return refresh, needs
