@@ -120,10 +120,10 @@ def fit_alpha(target_restitution, material: Material = Material(), d=60e-6, spee
 
     L-BFGS on log α for the loss (e(α) − e_target)², first at the coarsest N_c of `stages`,
     then from that α at each finer one; `tolerance` is on |e − e_target| at each stage. The
-    fitted α carries the discrete collision's error in e at the finest N_c, which is first order
-    in Δt and grows with α: at the default 40 000 it is < 9e-7 for e = 0.85, 1–3e-6 for e = 0.6,
-    0.8–1.1e-5 for e = 0.3. Measured α_fit − α(e) of `damping.alpha_from_restitution`: +2.4e-7
-    (e = 0.95), +2.8e-7 (0.85), −3.0e-6 (0.6), −1.7e-5 (0.3). Finer `stages` reduce it.
+    fitted α carries the discrete collision's error in e at the finest N_c, second order in Δt
+    with the swept contact law (docs/model.md §6; ≈ 0.15/N_c² for e = 0.85): at the default
+    40 000, α_fit − α(e) of `damping.alpha_from_restitution` is +1.2e-10 for e = 0.85 (the point
+    law's was first order: +2.8e-7 there, −1.7e-5 at e = 0.3). Finer `stages` reduce it.
     """
     e = float(target_restitution)
     if not 0.0 < e <= 1.0:

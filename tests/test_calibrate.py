@@ -20,17 +20,17 @@ def alpha_fit():
 
 def test_fit_alpha_agrees_with_the_restitution_table(alpha_fit):
     # The table integrates the dimensionless collision by DOP853 (to ~1e-11); the fit descends
-    # through the discrete collision at N_c = 40 000, whose e is off by < 9.1e-7 (module
-    # docstring), i.e. α by < 8e-7. Measured: |Δα| = 2.8e-7.
+    # through the discrete collision at N_c = 40 000, whose e is off by ≈ 0.15/N_c² ≈ 1e-10
+    # (second order, docs/model.md §6). Measured: Δα = +1.2e-10 (the point law's: 2.8e-7).
     table = float(damping.alpha_from_restitution(0.85))
     assert table == pytest.approx(0.11552, abs=1e-5)
     assert alpha_fit.converged
-    assert abs(alpha_fit.alpha - table) < 1e-6
+    assert abs(alpha_fit.alpha - table) < 1e-8
     assert abs(alpha_fit.restitution - 0.85) < 1e-9
 
 
 def test_fitted_alpha_reproduces_e_in_a_finer_collision(alpha_fit):
-    # At twice the fit's N_c the step-phase error of e is below 3.5e-7 (measured band).
+    # At twice the fit's N_c the error of e is ≈ 2.5e-11 (second order; the point law's: 3.5e-7).
     e = calibrate.make_restitution(steps_per_period=80_000)(alpha_fit.alpha)
     assert abs(float(e) - 0.85) < 1e-6
 
