@@ -1,4 +1,5 @@
-"""Hertz normal force with Tsuji damping (docs/model.md §3), swept over a kick window (§6)."""
+"""Hertz normal force with Tsuji damping (docs/model.md §3), at a point or swept over a kick
+window (§6)."""
 
 from __future__ import annotations
 
@@ -8,16 +9,18 @@ from jaxbed.contact.window import half_width, swept_powers
 from jaxbed.materials import PairConstants
 
 
-def hertz_tsuji(overlap, approach_speed, c: PairConstants, width=0.0):
-    """Repulsive normal magnitude f_n = K_n δ^{3/2} + α √(m* K_n) δ^{1/4} v_n (N), for δ > 0.
+def hertz_tsuji(overlap, approach_speed, c: PairConstants):
+    """Repulsive normal magnitude f_n = K_n δ^{3/2} + α √(m* K_n) δ^{1/4} v_n (N), for δ > 0: the
+    point law (`ContactModel(swept=False)`; the default sweeps it, `at_force_time`, §6).
 
-    Not clipped at zero (§3). With `width` w > 0 each power of δ is its mean over [δ − w, δ + w]
-    (`window.swept_powers`, §6), so a slot at a gap below w already feels the contact it will
-    start inside the window; w = 0 gives the point values. Finite gradients everywhere.
+    Not clipped at zero (§3). Zero for δ <= 0, with finite gradients there: the powers are
+    taken of a safe substitute outside contact (δ^{3/2} as δ√δ, δ^{1/4} as √√δ, docs/facts.md).
     """
-    powers = swept_powers(overlap, width)
-    damping = c.alpha * jnp.sqrt(c.m_eff * c.k_n) * approach_speed
-    return c.k_n * powers.three_halves + damping * powers.quarter
+    touching = overlap > 0
+    d = jnp.where(touching, overlap, 1.0)
+    root = jnp.sqrt(d)
+    f = c.k_n * d * root + c.alpha * jnp.sqrt(c.m_eff * c.k_n) * jnp.sqrt(root) * approach_speed
+    return jnp.where(touching, f, 0.0)
 
 
 def at_force_time(overlap, drift_approach, predicted_approach, c: PairConstants, dt,
