@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import Callable, NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 from jaxbed import materials
@@ -31,56 +32,89 @@ class SlotForces(NamedTuple):
         return cross(self.geometry.normal, self.forces.tangential)
 
 
-def make_pair_slots(displacement: Callable):
+def in_dtype(tree, dtype):
+    """`tree` (a Material, a ContactHistory, Δt) with its floating leaves cast to `dtype` (the
+    contact law's, `ContactModel.law_dtype`); unchanged for None. A Material's α is taken from
+    its restitution before the cast."""
+    if dtype is None:
+        return tree
+    if isinstance(tree, Material):
+        tree = tree.replace(alpha=tree.damping_constant())
+
+    def cast(x):
+        x = jnp.asarray(x)
+        return x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x
+
+    return jax.tree.map(cast, tree)
+
+
+def _law_velocities(b: Bodies, dt, dtype):
+    """(v, ω, v̂, ω̂) per body in the law's dtype: the half-step velocities and those predicted at
+    the force time (§6), cast before they are gathered to the slots."""
+    return in_dtype((b.velocity, b.spin, *predicted(b, dt)), dtype)
+
+
+def make_pair_slots(displacement: Callable, dtype=None):
     """pair_slots(bodies, i, j, valid, material, dt) -> (ContactGeometry, PairConstants) of the
     sphere pairs (i, j) (index arrays), with the velocities predicted at the force time of a
     step of `dt` (§6); `displacement(x_j, x_i)` is x_j − x_i (the minimum image in a periodic
-    box); slots where `valid` is False never touch (§2)."""
+    box); slots where `valid` is False never touch (§2). With a `dtype` (the law's) everything
+    after n̂ and δ is in it."""
 
     def pair_slots(b: Bodies, i, j, valid, material: Material, dt):
         separation = displacement(b.position[j], b.position[i])
         r_i, r_j = b.radius[i], b.radius[j]
-        v, w = predicted(b, dt)
-        g = pair_geometry(separation, b.velocity[i], b.velocity[j], b.spin[i], b.spin[j], r_i,
-                          r_j, valid, (v[i], v[j], w[i], w[j]))
-        return g, materials.pair_constants(material, r_i, r_j)
+        v, w, v_hat, w_hat = _law_velocities(b, dt, dtype)
+        g = pair_geometry(separation, v[i], v[j], w[i], w[j], r_i, r_j, valid,
+                          (v_hat[i], v_hat[j], w_hat[i], w_hat[j]), dtype)
+        r_i, r_j = in_dtype((r_i, r_j), dtype)
+        return g, materials.pair_constants(in_dtype(material, dtype), r_i, r_j)
 
     return pair_slots
 
 
 def wall_slots(b: Bodies, p, point, inward_normal, valid, material: Material,
-               wall_material: Material | None, dt):
+               wall_material: Material | None, dt, dtype=None):
     """(ContactGeometry, PairConstants) of spheres p (index array) against the planes through
-    `point` with `inward_normal` (per slot), velocities predicted as in `make_pair_slots`;
-    slots where `valid` is False never touch (§2)."""
+    `point` with `inward_normal` (per slot), velocities predicted and `dtype` as in
+    `make_pair_slots`; slots where `valid` is False never touch (§2)."""
     r = b.radius[p]
-    v, w = predicted(b, dt)
-    g = plane_geometry(b.position[p], b.velocity[p], b.spin[p], r, point, inward_normal,
-                       (v[p], w[p]))
+    v, w, v_hat, w_hat = _law_velocities(b, dt, dtype)
+    g = plane_geometry(b.position[p], v[p], w[p], r, point, inward_normal, (v_hat[p], w_hat[p]),
+                       dtype)
     g = g._replace(overlap=jnp.where(valid, g.overlap, -1.0))
-    return g, materials.wall_constants(material, r, wall_material)
+    return g, materials.wall_constants(in_dtype(material, dtype), in_dtype(r, dtype),
+                                       in_dtype(wall_material, dtype))
+
+
+def _in_state_dtype(history: ContactHistory, like: ContactHistory) -> ContactHistory:
+    return ContactHistory(*(x.astype(y.dtype) for x, y in zip(history, like)))
 
 
 def make_pair_forces(model: ContactModel, displacement: Callable):
     """pair_forces(bodies, i, j, valid, history, material, dt) -> SlotForces: the contact law
-    (§3–§5) on `make_pair_slots`."""
-    pair_slots, contact_force = make_pair_slots(displacement), make_contact_force(model)
+    (§3–§5) on `make_pair_slots`, in `model.law_dtype` (its springs returned in the state's)."""
+    dtype = model.law_dtype
+    pair_slots, contact_force = make_pair_slots(displacement, dtype), make_contact_force(model)
 
     def pair_forces(b: Bodies, i, j, valid, history: ContactHistory, material: Material, dt):
         g, c = pair_slots(b, i, j, valid, material, dt)
-        return SlotForces(contact_force(c, g, history, dt), g, c)
+        f = contact_force(c, g, in_dtype(history, dtype), in_dtype(dt, dtype))
+        return SlotForces(f._replace(history=_in_state_dtype(f.history, history)), g, c)
 
     return pair_forces
 
 
 def make_wall_forces(model: ContactModel):
     """wall_forces(bodies, p, point, inward_normal, valid, history, material, wall_material,
-    dt) -> SlotForces: the contact law (§3–§5) on `wall_slots`."""
+    dt) -> SlotForces: the contact law (§3–§5) on `wall_slots`, in `model.law_dtype`."""
+    dtype = model.law_dtype
     contact_force = make_contact_force(model)
 
     def wall_forces(b: Bodies, p, point, inward_normal, valid, history: ContactHistory,
                     material: Material, wall_material: Material | None, dt):
-        g, c = wall_slots(b, p, point, inward_normal, valid, material, wall_material, dt)
-        return SlotForces(contact_force(c, g, history, dt), g, c)
+        g, c = wall_slots(b, p, point, inward_normal, valid, material, wall_material, dt, dtype)
+        f = contact_force(c, g, in_dtype(history, dtype), in_dtype(dt, dtype))
+        return SlotForces(f._replace(history=_in_state_dtype(f.history, history)), g, c)
 
     return wall_forces

@@ -91,6 +91,7 @@ def _make_forces(model: ContactModel, wall: bool, start):
             s = pair_forces(b, one, other, True, history, material, dt)
             force = jnp.concatenate([s.forces.force, -s.forces.force])
             torque = b.radius[:, None] * jnp.concatenate([s.torque_arm, s.torque_arm])
+        force, torque = force.astype(b.force.dtype), torque.astype(b.force.dtype)  # from the law's
         return force, torque, s.forces.history, (s.geometry.overlap[0], s.forces)
 
     return forces

@@ -167,11 +167,13 @@ def make_forces(config: DEMConfig):
     def forces(b: Bodies, nb, pair_history, wall_history, material, wall_material, dt):
         n = b.position.shape[0]
         s = pair_forces(b, nb.i, nb.j, nb.j < n, pair_history, material, dt)
-        force = neighbors.particle_sums(s.forces.force, nb.partner_slots, antisymmetric=True)
+        state_dtype = b.force.dtype  # the law's sums come back to it (`ContactModel.precision`)
+        force = neighbors.particle_sums(s.forces.force, nb.partner_slots,
+                                        antisymmetric=True).astype(state_dtype)
         torque = jnp.zeros_like(force)
         if friction:  # T = r n̂ × f_t on both particles (§5)
-            torque = b.radius[:, None] * neighbors.particle_sums(s.torque_arm, nb.partner_slots,
-                                                                 antisymmetric=False)
+            torque = b.radius[:, None] * neighbors.particle_sums(
+                s.torque_arm, nb.partner_slots, antisymmetric=False).astype(state_dtype)
         ratio = _max(s.geometry.overlap / s.constants.r_eff)
         stiffness = _max(omega_squared(s.geometry.overlap, s.constants))
         pair_history = s.forces.history
@@ -188,7 +190,8 @@ def make_forces(config: DEMConfig):
             wall_history = w.forces.history
         if config.gravity:
             force = force + b.mass[:, None] * weight
-        return force, torque, pair_history, wall_history, (ratio, stiffness)
+        limits = (ratio.astype(state_dtype), stiffness.astype(state_dtype))
+        return force, torque, pair_history, wall_history, limits
 
     return forces
 

@@ -6,6 +6,8 @@ angles and materials into one array call.
 """
 
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -384,6 +386,26 @@ def test_gradients_match_finite_differences():
 
 
 # --- contact events inside a step (§6) ---------------------------------------------------------
+
+def test_mixed_precision_collisions_match_float64():
+    """precision="mixed" (§6, the law in float32 after float64 geometry) at the default N_c:
+    restitution without adhesion and adhesive rebounds (1.2 and 2 v_c) agree with float64 to
+    float32 rounding accumulated over the contact, far below the N_c = 50 discretisation error
+    (6e-5 in restitution, docs/facts.md)."""
+    speeds = jnp.array([1e-3, 1e-2, 0.1, 1.0])
+    adhesive_speeds = jnp.array([1.2, 2.0]) * 0.2163e-3  # × v_c of the Table 1 pair
+
+    def rebounds(model, v, adhesion):
+        model = dataclasses.replace(model, adhesion=adhesion)
+        return jax.jit(jax.vmap(lambda s: collision.head_on(TABLE1, 60e-6, 60e-6, s,
+                                                            model=model).rebound))(v)
+
+    for v, adhesion in ((speeds, "none"), (adhesive_speeds, "constant")):
+        exact = rebounds(ContactModel(), v, adhesion)
+        mixed = rebounds(ContactModel(precision="mixed"), v, adhesion)
+        error = np.max(np.abs(np.asarray(mixed / exact - 1.0)))
+        assert 1e-10 < error < 1e-6, (adhesion, error)  # measured: 5e-8 and 6e-8
+
 
 def test_rebound_is_smooth_in_the_phase_of_contact_start():
     """Where inside a step the contact starts (`lead`, in steps) must not matter, and AD must

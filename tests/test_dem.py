@@ -115,6 +115,23 @@ def test_momentum_is_conserved_with_friction_adhesion_and_the_periodic_face(clus
     assert not np.allclose(out.bodies.velocity, cluster.bodies.velocity)  # things happened
 
 
+def test_mixed_precision_forces_match_float64_to_float32_rounding(cluster):
+    """precision="mixed" (§6): δ and n̂ from float64 positions, the law in float32. The forces
+    agree with float64's to float32 rounding of the largest, and Newton's third law holds to the
+    rounding of the per-particle sums."""
+    mixed = dataclasses.replace(CLUSTER, model=ContactModel(precision="mixed"))
+    reference = cluster[1].particles.bodies
+    b = cluster[1].particles.bodies
+    _, state = make_state(mixed, MATERIAL, b.position, b.radius, b.velocity, b.spin)
+    force, torque = state.particles.bodies.force, state.particles.bodies.torque
+    assert force.dtype == jnp.float64  # the state stays float64
+    scale, torque_scale = np.max(np.abs(reference.force)), np.max(np.abs(reference.torque))
+    error = np.max(np.abs(np.asarray(force - reference.force))) / scale
+    assert 1e-9 < error < 1e-5, error  # float32's, not float64's, and no more
+    assert np.max(np.abs(np.asarray(torque - reference.torque))) < 1e-5 * torque_scale
+    assert np.all(np.abs(np.sum(np.asarray(force), 0)) < 1e-6 * scale * N_CLUSTER)
+
+
 def test_hertz_static_overlap_on_the_floor():
     """Spheres released touching the floor settle at δ = (m g / K_n)^{2/3} (§3, damping at rest
     is zero), each with its own radius."""

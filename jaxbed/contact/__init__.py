@@ -16,6 +16,8 @@ from jaxbed.contact import adhesion, normal, tangential
 from jaxbed.contact.vector import cross, dot, safe_divide, safe_norm
 from jaxbed.materials import PairConstants
 
+PRECISIONS = ("float64", "mixed")
+
 
 @dataclasses.dataclass(frozen=True)
 class ContactModel:
@@ -27,9 +29,14 @@ class ContactModel:
     # contact events resolved inside a step: forces swept over the kick window, dashpots at the
     # force time (§6); False: the point law at the half-step velocities (LAMMPS' scheme)
     swept: bool = True
+    # "float64": the whole step in float64; "mixed": positions and the contact geometry
+    # (separation, distance, n̂, δ) in float64, the contact law after it in float32 (§6)
+    precision: str = "float64"
 
     def __post_init__(self):
         adhesion.get(self.adhesion)  # raises for an unknown name
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"precision={self.precision!r}: choose one of {PRECISIONS}")
         if self.coulomb not in tangential.COULOMB_CONVENTIONS:
             raise ValueError(
                 f"coulomb={self.coulomb!r}: choose one of {tangential.COULOMB_CONVENTIONS}")
@@ -38,6 +45,11 @@ class ContactModel:
     def adhesion_model(self) -> adhesion.Adhesion:
         """The adhesion sub-model: its force, range and pull-off force (§4)."""
         return adhesion.get(self.adhesion)
+
+    @property
+    def law_dtype(self):
+        """The dtype the contact law runs in: float32 for "mixed", else None (the state's)."""
+        return jnp.float32 if self.precision == "mixed" else None
 
     @property
     def keeps_springs(self) -> bool:
@@ -88,25 +100,33 @@ def _pair_velocity(n, velocity_i, velocity_j, spin_i, spin_j, radius_i, radius_j
 
 
 def pair_geometry(separation, velocity_i, velocity_j, spin_i, spin_j, radius_i, radius_j,
-                  valid=True, predicted=None):
+                  valid=True, predicted=None, dtype=None):
     """Geometry of spheres i, j with `separation` = x_j − x_i (minimum image). Invalid slots
     (padding) get a negative overlap, so they never touch. `predicted`: the (velocity_i,
     velocity_j, spin_i, spin_j) predicted at the force time (§6), if the dashpots should see
-    them."""
+    them. n̂ and δ are formed in the dtype of `separation` and the radii, then cast to `dtype`
+    (the law's, `ContactModel.law_dtype`) if given."""
     distance = safe_norm(separation)
     n = separation * safe_divide(1.0, distance)[..., None]
     overlap = jnp.where(valid, radius_i + radius_j - distance, -1.0)
+    if dtype is not None:
+        n, overlap, radius_i, radius_j = (x.astype(dtype) for x in (n, overlap, radius_i,
+                                                                    radius_j))
     v = _pair_velocity(n, velocity_i, velocity_j, spin_i, spin_j, radius_i, radius_j)
     kick = None if predicted is None else _pair_velocity(n, *predicted, radius_i, radius_j)
     return ContactGeometry(n, overlap, v, spin_i + spin_j, kick)
 
 
-def plane_geometry(position, velocity, spin, radius, point, inward_normal, predicted=None):
+def plane_geometry(position, velocity, spin, radius, point, inward_normal, predicted=None,
+                   dtype=None):
     """Geometry of spheres against the plane through `point` with `inward_normal` (§2, §6):
     the wall is a body at rest of infinite mass; n̂ points from the sphere into the wall.
-    `predicted`: the (velocity, spin) predicted at the force time, as in `pair_geometry`."""
+    `predicted`: the (velocity, spin) predicted at the force time, and `dtype`, as in
+    `pair_geometry`."""
     n = -jnp.broadcast_to(inward_normal, position.shape)
     overlap = radius - dot(position - point, inward_normal)
+    if dtype is not None:
+        n, overlap, radius = (x.astype(dtype) for x in (n, overlap, radius))
     v = velocity + cross(radius[..., None] * spin, n)
     kick = None if predicted is None else predicted[0] + cross(radius[..., None] * predicted[1], n)
     return ContactGeometry(n, overlap, v, spin, kick)

@@ -7,7 +7,7 @@ library's:
     [material]    `jaxbed.Material` (default: the paper's Table 1)
     [particles]   `Particles`: count and truncated-Gaussian diameters (optional with `initial`)
     [box]         lx, ly, lz: x thin and periodic, y between the side walls, z up
-    [contact]     `jaxbed.ContactModel`: adhesion, friction, coulomb, swept
+    [contact]     `jaxbed.ContactModel`: adhesion, friction, coulomb, swept, precision
     [dem]         `jaxbed.dem.DEMConfig`: walls, gravity (m/s², 0: none), skin, list_skin,
                   steps_per_period, capacity_factor, impact_speed, ...
     [run]         `Run`: t_end, frame_interval, dt (a fixed particle Δt), seed, record_contacts
