@@ -21,21 +21,25 @@ under gravity is too slow here, so each bed is *packed and relaxed*, not settled
    the timed window starts at rest and the bed's upper part falls freely by < 1 µm during it.
 The relaxed state (lists and springs included) is what both codes time.
 
-Timing, at Δt = 1e-7 s, float64, full model (Hertz–Tsuji §3, constant adhesion §4, friction with
-history §5, walls and gravity §6):
-- jaxbed: `jaxbed.engine.Engine.chunk` (the driver's compiled loop) on the relaxed state, once to
+Timing, at Δt = 1e-7 s, full model (Hertz–Tsuji §3, constant adhesion §4, friction with
+history §5, walls and gravity §6, the swept law of §6):
+- jaxbed, in both `ContactModel.precision`s (float64; mixed: the law in float32 after float64
+  geometry): `jaxbed.engine.Engine.chunk` (the driver's compiled loop) on the relaxed state, once to
   compile (a short chunk), then best of `--repeats` chunks of `--steps` steps, each from the relaxed state,
   waited for with block_until_ready. One process; XLA:CPU decides how many threads it uses
   (reported as CPU time / wall time).
 - LAMMPS: `lammps_peer.run_lammps` on the same positions, radii and velocities (all zero after
   the quench, as are the spins; its springs start at zero, jaxbed's carry the relaxation's),
-  1 and 2 MPI ranks, its own loop time, best of `--lammps-repeats`.
+  its own loop time, best of `--lammps-repeats`: the adhesive model (granular + a lepton
+  overlay for the constant adhesion, `lammps_peer`) on 1 and 2 MPI ranks, and its native
+  granular style without adhesion — its fastest path — on 2.
 Both codes use the same neighbour skin (`--skin`, default jaxbed's pair-slot skin, 2 µm;
 jaxbed's cell-list candidates keep their 10 µm list skin). The bed is at rest, so neither
 rebuilds a list in the timed window: the skin sets how many pairs each step visits (every one
 costs jaxbed a full contact-law evaluation, LAMMPS a distance test). Particles are numbered in
 spatial order (`particles.spatial_order`), as LAMMPS sorts its atoms.
-The ratio is jaxbed against the faster LAMMPS. Rows record the contacts (δ > 0, particle pairs)
+Two ratios per jaxbed row: against the faster adhesive LAMMPS, and against native LAMMPS
+without adhesion (jaxbed still running its full model), printed on lines of their own. Rows record the contacts (δ > 0, particle pairs)
 at the end of the timed window, the list partners per particle, the neighbour rebuilds in the
 window, CPU use, and the 1-minute load average before and after (the machine is shared).
 
@@ -91,6 +95,9 @@ PACKING_TOLERANCE = 1e-8  # m, largest overlap left by random_packing
 RELAX_DT, RELAX_STEPS, QUENCH_EVERY = 2e-7, 2000, 250
 SEED = 0
 WARM_STEPS = 20  # the compiling chunk
+PRECISIONS = ("float64", "mixed")  # jaxbed's ContactModel.precision, both timed at each size
+LAMMPS_VARIANTS = {True: "adhesive (lepton)",  # run_lammps(adhesion=...): on every --ranks
+                   False: "native, no adhesion"}  # its fastest path: on the most ranks only
 SWITCHES = {  # name: (ContactModel, walls), each the full model with one thing off
     "full model": (ContactModel(), True),
     "no adhesion": (ContactModel(adhesion="none"), True),
@@ -382,24 +389,26 @@ def trace_chunk(config, state, material, steps: int, top: int = 15) -> list[dict
 
 
 def scaling(rows: list[dict]) -> list[dict]:
-    """Per code and ranks: ns/particle-step against N, relative to the smallest N, and the local
-    exponent a of wall time ∝ N^a between successive sizes."""
+    """Per code, variant and ranks: ns/particle-step against N, relative to the smallest N, and
+    the local exponent a of wall time ∝ N^a between successive sizes."""
     out = []
-    keys = sorted({(r["code"], r["ranks"]) for r in rows})
-    for code, ranks in keys:
+    keys = sorted({(r["code"], r["variant"], r["ranks"]) for r in rows})
+    for code, variant, ranks in keys:
         series = sorted((r["n"], r["ns_per_particle_step"]) for r in rows
-                        if (r["code"], r["ranks"]) == (code, ranks))
+                        if (r["code"], r["variant"], r["ranks"]) == (code, variant, ranks))
         for k, (n, ns) in enumerate(series):
             exponent = None
             if k:
                 n0, ns0 = series[k - 1]
                 exponent = 1 + math.log(ns / ns0) / math.log(n / n0)
-            out.append(dict(code=code, ranks=ranks, n=n, ns_per_particle_step=ns,
-                            relative_to_smallest_n=ns / series[0][1], exponent=exponent))
+            out.append(dict(code=code, variant=variant, ranks=ranks, n=n,
+                            ns_per_particle_step=ns, relative_to_smallest_n=ns / series[0][1],
+                            exponent=exponent))
     return out
 
 
-MAIN_COLUMNS = [("n", "N", "d"), ("code", "code", "s"), ("ranks", "ranks", "d"),
+MAIN_COLUMNS = [("n", "N", "d"), ("code", "code", "s"), ("variant", "variant", "s"),
+                ("ranks", "ranks", "d"),
                 ("ns_per_particle_step", "ns/p-step", ".0f"),
                 ("ns_per_contact_step", "ns/contact", ".0f"), ("contacts_end", "contacts", "d"),
                 ("coordination", "coord.", ".2f"),
@@ -439,8 +448,8 @@ def main(argv=None):
         p.error("--steps: give one count >= 1, or one per --n")
     material = materials.Material()
     info = machine_info()
-    print(f"{info['cpu']}, {info['cores']} cores | jax {jax.__version__} | float64, Δt = {DT} s, "
-          f"full model | load average {info['load_average_1_5_15min']}", flush=True)
+    print(f"{info['cpu']}, {info['cores']} cores | jax {jax.__version__} | Δt = {DT} s, full model, "
+          f"{' and '.join(PRECISIONS)} | load average {info['load_average_1_5_15min']}", flush=True)
     rows, beds, switches, parts, trace = [], [], [], [], []
     for k, (n, s) in enumerate(zip(args.n, steps)):
         config, state, bed = load_or_build_bed(n, material, args.skin, args.capacity_factor)
@@ -452,21 +461,36 @@ def main(argv=None):
               f"{bed['pair_slots']} pair slots, KE/N {bed['kinetic_energy_per_particle_J']:.2e} J",
               flush=True)
         common = dict(n=n, box_x_mm=1e3 * config.box[0], coordination=bed["coordination"])
-        jb = dict(common, **time_jaxbed(config, state, material, s, args.repeats),
-                  list_partners_per_particle=bed["list_partners_per_particle"],
-                  pair_slots=bed["pair_slots"])
-        size_rows = [jb]
-        for r in args.ranks:
-            size_rows.append(dict(common, **time_lammps(state, config.box, s, r,
-                                                        args.lammps_repeats, skin=args.skin)))
-        fastest = min((r for r in size_rows if r["code"] == "LAMMPS"),
-                      key=lambda r: r["ns_per_particle_step"])
-        jb["ratio_to_fastest_lammps"] = jb["ns_per_particle_step"] / fastest["ns_per_particle_step"]
+        size_rows = []
+        for precision in PRECISIONS:
+            c = dataclasses.replace(config, model=dataclasses.replace(config.model,
+                                                                      precision=precision))
+            size_rows.append(dict(common, variant=precision,
+                                  **time_jaxbed(c, state, material, s, args.repeats),
+                                  list_partners_per_particle=bed["list_partners_per_particle"],
+                                  pair_slots=bed["pair_slots"]))
+        for adhesion, variant in LAMMPS_VARIANTS.items():
+            for r in (args.ranks if adhesion else [max(args.ranks)]):
+                size_rows.append(dict(common, variant=variant, **time_lammps(
+                    state, config.box, s, r, args.lammps_repeats, adhesion=adhesion,
+                    skin=args.skin)))
+        peers = {adhesion: min((r for r in size_rows if r["variant"] == variant),
+                               key=lambda r: r["ns_per_particle_step"])
+                 for adhesion, variant in LAMMPS_VARIANTS.items()}
+        for jb in (r for r in size_rows if r["code"] == "jaxbed"):
+            jb["ratio_to_fastest_lammps"] = (jb["ns_per_particle_step"]
+                                             / peers[True]["ns_per_particle_step"])
+            jb["ratio_to_native_lammps"] = (jb["ns_per_particle_step"]
+                                            / peers[False]["ns_per_particle_step"])
         rows += size_rows
         print(format_table(size_rows, MAIN_COLUMNS), flush=True)
-        print(f"N = {n}: jaxbed/LAMMPS ({fastest['ranks']} ranks) = "
-              f"{jb['ratio_to_fastest_lammps']:.2f}, jaxbed peak RSS {jb['peak_rss_mb']:.0f} MB",
-              flush=True)
+        for jb in (r for r in size_rows if r["code"] == "jaxbed"):
+            print(f"N = {n}, jaxbed {jb['variant']}: / LAMMPS with adhesion "
+                  f"({peers[True]['ranks']} ranks) = {jb['ratio_to_fastest_lammps']:.2f}; "
+                  f"/ LAMMPS native granular without adhesion ({peers[False]['ranks']} ranks) = "
+                  f"{jb['ratio_to_native_lammps']:.2f}; peak RSS {jb['peak_rss_mb']:.0f} MB",
+                  flush=True)
+        jb = size_rows[0]  # float64: the switch costs and the breakdown
         if k == 0 and not args.no_switches:
             switches = time_switches(config, state, material, s, args.repeats,
                                      args.lammps_repeats, args.ranks, jb)
@@ -485,7 +509,8 @@ def main(argv=None):
     scale = scaling(rows)
     print(format_table(rows, MAIN_COLUMNS))
     if len(args.n) > 1:
-        print(format_table(scale, [("code", "code", "s"), ("ranks", "ranks", "d"), ("n", "N", "d"),
+        print(format_table(scale, [("code", "code", "s"), ("variant", "variant", "s"),
+                                   ("ranks", "ranks", "d"), ("n", "N", "d"),
                                    ("ns_per_particle_step", "ns/p-step", ".0f"),
                                    ("relative_to_smallest_n", "× smallest N", ".2f"),
                                    ("exponent", "time ∝ N^a", ".2f")]))
@@ -494,12 +519,13 @@ def main(argv=None):
                                    lammps_repeats=args.lammps_repeats, ranks=args.ranks,
                                    skin=args.skin, capacity_factor=args.capacity_factor,
                                    list_skin=neighbors.candidate_skin(args.skin),
-                                   precision="float64", model="full",
+                                   precisions=PRECISIONS, model="full",
                                    bed="packed and relaxed (see beds)"),
                   extra=dict(beds=beds, switches=switches, breakdown=parts, trace=trace,
                              scaling=scale))
-    last = [r for r in rows if r["code"] == "jaxbed"][-1]
-    print(f"jaxbed/LAMMPS time per particle-step: {last['ratio_to_fastest_lammps']:.2f}")
+    for jb in (r for r in rows if r["code"] == "jaxbed"):
+        print(f"N = {jb['n']}: jaxbed full model ({jb['variant']}) / LAMMPS native granular "
+              f"without adhesion = {jb['ratio_to_native_lammps']:.2f}")
 
 
 if __name__ == "__main__":
