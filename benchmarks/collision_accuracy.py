@@ -1,7 +1,8 @@
 """Run time against error of the two-body collision, per steps per contact period N_c (§7).
 
-For each N_c and variant (float64 and float32 with the default swept contact law, float64 with
-the point law `ContactModel(swept=False)`, docs/model.md §6) this measures, for the Table 1 pair of 60 µm
+For each N_c and variant (float64, mixed — `ContactModel(precision="mixed")`, the law in
+float32 after float64 geometry — and float32 with the default swept contact law; float64 with
+the point law `ContactModel(swept=False)`; docs/model.md §6) this measures, for the Table 1 pair of 60 µm
 spheres (docs/model.md §1), at each of `PHASES` (where inside a step the contact starts,
 `collision.oblique(lead=...)`; the error reported is the worst phase's):
 - the restitution without adhesion, rebound/speed − e (the α(e) table is the truth, §3);
@@ -41,8 +42,8 @@ RESTITUTION_SPEEDS = (1e-3, 1e-2, 1e-1)  # m/s, impacts without adhesion
 VC_MULTIPLES = (2.0, 5.0, 20.0)  # adhesive impact speeds, in units of the reference v_c
 VC_TOLERANCE = 0.005  # the default N_c keeps |v_c error| below this
 PHASES = (0.5, 0.75, 1.0, 1.25)  # steps of free flight before contact: one step's phases
-# (precision, law): the default, its float32 run, and the point law it replaced
-VARIANTS = (("float64", "swept"), ("float32", "swept"), ("float64", "point"))
+# (precision, law): the default, its mixed and float32 runs, and the point law it replaced
+VARIANTS = (("float64", "swept"), ("mixed", "swept"), ("float32", "swept"), ("float64", "point"))
 REFERENCE = ("float64", "swept")
 
 
@@ -78,18 +79,26 @@ def _rebound_key(multiple):
     return f"rebound_at_{multiple:g}vc"
 
 
-def measure(n_c: int, vc_reference: float, law: str = "swept") -> dict:
-    """Restitution, adhesive rebounds and v_c at `n_c` steps per period, current precision,
-    contact `law`; each a list over `PHASES`."""
+def contact_model(variant, **options):
+    """The ContactModel of a (precision, law) variant; the process's JAXBED_PRECISION does the
+    rest (`spawn_worker`)."""
+    _, _, jaxbed, _ = _library()
+    precision, law = variant
+    return jaxbed.ContactModel(swept=law == "swept",
+                               precision="mixed" if precision == "mixed" else "float64", **options)
+
+
+def measure(n_c: int, vc_reference: float, variant=REFERENCE) -> dict:
+    """Restitution, adhesive rebounds and v_c at `n_c` steps per period for the (precision,
+    law) `variant`; each a list over `PHASES`."""
     jax, jnp, jaxbed, collision = _library()
     material = jaxbed.Material()
-    swept = law == "swept"
     lead = jnp.asarray(PHASES)
     speeds = jnp.asarray(RESTITUTION_SPEEDS)[:, None]
     elastic = collision.head_on(material, DIAMETER, DIAMETER, speeds,
-                                model=jaxbed.ContactModel(adhesion="none", swept=swept),
+                                model=contact_model(variant, adhesion="none"),
                                 steps_per_period=n_c, lead=lead)
-    model = jaxbed.ContactModel(swept=swept)
+    model = contact_model(variant)
     adhesive = collision.head_on(material, DIAMETER, DIAMETER,
                                  vc_reference * jnp.asarray(VC_MULTIPLES)[:, None], model=model,
                                  steps_per_period=n_c, lead=lead)
@@ -111,12 +120,12 @@ def _worst(errors) -> float:
     return float(errors[np.argmax(np.abs(errors))])
 
 
-def time_batch(n_c: int, vc_reference: float, batch: int, repeats: int, law: str) -> float:
+def time_batch(n_c: int, vc_reference: float, batch: int, repeats: int, variant) -> float:
     """Best wall time (s) of `batch` adhesive head-on impacts, speeds 2–20 v_c, after compiling."""
     jax, jnp, jaxbed, collision = _library()
     material = jaxbed.Material()
     speeds = jnp.geomspace(VC_MULTIPLES[0] * vc_reference, VC_MULTIPLES[-1] * vc_reference, batch)
-    model = jaxbed.ContactModel(swept=law == "swept")
+    model = contact_model(variant)
     run = jax.jit(lambda v: collision.head_on(material, DIAMETER, DIAMETER, v, model=model,
                                               steps_per_period=n_c))
     return common.best_time(lambda: run(speeds), repeats)
@@ -128,30 +137,31 @@ def steps_per_impact(n_c: int) -> int:
     return int(math.ceil(collision.DEFAULT_PERIODS * n_c))
 
 
-def run_worker(settings: Settings, vc_reference: float, law: str) -> list[dict]:
-    """All grid measurements in this process's precision, with the contact `law`."""
-    _, _, jaxbed, _ = _library()
+def run_worker(settings: Settings, vc_reference: float, variant) -> list[dict]:
+    """All grid measurements of the (precision, law) `variant`, in this process."""
     rows = []
     for n_c in settings.grid:
-        row = {"n_c": n_c, "precision": jaxbed.PRECISION, "law": law,
-               **measure(n_c, vc_reference, law)}
-        row["time_s"] = time_batch(n_c, vc_reference, settings.batch, settings.repeats, law)
+        row = {"n_c": n_c, "precision": variant[0], "law": variant[1],
+               **measure(n_c, vc_reference, variant)}
+        row["time_s"] = time_batch(n_c, vc_reference, settings.batch, settings.repeats, variant)
         row["ns_per_collision_step"] = 1e9 * row["time_s"] / (settings.batch * steps_per_impact(n_c))
-        print(f"  {jaxbed.PRECISION} {law} N_c = {n_c}: done", file=sys.stderr, flush=True)
+        print(f"  {' '.join(variant)} N_c = {n_c}: done", file=sys.stderr, flush=True)
         rows.append(row)
     return rows
 
 
 def spawn_worker(precision: str, law: str, settings: Settings, quick: bool,
                  vc_reference: float) -> list[dict]:
-    """Run `run_worker` in a fresh process with JAXBED_PRECISION=`precision`."""
+    """Run `run_worker` in a fresh process with JAXBED_PRECISION=`precision` (float64 for
+    "mixed", which is a ContactModel setting)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = pathlib.Path(tmp) / "rows.json"
         command = [sys.executable, "-m", "benchmarks.collision_accuracy", "--worker",
-                   "--vc-reference", repr(vc_reference), "--law", law, "--out", str(out)]
+                   "--vc-reference", repr(vc_reference), "--law", law, "--precision", precision,
+                   "--out", str(out)]
         if quick:
             command.append("--quick")
-        env = {**os.environ, "JAXBED_PRECISION": precision}
+        env = {**os.environ, "JAXBED_PRECISION": "float32" if precision == "float32" else "float64"}
         subprocess.run(command, cwd=common.REPO, env=env, check=True)
         return json.loads(out.read_text())
 
@@ -259,7 +269,7 @@ def plot(rows: list[dict], path: pathlib.Path) -> None:
                for k, m in enumerate(VC_MULTIPLES)]
     series += [("vc_error", "v_c (relative)", "k")]
     fig, axes = plt.subplots(1, 2, figsize=(12, 5.5), sharey=True)
-    styles = dict(zip(VARIANTS, ("-", "--", ":")))
+    styles = dict(zip(VARIANTS, ("-", (0, (5, 1)), "--", ":")))
     for variant, style in styles.items():
         sel = _of(rows, variant)
         for key, label, color in series:
@@ -302,10 +312,12 @@ def main(argv=None) -> None:
     parser.add_argument("--vc-reference", type=float, help=argparse.SUPPRESS)
     parser.add_argument("--out", type=pathlib.Path, help=argparse.SUPPRESS)
     parser.add_argument("--law", default="swept", help=argparse.SUPPRESS)
+    parser.add_argument("--precision", default="float64", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     settings = QUICK if args.quick else FULL
     if args.worker:
-        args.out.write_text(json.dumps(run_worker(settings, args.vc_reference, args.law)))
+        args.out.write_text(json.dumps(run_worker(settings, args.vc_reference,
+                                                  (args.precision, args.law))))
         return
 
     if os.environ.get("JAXBED_PRECISION", "float64") != "float64":
@@ -323,8 +335,8 @@ def main(argv=None) -> None:
         row["batch"] = settings.batch
         row["steps_per_impact"] = steps_per_impact(row["n_c"])
 
-    summary = {}  # per float64 law: observed orders, the v_c error's C/N_c^p, the cheapest N_c
-    for variant in (v for v in VARIANTS if v[0] == "float64"):
+    summary = {}  # per float64 or mixed law: observed orders, the v_c error's C/N_c^p, the cheapest N_c
+    for variant in (v for v in VARIANTS if v[0] != "float32"):
         orders = {key: fitted_order(rows, key, variant) for key, _, _ in COLUMNS[3:-2]}
         p = round(orders["vc_error"]) if orders["vc_error"] else None
         mid = [r for r in _of(rows, variant) if 50 <= r["n_c"] <= 400]
@@ -345,7 +357,7 @@ def main(argv=None) -> None:
                     "restitution": restitution, "restitution_speeds_m_s": RESTITUTION_SPEEDS,
                     "vc_multiples": VC_MULTIPLES, "vc_tolerance": VC_TOLERANCE,
                     "phases_steps_before_contact": PHASES,
-                    "timed_model": "ContactModel(swept=law) (constant adhesion, friction)",
+                    "timed_model": "contact_model(variant) (constant adhesion, friction)",
                     "timed_speeds": "geomspace(2 v_c, 20 v_c, batch)"}
     name = f"{NAME}_quick" if args.quick else NAME  # a smoke run keeps the real results
     json_path, _ = common.write_results(name, rows, settings_doc, extra)
