@@ -16,11 +16,12 @@ from jaxbed.scenes import Scene
 
 
 def settle(model: Model, state, *, duration: float, kinetic_energy_per_particle: float = 0.0,
-           **run_options) -> tuple[Model, object]:
+           observers: tuple = (), **run_options) -> tuple[Model, object]:
     """Let the particles fall and come to rest under gravity for up to `duration` (s), stopping
     early once they touch (contacts + wall contacts >= N) and the mean kinetic energy per
-    particle is below `kinetic_energy_per_particle` (J). Returns (model, state) with the bed's
-    buffers compacted to its occupancy (`Model.compact`)."""
+    particle is below `kinetic_energy_per_particle` (J); `observers` see every chunk as in
+    `driver.run`. Returns (model, state) with the bed's buffers compacted to its occupancy
+    (`Model.compact`)."""
     if model.config.gravity <= 0:
         raise ValueError("settle: the model's gravity must be > 0")
     n = state.particles.bodies.position.shape[0]
@@ -29,23 +30,42 @@ def settle(model: Model, state, *, duration: float, kinetic_energy_per_particle:
         return (stats.kinetic_energy < kinetic_energy_per_particle * n
                 and stats.contacts + stats.wall_contacts >= n)
 
-    result = run(model, state, t_end=state.time + duration, observers=(at_rest,), **run_options)
+    result = run(model, state, t_end=state.time + duration, observers=(at_rest, *observers),
+                 **run_options)
     return result.model.compact(result.state)
 
 
-def settled_bed(scene: Scene, path, kinetic_energy_per_particle: float, progress: bool = True) -> Path:
+def settled_bed(scene: Scene, path, kinetic_energy_per_particle: float, progress: bool = True,
+                checkpoint_seconds: float = 300.0) -> Path:
     """The checkpoint `path` of `scene`'s bed settled (`settle`, for up to its t_end), made once:
-    a checkpoint already there of the same scene is kept, one of another is refused."""
+    a checkpoint already there of the same scene is kept, one of another is refused. While it
+    settles, `<stem>-settling.checkpoint-*.h5` beside it every `checkpoint_seconds` of wall time
+    let an interrupted settling resume where it stopped; they are removed at the end."""
     path, plan = Path(path), _plain(scene.as_dict())
     if path.exists():
         if io.read_metadata(path).get("scene") != plan:
             raise ValueError(f"{path}: a bed settled with another set-up; remove it or use "
                              "another folder")
         return path
-    model, state = build(scene)
-    model, state = settle(model, state, duration=scene.run.t_end, progress=progress,
+    name = f"{path.stem}-settling"
+    latest = Checkpoints.latest(path.parent, name)
+    if latest is None:
+        (model, state), counters = build(scene), None
+    else:
+        state, counters, _, meta = latest
+        if meta.get("scene") != plan:
+            raise ValueError(f"{path.parent}: its settling checkpoints ({name}) are of another "
+                             "set-up; remove them or use another folder")
+        model = model_for(scene.dem, state.particles, scene.material, scene.gas)
+    checkpoints = Checkpoints(path.parent, name, every_seconds=checkpoint_seconds,
+                              meta={"scene": plan})
+    model, state = settle(model, state, duration=max(scene.run.t_end - state.time, 0.0),
+                          progress=progress, counters=counters, observers=(checkpoints,),
                           kinetic_energy_per_particle=kinetic_energy_per_particle)
-    return save_state(path, model, state, {"scene": plan, "time": state.time})  # atomic
+    saved = save_state(path, model, state, {"scene": plan, "time": state.time})  # atomic
+    for partial in Checkpoints.paths(path.parent, name):
+        partial.unlink()
+    return saved
 
 
 def run_scene(scene: Scene, out_dir, t_end: float | None = None, progress: bool = True, *,

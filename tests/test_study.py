@@ -6,11 +6,12 @@ import json
 import numpy as np
 import pytest
 
-from jaxbed import io, report
+from jaxbed import io, report, simulate
 from jaxbed.analysis.statistics import block_average
 from jaxbed.model import load_state
 from jaxbed.scenes import SceneError
-from jaxbed.study import load_study, run_study
+from jaxbed.driver import Checkpoints
+from jaxbed.study import AT_REST, load_study, run_study
 
 STUDY = """
 name = "tiny"
@@ -71,6 +72,29 @@ def test_a_rerun_keeps_finished_members_and_resumes_an_interrupted_one(ran):
     assert kept.stat().st_mtime_ns == stamp
     np.testing.assert_array_equal(np.asarray(load_state(final).particles.bodies.position),
                                   np.asarray(before))
+
+
+def test_an_interrupted_settling_resumes_from_its_checkpoint(ran, tmp_path, monkeypatch):
+    """A settling killed before its end leaves checkpoints (every chunk here); the rerun resumes
+    from the newest, gives the bed of the uninterrupted settling bit for bit, and removes them."""
+    study, out, _ = ran
+    path, scene = tmp_path / "settled.h5", study.settling_scene()
+
+    def killed(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as m:
+        m.setattr(simulate, "save_state", killed)
+        with pytest.raises(KeyboardInterrupt):
+            simulate.settled_bed(scene, path, AT_REST, progress=False, checkpoint_seconds=0.0)
+    left = Checkpoints.paths(tmp_path, "settled-settling")
+    assert not path.exists() and len(left) == 2
+    left[-1].unlink()  # killed before its last chunk: the rerun has a chunk to run
+    simulate.settled_bed(scene, path, AT_REST, progress=False, checkpoint_seconds=0.0)
+    assert not Checkpoints.paths(tmp_path, "settled-settling")
+    resumed, uninterrupted = load_state(path).particles, load_state(out / "settled.h5").particles
+    np.testing.assert_array_equal(np.asarray(resumed.bodies.position),
+                                  np.asarray(uninterrupted.bodies.position))
 
 
 def test_a_folder_of_another_study_is_refused(ran, tmp_path):
