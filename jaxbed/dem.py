@@ -221,8 +221,9 @@ def any_member(member_axis: str | None):
 def make_refresh(config: DEMConfig, fns: neighbors.NeighborFns, member_axis: str | None = None):
     """refresh(state) -> state whose lists hold every pair that can touch at the coming step's
     force evaluation: rebuilt there (springs carried over, §5) when some particle will have moved
-    more than (skin − sweep)/2 since the last rebuild (`coming_step`, `neighbors`). needs(state) -> bool says whether it would rebuild.
-    With `member_axis` (a batch under `vmap`) every member rebuilds when any needs to."""
+    more than (skin − sweep)/2 since the last rebuild (`coming_step`, `neighbors`).
+    needs(state) -> bool says whether it would rebuild. With `member_axis` (a batch under
+    `vmap`) every member rebuilds when any needs to."""
     across = any_member(member_axis)
 
     def needs(state: ParticleState):

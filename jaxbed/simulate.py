@@ -48,15 +48,11 @@ def settled_bed(scene: Scene, path, kinetic_energy_per_particle: float, progress
                              "another folder")
         return path
     name = f"{path.stem}-settling"
-    latest = Checkpoints.latest(path.parent, name)
+    latest = _latest_checkpoint(scene, path.parent, name)
     if latest is None:
         (model, state), counters = build(scene), None
     else:
-        state, counters, _, meta = latest
-        if meta.get("scene") != plan:
-            raise ValueError(f"{path.parent}: its settling checkpoints ({name}) are of another "
-                             "set-up; remove them or use another folder")
-        model = model_for(scene.dem, state.particles, scene.material, scene.gas)
+        model, state, counters, _, _ = latest
     checkpoints = Checkpoints(path.parent, name, every_seconds=checkpoint_seconds,
                               meta={"scene": plan})
     model, state = settle(model, state, duration=max(scene.run.t_end - state.time, 0.0),
@@ -119,15 +115,25 @@ def _plain(data: dict) -> dict:
     return json.loads(json.dumps(data))
 
 
+def _latest_checkpoint(scene: Scene, folder: Path, name: str):
+    """The model, state, counters, record length and plan of run `name`'s newest checkpoint in
+    `folder`, or None without one; a checkpoint of another set-up than `scene` is refused."""
+    latest = Checkpoints.latest(folder, name)
+    if latest is None:
+        return None
+    state, counters, record, plan = latest
+    if plan.get("scene") != _plain(scene.as_dict()):
+        raise ValueError(f"{folder}: the checkpoint of {name!r} is of another set-up than scene "
+                         f"{scene.name!r} (other values, or other --set): resume with the same, "
+                         "or remove it")
+    model = model_for(scene.dem, state.particles, scene.material, scene.gas)
+    return model, state, counters, record, plan
+
+
 def _resumed(scene: Scene, out_dir: Path):
     """The model, state, counters, record length and plan of the newest checkpoint."""
-    latest = Checkpoints.latest(out_dir, scene.name)
+    latest = _latest_checkpoint(scene, out_dir, scene.name)
     if latest is None:
         raise FileNotFoundError(f"{out_dir}: no checkpoint of scene {scene.name!r} to resume "
                                 "(run it without resume first)")
-    state, counters, record, plan = latest
-    if plan.get("scene") != _plain(scene.as_dict()):
-        raise ValueError(f"{out_dir}: its checkpoint is of another set-up than scene "
-                         f"{scene.name!r} (other values, or other --set): resume with the same")
-    model = model_for(scene.dem, state.particles, scene.material, scene.gas)
-    return model, state, counters, record, plan
+    return latest
