@@ -1,4 +1,4 @@
-"""Calibration of contact parameters through the library's own collision (docs/model.md §3, §4).
+"""Calibration of contact parameters to two-body collisions (docs/model.md §3, §4).
 
 `fit_alpha` finds the Tsuji damping constant α that gives a target restitution e (§3), by
 gradient descent through `collision.head_on` without adhesion: an independent route to the table
