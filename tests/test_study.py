@@ -16,12 +16,12 @@ from jaxbed.study import AT_REST, load_study, run_study
 STUDY = """
 name = "tiny"
 scene = "demo"
-settle = 0.002
-t_end = 0.004
+settle = 0.0012
+t_end = 0.0024
 average_from = 0.001
 [set]
 "particles.count" = 60
-"run.frame_interval" = 1e-3
+"run.frame_interval" = 5e-4
 [vary]
 "material.youngs_modulus" = [3.162e6, 1e7]
 "material.friction" = [0.35, 0.1]
