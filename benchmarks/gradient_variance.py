@@ -2,7 +2,8 @@
 
 K members of the demo bed (100 adhesive particles after a 6 ms fall, coupled gas), each the
 same bed with its velocities perturbed by 1 µm/s (independent realisations of a chaotic run),
-are differentiated through H gas steps of 200 particle steps (`coupled.make_coupled_rollout`,
+are differentiated through H gas steps of 647 particle steps, the §7 Δt at N_c = 50
+(`coupled.make_coupled_rollout`,
 vmapped over the members): d(mean height)/d(log E) by AD per member, and the trend across
 parameters as the central difference with h = 0.1 (a 10 % change of E), per member. For each H
 the table gives the members' mean and spread of both.
@@ -27,7 +28,6 @@ import numpy as np
 from benchmarks import common
 
 NAME = "gradient_variance"
-N_SUB = 200
 TREND_STEP = 0.1  # in log E
 FD_STEPS = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7)  # in log E
 ISSUE_STEPS = (1e-3, 1e-4, 1e-5)  # the range whose scatter the summary gives
@@ -53,7 +53,8 @@ def main(argv=None):
     scene = dataclasses.replace(scene, particles=dataclasses.replace(scene.particles, count=100))
     model, state = jaxbed.build(scene)
     state = jaxbed.run(model, state, t_end=6e-3, chunk_steps=10, progress=False).state
-    particles = state.particles._replace(dt=jnp.asarray(model.gas.dt / N_SUB))
+    n_sub = coupled.sub_steps(model.gas, float(state.particles.dt))  # the driver's count
+    particles = state.particles._replace(dt=jnp.asarray(model.gas.dt / n_sub))
     kicks = 1e-6 * jax.random.normal(jax.random.PRNGKey(0), (members,) + particles.bodies.velocity.shape)
     batch = ensemble.stack([particles._replace(bodies=particles.bodies._replace(
         velocity=particles.bodies.velocity + kick)) for kick in kicks])
@@ -61,7 +62,7 @@ def main(argv=None):
     x = math.log(material.youngs_modulus)
     rows = []
     for horizon in horizons:
-        rollout = coupled.make_coupled_rollout(model.config, model.gas, model.fns, N_SUB, horizon)
+        rollout = coupled.make_coupled_rollout(model.config, model.gas, model.fns, n_sub, horizon)
 
         def height(log_e, p):
             out, _, _ = rollout(p, state.gas, material.replace(youngs_modulus=jnp.exp(log_e)))
@@ -72,14 +73,15 @@ def main(argv=None):
         ad = np.asarray(grad(x, batch))
         trend = (np.asarray(value(x + TREND_STEP, batch))
                  - np.asarray(value(x - TREND_STEP, batch))) / (2 * TREND_STEP)
-        rows.append({"gas_steps": horizon, "particle_steps": horizon * N_SUB, "members": members,
+        rows.append({"gas_steps": horizon, "particle_steps": horizon * n_sub, "members": members,
                      "ad_mean": float(ad.mean()), "ad_std": float(ad.std(ddof=1)),
                      "trend_mean": float(trend.mean()), "trend_std": float(trend.std(ddof=1)),
                      "ad_relative_spread": float(ad.std(ddof=1) / abs(ad.mean())),
                      "ensemble_ad_vs_trend": float(ad.mean() / trend.mean())})
         print(f"H = {horizon}: AD {ad.mean():.3e} ± {ad.std(ddof=1):.2e}, trend "
               f"{trend.mean():.3e} ± {trend.std(ddof=1):.2e}", flush=True)
-    steps, scatter = fd_steps(jax, jnp, coupled, model, particles, state.gas, material, x)
+    steps, scatter = fd_steps(jax, jnp, coupled, model, particles, state.gas, material, x,
+                             n_sub)
     print(common.format_table(steps, [
         ("law", "law", "s"), ("h", "h (log E)", ".0e"), ("central_difference", "FD", ".4e"),
         ("ad", "AD", ".4e"), ("fd_over_ad", "FD / AD", ".4f")]))
@@ -89,7 +91,7 @@ def main(argv=None):
     name = NAME if not (args.quick or args.fd_only) else f"{NAME}_quick"
     if not rows:
         common.write_results(f"{NAME}_fd_steps", steps, {"scene": "demo", "particles": 100,
-                                                         "sub_steps": N_SUB, "gas_steps": 1},
+                                                         "sub_steps": n_sub, "gas_steps": 1},
                              {"scatter": scatter})
         return
     print(common.format_table(rows, [
@@ -99,19 +101,19 @@ def main(argv=None):
         ("ad_relative_spread", "AD spread / |mean|", ".2f"),
         ("ensemble_ad_vs_trend", "AD mean / trend", ".2f")]))
     common.write_results(name, rows,
-                         {"scene": "demo", "particles": 100, "sub_steps": N_SUB,
+                         {"scene": "demo", "particles": 100, "sub_steps": n_sub,
                           "trend_step_log_e": TREND_STEP, "velocity_kick_m_s": 1e-6},
                          {"fd_steps": steps, "fd_scatter": scatter})
 
 
-def fd_steps(jax, jnp, coupled, model, particles, gas, material, x):
+def fd_steps(jax, jnp, coupled, model, particles, gas, material, x, n_sub):
     """Per contact law: d(mean height)/d(log E) over one gas step by AD and by central
     differences of each of `FD_STEPS`; and, over `ISSUE_STEPS`, the range of FD / AD."""
     rows, scatter = [], {}
     for law in ("swept", "point"):
         contact = dataclasses.replace(model.config.model, swept=law == "swept")
         config = dataclasses.replace(model.config, model=contact)
-        rollout = coupled.make_coupled_rollout(config, model.gas, model.fns, N_SUB, 1)
+        rollout = coupled.make_coupled_rollout(config, model.gas, model.fns, n_sub, 1)
 
         def height(log_e):
             out, _, _ = rollout(particles, gas, material.replace(youngs_modulus=jnp.exp(log_e)))
