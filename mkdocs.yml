@@ -30,6 +30,7 @@ nav:
       - A fluidized bed: notebooks/02_fluidized_bed.ipynb
       - Parameter studies: notebooks/03_parameter_studies.ipynb
       - Bubbles and the jet: notebooks/04_bubbles_and_jet.ipynb
+      - Differentiable beds: notebooks/05_differentiable_beds.ipynb
   - API reference: api.md
 
 validation:
