@@ -38,13 +38,39 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import importlib
+import importlib.util
 import math
+import sys
 from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax_md import partition
+
+
+def _import_partition():
+    """`jax_md.partition` without running `jax_md/__init__.py`, which imports the whole of
+    jax-md — its energies, rigid bodies and neural networks with e3nn-jax, ≈ 6 s here — where
+    jaxbed needs this one module (docs/facts.md 'Versions'). A later `import jax_md` gets the
+    package with each submodule imported on first use."""
+    if "jax_md" not in sys.modules:
+        package = importlib.util.module_from_spec(importlib.util.find_spec("jax_md"))
+
+        def submodule(name):
+            if not name.startswith("__"):
+                try:
+                    return importlib.import_module(f"jax_md.{name}")
+                except ModuleNotFoundError:
+                    pass
+            raise AttributeError(f"module 'jax_md' has no attribute {name!r}")
+
+        package.__getattr__ = submodule
+        sys.modules["jax_md"] = package
+    return importlib.import_module("jax_md.partition")
+
+
+partition = _import_partition()
 
 N_WALLS = 4  # y = 0, y = Ly, z = 0, z = Lz
 DEFAULT_SKIN = 2e-6  # m, of the pair and wall slots

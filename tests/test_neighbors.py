@@ -188,3 +188,12 @@ def test_all_pairs_fallback_is_refused_with_a_clear_error():
     fns, nb = neighbors.allocate(dataclasses.replace(spec, all_pairs=True), position, radius, 1.5)
     expected, _ = _brute_pairs(position, radius, skin=60e-6)
     assert int(jnp.sum(nb.j < len(radius))) == len(expected)
+
+
+def test_jax_md_stays_usable_after_the_light_import():
+    """jaxbed imports only jax_md.partition; the package still hands out its other modules."""
+    import jax_md
+
+    assert jax_md.partition is neighbors.partition
+    assert jax_md.space.periodic is not None  # a submodule jaxbed never imported itself
+    assert not hasattr(jax_md, "no_such_module")

@@ -17,13 +17,13 @@ STUDY = """
 name = "tiny"
 scene = "demo"
 settle = 0.0012
-t_end = 0.0024
+t_end = 0.0018
 average_from = 0.001
 [set]
 "particles.count" = 60
 "run.frame_interval" = 5e-4
 [vary]
-"material.youngs_modulus" = [3.162e6, 1e7]
+"material.youngs_modulus" = [3.162e6, 5e6]
 "material.friction" = [0.35, 0.1]
 """
 
@@ -58,7 +58,7 @@ def test_a_study_runs_every_member_from_one_settled_bed(ran):
         first = io.read_frame(record, 0)
         assert first["radius"].tolist() == np.asarray(settled.bodies.radius).tolist()
     assert json.loads((out / "study.json").read_text())["members"][3]["settings"] == {
-        "material.youngs_modulus": 1e7, "material.friction": 0.1}
+        "material.youngs_modulus": 5e6, "material.friction": 0.1}
 
 
 def test_a_rerun_keeps_finished_members_and_resumes_an_interrupted_one(ran):
@@ -99,7 +99,7 @@ def test_an_interrupted_settling_resumes_from_its_checkpoint(ran, tmp_path, monk
 
 def test_a_folder_of_another_study_is_refused(ran, tmp_path):
     _, out, _ = ran
-    other = load_study(_study_file(tmp_path, STUDY.replace("1e7]", "2e7]")))
+    other = load_study(_study_file(tmp_path, STUDY.replace("5e6]", "6e6]")))
     with pytest.raises(ValueError, match="another study"):
         run_study(other, out, progress=False)
 
@@ -136,7 +136,7 @@ def test_the_report_measures_every_member(ran):
     ('average_from = 0.001', 'average_from = 0.01'),  # after t_end
     ('"material.friction"', '"particles.count"'),  # the settled bed's particles varied
     ('scene = "demo"', 'scene = "demo"\ncolour = "red"'),  # an unknown key
-    ('"material.youngs_modulus" = [3.162e6, 1e7]', '"material.youngs_modulus" = [-1.0]'),
+    ('"material.youngs_modulus" = [3.162e6, 5e6]', '"material.youngs_modulus" = [-1.0]'),
 ])
 def test_bad_studies_are_refused(tmp_path, change, replacement):
     with pytest.raises(SceneError):
