@@ -153,7 +153,10 @@ def measure(observables: Callable, windows: Windows, values: dict,
             fields: Sequence[str] = FIELDS) -> np.ndarray:
     """The observables (K, n_gas, n_obs) of `windows` with the fields at `values`: a synthetic
     experiment with known parameters."""
-    out, ok = jax.jit(observables)(jnp.asarray(log_params(values, fields)), windows)
+    x = jnp.asarray(log_params(values, fields))
+    shape = jax.eval_shape(observables, x, windows)[0].shape
+    value, _ = _compiled(observables)  # the residuals' program (target 0, scale 1): one compile
+    out, ok = value(x, windows, np.zeros(shape), np.ones(shape[-1]))
     _check(ok, values)
     return np.asarray(out)
 
@@ -180,7 +183,7 @@ def make_residuals(observables: Callable, windows: Windows, target,
     def values(x):
         r, ok = value(jnp.asarray(x, dtype=float), windows, target, scale)
         _check(ok, dict(zip(fields, np.exp(x))))
-        return np.asarray(r)
+        return np.asarray(r).ravel()
 
     def with_jacobian(x):
         jac, (r, ok) = jacobian(jnp.asarray(x, dtype=float), windows, target, scale)
@@ -196,9 +199,9 @@ def _compiled(observables: Callable):
     their arguments: refits of one set of observables (other targets, noisy repeats) compile
     nothing."""
 
-    def residual(x, windows, target, scale):
+    def residual(x, windows, target, scale):  # (K, n_gas, n_obs)
         out, ok = observables(x, windows)
-        return ((out - target) / scale).ravel(), ok
+        return (out - target) / scale, ok
 
     def jacobian(x, windows, target, scale):  # jax.jacfwd keeping the primal: a jvp per field
         def along(tangent):
@@ -206,7 +209,8 @@ def _compiled(observables: Callable):
                            has_aux=True)
 
         r, dr, ok = jax.vmap(along)(jnp.eye(x.size, dtype=x.dtype))
-        return dr.T, (r[0], jnp.all(ok, axis=0))  # the pressure solves batch the primal too
+        # the pressure solves batch the primal too: its copies are equal
+        return dr.reshape(x.size, -1).T, (r[0].ravel(), jnp.all(ok, axis=0))
 
     return jax.jit(residual), jax.jit(jacobian)
 
