@@ -69,11 +69,12 @@ def main(argv=None):
     OUT.mkdir(parents=True, exist_ok=True)
     done_path = OUT / ("fits_quick.json" if args.quick else "fits.json")
     done = json.loads(done_path.read_text()) if done_path.exists() else {}
-    rows, spreads = [], {}
+    rows, spreads, problems = [], {}, {}
     for fields, factors in cases.items():
         observables = beds.make_window_observables(model, n_sub, 1, fields)
-        target = beds.measure(observables, windows, truth, fields)
-        residuals = beds.make_residuals(observables, windows, target, fields)
+        target = beds.measure(observables, windows, truth)
+        problems[fields] = observables, target
+        residuals = beds.make_residuals(observables, windows, target)
         x = jnp.asarray(beds.log_params(truth, fields))
         t_f = _timed(lambda: residuals.values(x))
         t_j = _timed(lambda: residuals.with_jacobian(x))
@@ -106,15 +107,14 @@ def main(argv=None):
                              **{f"{f}_error": fit["values"][f] / truth[f] - 1 if f in fields
                                 else float("nan") for f in beds.FIELDS}})
     fields = next(iter(cases))
-    observables = beds.make_window_observables(model, n_sub, 1, fields)
-    target = beds.measure(observables, windows, truth, fields)
+    observables, target = problems[fields]  # compiled above: the noisy refits compile nothing
     start = {f: truth[f] * c for f, c in zip(fields, cases[fields][0])}
     noisy = []
     for seed in NOISY_SEEDS if not args.quick else ():
         key = f"{'+'.join(fields)} from {cases[fields][0]}, {NOISE:.0%} noise, seed {seed}"
         if key not in done:
             measured = beds.with_noise(target, NOISE, seed)
-            fit = beds.fit(beds.make_residuals(observables, windows, measured, fields), start)
+            fit = beds.fit(beds.make_residuals(observables, windows, measured), start)
             done[key] = {"truth": truth, "gradient": _summary(fit)}
             done_path.write_text(json.dumps(done, indent=1))
         noisy.append(np.log([done[key]["gradient"]["values"][f] / truth[f] for f in fields]))

@@ -74,6 +74,12 @@ def test_bad_calibrations_are_refused():
         beds.log_params({"alpha": 0.1}, FIELDS)
     with pytest.raises(ValueError, match="> 0"):
         beds.log_params({"alpha": 0.1, "friction": 0.0}, FIELDS)
+    with pytest.raises(ValueError, match="give the fields"):
+        beds.make_residuals(power_law, WINDOWS, np.ones((4, 2, 2)))
+    recorded = lambda x, w: power_law(x, w)  # noqa: E731
+    recorded.fields = FIELDS
+    with pytest.raises(ValueError, match="built for"):
+        beds.measure(recorded, WINDOWS, TRUTH, FIELDS[::-1])
     with pytest.raises(ValueError, match="zero in every window"):
         beds.make_residuals(power_law, WINDOWS, np.zeros((4, 2, 2)), FIELDS)
     scene = load_scene("demo")

@@ -126,6 +126,7 @@ def make_window_observables(model: Model, n_sub: int, n_gas: int,
     def observables(log_params, windows: Windows):
         return jax.vmap(window, in_axes=(None, 0, 0))(log_params, windows.particles, windows.gas)
 
+    observables.fields = fields  # what measure and make_residuals read, so the orders agree
     return observables
 
 
@@ -150,10 +151,10 @@ def log_params(values: dict, fields: Sequence[str] = FIELDS) -> np.ndarray:
 
 
 def measure(observables: Callable, windows: Windows, values: dict,
-            fields: Sequence[str] = FIELDS) -> np.ndarray:
+            fields: Sequence[str] | None = None) -> np.ndarray:
     """The observables (K, n_gas, n_obs) of `windows` with the fields at `values`: a synthetic
-    experiment with known parameters."""
-    x = jnp.asarray(log_params(values, fields))
+    experiment with known parameters. `fields`: see `make_residuals`."""
+    x = jnp.asarray(log_params(values, _fields_of(observables, fields)))
     shape = jax.eval_shape(observables, x, windows)[0].shape
     value, _ = _compiled(observables)  # the residuals' program (target 0, scale 1): one compile
     out, ok = value(x, windows, np.zeros(shape), np.ones(shape[-1]))
@@ -168,16 +169,18 @@ def with_noise(target: np.ndarray, relative: float, seed: int = 0) -> np.ndarray
 
 
 def make_residuals(observables: Callable, windows: Windows, target,
-                   fields: Sequence[str] = FIELDS) -> Residuals:
+                   fields: Sequence[str] | None = None) -> Residuals:
     """Residuals (observables − target)/scale of `observables` on `windows`, each kind of
     observable scaled by the root mean square of its targets, so that every kind weighs alike.
     The Jacobian is forward-mode AD (`jax.jacfwd`) through the windows. Both raise if a window
-    fails (a pressure solve or a list overflow): a fit never sees a silently wrong value."""
+    fails (a pressure solve or a list overflow): a fit never sees a silently wrong value.
+    `fields`: those `observables` takes, in order — by default the ones
+    `make_window_observables` recorded on it; give them for any other function."""
+    fields = _fields_of(observables, fields)
     target = np.asarray(target, dtype=float)
     scale = np.sqrt(np.mean(target**2, axis=(0, 1)))
     if not np.all(scale > 0):
         raise ValueError("target: an observable is zero in every window and step")
-    fields = tuple(fields)
     value, jacobian = _compiled(observables)
 
     def values(x):
@@ -203,7 +206,7 @@ def _compiled(observables: Callable):
         out, ok = observables(x, windows)
         return (out - target) / scale, ok
 
-    def jacobian(x, windows, target, scale):  # jax.jacfwd keeping the primal: a jvp per field
+    def jacobian(x, windows, target, scale):  # -> (J, (r, ok)): jax.jacfwd keeping the primal
         def along(tangent):
             return jax.jvp(lambda y: residual(y, windows, target, scale), (x,), (tangent,),
                            has_aux=True)
@@ -276,6 +279,20 @@ def _result(residuals, x, history, jacobians, wall, converged, message) -> BedFi
     values = {f: float(v) for f, v in zip(residuals.fields, np.exp(x))}
     return BedFit(values, np.asarray(x), np.asarray(history), len(history), jacobians, wall,
                   converged, message)
+
+
+def _fields_of(observables: Callable, fields) -> tuple:
+    """The fields `observables` takes: its own record (`make_window_observables`), or `fields`
+    for any other function; both given must agree, else the logarithms would go to other
+    fields."""
+    own = getattr(observables, "fields", None)
+    if fields is None:
+        if own is None:
+            raise ValueError("fields: give the fields this observables function takes, in order")
+        return own
+    if own is not None and tuple(fields) != own:
+        raise ValueError(f"fields = {tuple(fields)}: the observables were built for {own}")
+    return tuple(fields)
 
 
 def _check(ok, values) -> None:
