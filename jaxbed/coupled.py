@@ -42,13 +42,14 @@ def external_force(gas: GasConfig, gas_state: GasState, bodies: Bodies) -> dem.E
 
 
 def make_gas_update(gas: GasConfig):
-    """update(gas_state, bodies) -> (gas_state, ExternalForce, GasInfo): stages 1–2 above."""
+    """update(gas_state, bodies, inlet_velocity=None) -> (gas_state, ExternalForce, GasInfo):
+    stages 1–2 above; `inlet_velocity`: a dynamic U (m/s) or None (`solver.make_gas_step`)."""
     gas_step = solver.make_gas_step(gas)
 
-    def update(gas_state: GasState, bodies: Bodies):
+    def update(gas_state: GasState, bodies: Bodies, inlet_velocity=None):
         volumes = particle_volumes(bodies.radius)
         gas_state, info = gas_step(gas_state, bodies.position, bodies.velocity, volumes,
-                                   2.0 * bodies.radius)
+                                   2.0 * bodies.radius, inlet_velocity)
         return gas_state, external_force(gas, gas_state, bodies), info
 
     return update
@@ -84,14 +85,15 @@ class GasReport(NamedTuple):
 
 
 def _make_stages(config: dem.DEMConfig, gas: GasConfig, particle_steps):
-    """stages(state, gas_state, material, wall_material, n_sub) -> (state, gas_state, GasInfo,
-    pressure drop, particle info): stages 1–3 above, the particles advanced by
-    `particle_steps(state, material, wall_material, n_sub, external)`."""
+    """stages(state, gas_state, material, wall_material, n_sub, inlet_velocity) -> (state,
+    gas_state, GasInfo, pressure drop, particle info): stages 1–3 above, the particles advanced
+    by `particle_steps(state, material, wall_material, n_sub, external)`."""
     check_domain(config, gas)
     update = make_gas_update(gas)
 
-    def stages(state: dem.ParticleState, gas_state: GasState, material, wall_material, n_sub):
-        gas_state, external, info = update(gas_state, state.bodies)
+    def stages(state: dem.ParticleState, gas_state: GasState, material, wall_material, n_sub,
+               inlet_velocity):
+        gas_state, external, info = update(gas_state, state.bodies, inlet_velocity)
         drop = pressure_drop(gas, gas_state, state.bodies, external)
         state, particle_info = particle_steps(state, material, wall_material, n_sub, external)
         return state, gas_state, info, drop, particle_info
@@ -100,9 +102,10 @@ def _make_stages(config: dem.DEMConfig, gas: GasConfig, particle_steps):
 
 
 def make_coupled_step(config: dem.DEMConfig, gas: GasConfig, fns, n_sub: int):
-    """step(state, gas_state, material, wall_material=None) -> (state, gas_state, GasInfo): one
-    gas step of Δt_f and `n_sub` DEM steps of `state.dt` (= Δt_f/n_sub; a `lax.scan`, so
-    reverse-mode AD works)."""
+    """step(state, gas_state, material, wall_material=None, inlet_velocity=None) -> (state,
+    gas_state, GasInfo): one gas step of Δt_f and `n_sub` DEM steps of `state.dt`
+    (= Δt_f/n_sub; a `lax.scan`, so reverse-mode AD works). `inlet_velocity`: a dynamic U
+    (m/s; AD differentiates through it) in place of the scene's constant one, or None."""
     dem_step = dem.make_dem_step(config, fns)
 
     def scanned(state, material, wall_material, n, external):
@@ -113,8 +116,10 @@ def make_coupled_step(config: dem.DEMConfig, gas: GasConfig, fns, n_sub: int):
 
     stages = _make_stages(config, gas, scanned)
 
-    def step(state: dem.ParticleState, gas_state: GasState, material, wall_material=None):
-        state, gas_state, info, _, _ = stages(state, gas_state, material, wall_material, n_sub)
+    def step(state: dem.ParticleState, gas_state: GasState, material, wall_material=None,
+             inlet_velocity=None):
+        state, gas_state, info, _, _ = stages(state, gas_state, material, wall_material, n_sub,
+                                              inlet_velocity)
         return state, gas_state, info
 
     return step
@@ -122,7 +127,8 @@ def make_coupled_step(config: dem.DEMConfig, gas: GasConfig, fns, n_sub: int):
 
 def make_coupled_rollout(config: dem.DEMConfig, gas: GasConfig, fns, n_sub: int, n_gas: int,
                          remat: bool = True):
-    """rollout(state, gas_state, material, wall_material=None) -> (state, gas_state, converged):
+    """rollout(state, gas_state, material, wall_material=None, inlet_velocity=None) -> (state,
+    gas_state, converged):
     `n_gas` gas steps of `make_coupled_step` (each with `n_sub` particle steps of
     Δt = Δt_f/n_sub, the state's Δt) in a `lax.scan`, for `jax.grad`. With `remat` each gas
     step is a `jax.checkpoint`: reverse mode keeps one state per gas step and recomputes one gas
@@ -134,9 +140,10 @@ def make_coupled_rollout(config: dem.DEMConfig, gas: GasConfig, fns, n_sub: int,
     if remat:
         step = jax.checkpoint(step)
 
-    def rollout(state: dem.ParticleState, gas_state: GasState, material, wall_material=None):
+    def rollout(state: dem.ParticleState, gas_state: GasState, material, wall_material=None,
+                inlet_velocity=None):
         def body(carry, _):
-            state, gas_state, info = step(*carry, material, wall_material)
+            state, gas_state, info = step(*carry, material, wall_material, inlet_velocity)
             return (state, gas_state), info.converged
 
         (state, gas_state), converged = jax.lax.scan(body, (state, gas_state), None,
@@ -147,19 +154,21 @@ def make_coupled_rollout(config: dem.DEMConfig, gas: GasConfig, fns, n_sub: int,
 
 
 def make_coupled_steps(config: dem.DEMConfig, gas: GasConfig, fns, member_axis: str | None = None):
-    """steps(state, gas_state, material, wall_material, n) -> (state, gas_state, StepInfo,
-    GasReport): `n` (traced) coupled steps, each with its Δt_f/Δt particle steps of
-    `dem.make_dem_steps` (forward only; `make_coupled_step` is the differentiable form);
-    `member_axis`: for a batch under `vmap` (`dem.make_refresh`)."""
+    """steps(state, gas_state, material, wall_material, n, inlet_velocity=None) -> (state,
+    gas_state, StepInfo, GasReport): `n` (traced) coupled steps, each with its Δt_f/Δt
+    particle steps of `dem.make_dem_steps` (forward only; `make_coupled_step` is the
+    differentiable form); `member_axis`: for a batch under `vmap` (`dem.make_refresh`)."""
     stages = _make_stages(config, gas, dem.make_dem_steps(config, fns, member_axis))
 
-    def steps(state: dem.ParticleState, gas_state: GasState, material, wall_material, n):
+    def steps(state: dem.ParticleState, gas_state: GasState, material, wall_material, n,
+              inlet_velocity=None):
         n_sub = jnp.round(gas.dt / state.dt).astype(jnp.int32)
 
         def body(_, carry):
             state, gas_state, p, g = carry
             state, gas_state, info, drop, particle_info = stages(state, gas_state, material,
-                                                                 wall_material, n_sub)
+                                                                 wall_material, n_sub,
+                                                                 inlet_velocity)
             g = GasReport(g.converged & info.converged,
                           jnp.maximum(g.continuity, info.continuity),
                           jnp.maximum(g.courant, info.courant),

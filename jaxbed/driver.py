@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbed import coupled, guard, io
-from jaxbed.engine import Materials, State
+from jaxbed.engine import Materials, State, check_inlet_velocity
 from jaxbed.guard import (DomainError, GasSolverError, NonFiniteError, SimulationError,
                           StabilityError)
 from jaxbed.model import Model, load_state, save_state
@@ -222,6 +222,7 @@ def run(model: Model, state: State, *, t_end: float | None = None, n_steps: int 
     if materials is not None:  # the run's parameters, for the observers' frames too
         model = dataclasses.replace(model, materials=materials)
     materials = model.materials
+    check_inlet_velocity(model.gas, materials)
     if dt is not None:
         state = _with_dt(state, _fitted(model, dt))
     series = Series()

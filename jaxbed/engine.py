@@ -10,10 +10,11 @@ which of the two a model needs, so a scene without gas never compiles a gas term
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxbed import coupled, dem, neighbors
 from jaxbed.dem import DEMConfig, ParticleState
@@ -39,6 +40,25 @@ class Materials(NamedTuple):
 
     particle: Material
     wall: Material | None = None  # None: the walls are of the particles' material
+    inlet_velocity: Any = None  # superficial inlet velocity U (m/s) in place of the scene's
+    # constant `Inlet.velocity` (a jet keeps its own speed); None: the scene's inlet (§9)
+
+
+def check_inlet_velocity(gas: GasConfig | None, materials: Materials) -> None:
+    """Refuse a dynamic `Materials.inlet_velocity` the scene cannot take: without a gas, with a
+    ramped inlet (§9), or not finite and >= 0 in every member."""
+    u = materials.inlet_velocity
+    if u is None:
+        return
+    if gas is None:
+        raise ValueError("Materials.inlet_velocity is set, but the scene has no gas")
+    if gas.inlet.ramp_times:
+        raise ValueError("Materials.inlet_velocity replaces the constant Inlet.velocity; this "
+                         f"inlet is ramped (ramp_times = {gas.inlet.ramp_times})")
+    values = np.asarray(u, dtype=float)
+    if not np.all(np.isfinite(values) & (values >= 0)):
+        raise ValueError(f"Materials.inlet_velocity = {u!r}: must be finite and >= 0 (m/s; gas "
+                         "flows in)")
 
 
 class State(NamedTuple):
@@ -71,7 +91,8 @@ class Engine:
     chunk: Callable  # (State, Materials, n) -> (State, Report); n particle steps, or gas steps
     ensemble_chunk: Callable  # the chunk over a leading member axis of State and Materials;
     # every member rebuilds its lists when any needs to (`dem.make_refresh`)
-    gas_update: Callable | None  # (gas_state, bodies) -> (gas_state, ExternalForce, GasInfo)
+    gas_update: Callable | None  # (gas_state, bodies, inlet_velocity=None) -> (gas_state,
+    # ExternalForce, GasInfo)
     probe: Callable  # (particles, Materials, n, length, external) -> per-step trace (failures)
     prime: Callable  # (particles, Materials) -> particles with forces at their positions
     timestep: Callable  # (particles, Materials) -> Δt of §7
@@ -113,7 +134,8 @@ def _make_chunk(config: DEMConfig, fns, gas: GasConfig | None, member_axis: str 
 
         def chunk(state: State, m: Materials, n):
             particles, gas_state, info, gas_report = steps(state.particles, state.gas,
-                                                           m.particle, m.wall, n)
+                                                           m.particle, m.wall, n,
+                                                           m.inlet_velocity)
             return State(particles, gas_state), Report(info, gas_report)
     return chunk
 
@@ -179,4 +201,5 @@ def _make_probe(config: DEMConfig, step):
     return probe
 
 
-__all__ = ["CPU_COMPILER_OPTIONS", "Engine", "Materials", "Report", "State", "engine", "jit"]
+__all__ = ["CPU_COMPILER_OPTIONS", "Engine", "Materials", "Report", "State", "check_inlet_velocity",
+           "engine", "jit"]

@@ -30,7 +30,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxbed import coupled, guard
 from jaxbed.driver import ProgressBar, _fitted, _steps_left
-from jaxbed.engine import MEMBER_AXIS, Engine, Materials, State
+from jaxbed.engine import MEMBER_AXIS, Engine, Materials, State, check_inlet_velocity
 from jaxbed.materials import Material
 from jaxbed.model import Model
 
@@ -58,6 +58,28 @@ def sweep(material: Material, **fields) -> Material:
     members = [dataclasses.replace(material, **{k: v[b] for k, v in fields.items()})
                for b in range(size)]
     return stack(members)
+
+
+def sweep_materials(materials: Materials, **fields) -> Materials:
+    """`materials` with a leading member axis: `inlet_velocity` (m/s, the dynamic U of
+    `Materials`) and any particle `Material` field take their lists of values (all of one
+    length B), the rest are repeated B times. E.g.
+    `sweep_materials(model.materials, inlet_velocity=[0.01, 0.02], friction=[0.1, 0.3])`."""
+    inlet = fields.pop("inlet_velocity", None)
+    size = len(inlet) if inlet is not None else None
+    if fields:
+        particle = sweep(materials.particle, **fields)
+        if size is not None and size_of(Materials(particle)) != size:
+            raise ValueError("sweep_materials: give every field the same number of values")
+        size = size_of(Materials(particle))
+    elif size is not None:
+        particle = stack([materials.particle] * size)
+    else:
+        raise ValueError("sweep_materials: name at least one field to sweep")
+    wall = None if materials.wall is None else stack([materials.wall] * size)
+    if inlet is None and materials.inlet_velocity is not None:
+        inlet = [materials.inlet_velocity] * size
+    return Materials(particle, wall, None if inlet is None else jnp.asarray(inlet, dtype=float))
 
 
 def size_of(materials: Materials) -> int:
@@ -101,6 +123,11 @@ def run_ensemble(model: Model, state: State, materials: Materials, *, t_end: flo
     sharded over `devices` (default all) when B is a multiple of their number. `dt`: a fixed
     particle Δt, or None for the smallest of the members' §7 steps, refreshed every chunk."""
     size = size_of(materials)
+    check_inlet_velocity(model.gas, materials)
+    if materials.inlet_velocity is not None and np.shape(materials.inlet_velocity) != (size,):
+        raise ValueError(f"run_ensemble: inlet_velocity has shape "
+                         f"{np.shape(materials.inlet_velocity)}, not one value per member "
+                         f"({size},) (`sweep_materials`)")
     batched = state if state.particles.bodies.position.ndim == 3 else stack([state] * size)
     if batched.particles.bodies.position.shape[0] != size:
         raise ValueError(f"run_ensemble: {batched.particles.bodies.position.shape[0]} states "

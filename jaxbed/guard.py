@@ -106,7 +106,8 @@ def locate(engine: Engine, start: State, materials: Materials, n: int):
     state = start
     n_sub = coupled.sub_steps(engine.gas, float(start.particles.dt))
     for _ in range(n):
-        _, external, _ = engine.gas_update(state.gas, state.particles.bodies)
+        _, external, _ = engine.gas_update(state.gas, state.particles.bodies,
+                                           materials.inlet_velocity)
         error = _locate_particles(engine, state.particles, materials, n_sub, external)
         if error is not None:
             return error

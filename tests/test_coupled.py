@@ -17,6 +17,7 @@ import pytest
 
 from jaxbed import coupled, io, simulate
 from jaxbed.driver import run
+from jaxbed.engine import Materials, check_inlet_velocity
 from jaxbed.guard import GasSolverError
 from jaxbed.model import build, load_state, model_for
 from jaxbed.gas import GasConfig
@@ -146,19 +147,29 @@ def test_bad_coupled_set_ups_are_refused_and_a_failing_gas_solve_stops_the_run(b
 def test_the_scan_form_of_a_coupled_step_is_the_driven_one(bed):
     """`coupled.make_coupled_step` (one gas step and its sub-steps in a lax.scan: the jit/grad
     form) advances a bed as the driver's chunk does, to rounding (the driver compiles with
-    `engine.CPU_COMPILER_OPTIONS`)."""
+    `engine.CPU_COMPILER_OPTIONS`) — both blown at a dynamic inlet velocity 1.5 U in place of
+    the scene's U (`Materials.inlet_velocity`, which the series reports)."""
     model, state = _restarted(bed)
     gas = model.gas
     n_sub = coupled.sub_steps(gas, float(state.particles.dt))
     particles = state.particles._replace(dt=jnp.asarray(gas.dt / n_sub))
-    driven = run(model, state, n_steps=1, dt=gas.dt / n_sub, progress=False).state
+    faster = Materials(SCENE.material, None, 1.5 * U)
+    driven = run(model, state, n_steps=1, dt=gas.dt / n_sub, progress=False, materials=faster)
+    assert driven.series["inlet_velocity"][-1] == pytest.approx(1.5 * U, rel=1e-15)
     step = jax.jit(coupled.make_coupled_step(model.config, gas, model.fns, n_sub))
-    scanned, scanned_gas, info = step(particles, state.gas, SCENE.material)
+    scanned, scanned_gas, info = step(particles, state.gas, SCENE.material, None, 1.5 * U)
     assert bool(info.converged)
     np.testing.assert_allclose(np.asarray(scanned.bodies.position),
-                               np.asarray(driven.particles.bodies.position), rtol=0, atol=1e-15)
+                               np.asarray(driven.state.particles.bodies.position), rtol=0,
+                               atol=1e-15)
     np.testing.assert_allclose(np.asarray(scanned.bodies.velocity),
-                               np.asarray(driven.particles.bodies.velocity), rtol=1e-9,
+                               np.asarray(driven.state.particles.bodies.velocity), rtol=1e-9,
                                atol=1e-15)
     np.testing.assert_allclose(np.asarray(scanned_gas.pressure),
-                               np.asarray(driven.gas.pressure), rtol=1e-12, atol=0)
+                               np.asarray(driven.state.gas.pressure), rtol=1e-12, atol=0)
+    np.testing.assert_allclose(np.asarray(scanned_gas.velocity.z[:, :, 0]),
+                               1.5 * U / np.asarray(scanned_gas.eps[:, :, 0]), rtol=1e-12)
+    with pytest.raises(ValueError, match="no gas"):
+        check_inlet_velocity(None, faster)
+    with pytest.raises(ValueError, match="finite and >= 0"):
+        run(model, state, n_steps=1, progress=False, materials=faster._replace(inlet_velocity=-U))

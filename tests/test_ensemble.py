@@ -117,3 +117,18 @@ def test_the_member_axis_shards_over_two_devices():
     two, one, difference = result.split()[1:]
     assert (int(two), int(one)) == (2, 1)  # the members really were on two devices
     assert float(difference) <= 1e-12
+
+
+def test_sweep_materials_batches_the_inlet_velocity_with_the_material_fields(bed):
+    model, state = bed
+    swept = ensemble.sweep_materials(model.materials, inlet_velocity=[0.01, 0.02],
+                                     youngs_modulus=MODULI)
+    assert swept.inlet_velocity.shape == (2,) and ensemble.size_of(swept) == 2
+    np.testing.assert_array_equal(np.asarray(swept.particle.youngs_modulus), MODULI)
+    inlet_only = ensemble.sweep_materials(model.materials, inlet_velocity=[0.01, 0.02, 0.03])
+    assert ensemble.size_of(inlet_only) == 3
+    assert float(inlet_only.particle.friction[2]) == model.materials.particle.friction
+    with pytest.raises(ValueError, match="same number of values"):
+        ensemble.sweep_materials(model.materials, inlet_velocity=[0.01], youngs_modulus=MODULI)
+    with pytest.raises(ValueError, match="no gas"):  # this bed has none
+        ensemble.run_ensemble(model, state, swept, n_steps=1, dt=DT)

@@ -472,7 +472,7 @@ def test_inlet_jet_and_ramp():
     jet = GasConfig(inlet=Inlet(velocity=0.004, jet_velocity=0.05, jet_width=0.9e-3))
     lx, ly, _ = jet.lengths
     area = jet.cell_size**2
-    u = grid.inlet_superficial_velocity(jet, 0.0)
+    u = grid.inlet_superficial_velocity(jet, jet.inlet.background(0.0))
     flux = lx * (0.05 * 0.9e-3 + 0.004 * (ly - 0.9e-3))
     assert float(jnp.sum(u)) * area == pytest.approx(flux, rel=1e-12)
     y = grid.cell_centres(jet, 1)
@@ -482,7 +482,7 @@ def test_inlet_jet_and_ramp():
     assert float(ramp.inlet.background(0.25)) == pytest.approx(0.0075)
     assert float(ramp.inlet.background(2.0)) == pytest.approx(0.03)
     eps = jnp.full(jet.shape, 0.5)
-    np.testing.assert_allclose(grid.boundary_velocity(jet, eps, 0.0).z[:, :, 0], u / 0.5)
+    np.testing.assert_allclose(grid.boundary_velocity(jet, eps, 0.004).z[:, :, 0], u / 0.5)
 
 
 @pytest.mark.parametrize("kwargs, name", [
@@ -538,3 +538,35 @@ def test_gas_step_gradient_matches_finite_differences(table1_bed):
     fd_speed = (f(1.0, 1e-7) - f(1.0, -1e-7)) / 2e-7
     assert float(grad[0]) == pytest.approx(float(fd_scale), rel=1e-6)
     assert float(grad[1]) == pytest.approx(float(fd_speed), rel=1e-6)
+
+
+def test_a_dynamic_inlet_velocity_is_the_static_one_and_differentiates(table1_bed):
+    """U given to the step as a dynamic value (`Materials.inlet_velocity`) advances the gas as
+    a configuration with that constant U does, at Table 1's U and at 1.5 U; `vmap` over it
+    gives each; d(inlet pressure)/dU by AD is the central difference (and positive: more gas
+    through the bed, more drag to push). A ramped inlet refuses a dynamic U."""
+    (pos, vel, vol, d), state, _, _ = table1_bed
+    step = make_gas_step(TABLE1)
+    speeds = (U, 1.5 * U)
+    batched, _ = jax.vmap(step, in_axes=(None,) * 5 + (0,))(state, pos, vel, vol, d,
+                                                            jnp.asarray(speeds))
+    for b, speed in enumerate(speeds):
+        config = TABLE1 if speed == U else GasConfig(inlet=Inlet(velocity=speed))
+        static, _ = make_gas_step(config)(state, pos, vel, vol, d)
+        dynamic, info = step(state, pos, vel, vol, d, speed)
+        assert float(info.inlet_velocity) == speed
+        for a, x, y in zip(*(jax.tree.leaves(s) for s in (static, dynamic, batched))):
+            a, x, y = np.asarray(a), np.asarray(x), np.asarray(y)[b]
+            scale = 1e-12 * max(np.max(np.abs(a)), U)  # round-off (the x velocities are only that)
+            np.testing.assert_allclose(x, a, rtol=0, atol=scale)
+            np.testing.assert_allclose(y, a, rtol=0, atol=scale)
+
+    def inlet_pressure(speed):
+        return jnp.mean(step(state, pos, vel, vol, d, speed)[0].pressure[:, :, 0])
+
+    grad = float(jax.jit(jax.grad(inlet_pressure))(U))
+    h = 1e-6 * U
+    fd = float(inlet_pressure(U + h) - inlet_pressure(U - h)) / (2 * h)
+    assert grad > 0 and grad == pytest.approx(fd, rel=1e-6)
+    with pytest.raises(ValueError, match="ramp"):
+        make_gas_step(BED)(state, pos, vel, vol, d, U)

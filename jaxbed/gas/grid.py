@@ -291,13 +291,14 @@ def cell_centres(config: GasConfig, axis: int):
     return (np.arange(config.shape[axis]) + 0.5) * config.cell_size
 
 
-def inlet_superficial_velocity(config: GasConfig, time):
-    """Superficial inlet velocity entering each bottom cell, (nx, ny) (m/s) (§9).
+def inlet_superficial_velocity(config: GasConfig, background):
+    """Superficial inlet velocity entering each bottom cell, (nx, ny) (m/s) (§9), for the
+    background superficial velocity `background` (m/s, `Inlet.background` at the step's time,
+    or a dynamic value, `solver.make_gas_step`).
 
     With a jet, each cell gets the area-weighted mean of the jet and the background over its
     y extent, so the inlet flux is exact for any jet width."""
     inlet = config.inlet
-    background = inlet.background(time)
     nx, ny, _ = config.shape
     if inlet.jet_velocity is None:
         return jnp.full((nx, ny), 1.0) * background
@@ -309,9 +310,9 @@ def inlet_superficial_velocity(config: GasConfig, time):
     return jnp.broadcast_to(column, (nx, ny))
 
 
-def boundary_velocity(config: GasConfig, eps, time) -> Faces:
-    """The set normal velocities on the fixed faces (zero on walls, U/ε on the inlet), zero
-    elsewhere (§9)."""
+def boundary_velocity(config: GasConfig, eps, background) -> Faces:
+    """The set normal velocities on the fixed faces (zero on walls, U/ε on the inlet, for the
+    background superficial velocity `background`), zero elsewhere (§9)."""
     u = zeros_faces(config)
-    inlet = inlet_superficial_velocity(config, time) / eps[:, :, 0]
+    inlet = inlet_superficial_velocity(config, background) / eps[:, :, 0]
     return u._replace(z=jnp.concatenate([inlet[:, :, None], u.z[:, :, 1:]], axis=2))

@@ -78,6 +78,23 @@ def conjugate_gradient(matvec: Callable, b, precondition: Callable, tolerance, m
     return x, SolveInfo(k, res)
 
 
+@jax.custom_jvp
+def _dense_tangents(tree):
+    """The identity, whose tangent leaves are never symbolic zeros while any one is not:
+    `custom_linear_solve` fails on a right side whose leaves are partly symbolic zeros when the
+    operator's constants carry no tangent (JAX issue 11213) — e.g. d/dU of the inlet velocity,
+    which enters the right side of the momentum solve on the z faces only. Each tangent leaf
+    gets 0 × the sum of all of them (returning the rule's instantiated zeros is not enough:
+    they become symbolic again). The forward value is untouched."""
+    return tree
+
+
+@_dense_tangents.defjvp
+def _dense_tangents_jvp(primals, tangents):
+    coupling = 0.0 * sum(jnp.sum(t) for t in jax.tree.leaves(tangents[0]))
+    return primals[0], jax.tree.map(lambda t: t + coupling, tangents[0])
+
+
 def solve_spd(matvec: Callable, b, precondition: Callable, tolerance: Callable, rtol: float,
               max_iterations: int):
     """x = A⁻¹ b by `conjugate_gradient`, differentiable as a linear solve
@@ -92,7 +109,8 @@ def solve_spd(matvec: Callable, b, precondition: Callable, tolerance: Callable, 
     def transpose(mv, rhs):
         return conjugate_gradient(mv, rhs, precondition, rtol * _max_abs(rhs), max_iterations)
 
-    return jax.lax.custom_linear_solve(matvec, b, forward, transpose, symmetric=True, has_aux=True)
+    return jax.lax.custom_linear_solve(matvec, _dense_tangents(b), forward, transpose,
+                                       symmetric=True, has_aux=True)
 
 
 # --- discrete operators (all at the velocity's faces, per unit volume) ----------------------
@@ -264,9 +282,10 @@ def _divide(r: Faces, d: Faces) -> Faces:
     return Faces(*(rk / dk for rk, dk in zip(r, d)))
 
 
-def predict(config: GasConfig, state: GasState, eps, beta: Faces, source: Faces, time):
+def predict(config: GasConfig, state: GasState, eps, beta: Faces, source: Faces, background):
     """The momentum predictor (§9): (u*, a = ρε/Δt + β̄, SolveInfo, max |right side|), with
-    implicit drag and Laplacian viscosity; u* takes the boundary's values on the fixed faces."""
+    implicit drag and Laplacian viscosity; u* takes the boundary's values on the fixed faces
+    (the inlet's for the background superficial velocity `background`, m/s)."""
     rho, dt = config.density, config.dt
     eps_f, eps0_f = face_fractions(config, eps), face_fractions(config, state.eps)
     u0 = state.velocity
@@ -279,7 +298,7 @@ def predict(config: GasConfig, state: GasState, eps, beta: Faces, source: Faces,
     rhs = Faces(*(rho * m / dt - rho * ad - e * gp + e * rho * g + r + s
                   for m, ad, e, gp, g, r, s in zip(mass0, adv, eps_f, grad_p, config.gravity,
                                                    rest, source)))
-    boundary = grid.boundary_velocity(config, eps, time)
+    boundary = grid.boundary_velocity(config, eps, background)
     lift = viscous(config, boundary, coefficients, "laplacian")  # the inlet's set values, moved right
     rhs = _keep_fixed(config, boundary, Faces(*(r + l for r, l in zip(rhs, lift))))
     matvec, diag = momentum_operator(config, a, coefficients, eps_f)
@@ -302,31 +321,47 @@ def project(config: GasConfig, u_star: Faces, a: Faces, eps, eps_old):
     return Faces(*(us - m * gk for us, m, gk in zip(u_star, mobility, g))), dp, info
 
 
+def background_velocity(config: GasConfig, time, inlet_velocity=None):
+    """U at `time` (m/s, §9): the configuration's `Inlet.background`, or `inlet_velocity` (a
+    dynamic value) in place of its constant `Inlet.velocity`. A dynamic U cannot replace a ramp
+    (which of its points would it move?): that is refused."""
+    if inlet_velocity is None:
+        return config.inlet.background(time)
+    if config.inlet.ramp_times:
+        raise ValueError("a dynamic inlet_velocity replaces the constant Inlet.velocity; this "
+                         f"inlet is ramped (ramp_times = {config.inlet.ramp_times}): give the "
+                         "ramp in the scene, or an inlet without one")
+    return jnp.asarray(inlet_velocity, dtype=float) + jnp.zeros(jnp.shape(time))
+
+
 @functools.lru_cache(maxsize=None)
 def make_gas_step(config: GasConfig):
-    """step(state, positions, velocities, volumes, diameters) -> (state, GasInfo): advance the
-    gas by Δt_f with the particles at `positions` (N, 3) (m) moving at `velocities` (N, 3)
-    (m/s), of `volumes` (N,) (m³) and `diameters` (N,) (m) (§9). Jitted, and built once per
-    configuration. The drag coefficients use the gas velocity of `state` (lagged one step) and
-    the new ε."""
+    """step(state, positions, velocities, volumes, diameters, inlet_velocity=None) ->
+    (state, GasInfo): advance the gas by Δt_f with the particles at `positions` (N, 3) (m)
+    moving at `velocities` (N, 3) (m/s), of `volumes` (N,) (m³) and `diameters` (N,) (m) (§9).
+    `inlet_velocity`: the background superficial inlet velocity U (m/s) as a dynamic value (it
+    may be traced, batched or differentiated), in place of the configuration's constant
+    `Inlet.velocity`; None: the configuration's U(t). Jitted, and built once per configuration.
+    The drag coefficients use the gas velocity of `state` (lagged one step) and the new ε."""
 
     @jax.jit
-    def step(state: GasState, positions, velocities, volumes, diameters):
+    def step(state: GasState, positions, velocities, volumes, diameters, inlet_velocity=None):
         velocities, volumes = jnp.asarray(velocities), jnp.asarray(volumes)
         time = state.time + config.dt
+        background = background_velocity(config, time, inlet_velocity)
         st = coupling.stencils(config, positions)
         eps = coupling.gas_fraction(config, st, volumes)
         u_at = coupling.interpolate_faces(st, state.velocity)
         gamma = coupling.drag_coefficients(config, st, u_at, eps, velocities, volumes,
                                            jnp.asarray(diameters))
         beta, source = coupling.drag_sources(config, st, gamma, velocities)
-        u_star, a, momentum_info, rhs_size = predict(config, state, eps, beta, source, time)
+        u_star, a, momentum_info, rhs_size = predict(config, state, eps, beta, source, background)
         u, dp, pressure_info = project(config, u_star, a, eps, state.eps)
         residual = jnp.max(jnp.abs(continuity_residual(config, u, eps, state.eps)))
         converged = ((pressure_info.residual <= config.pressure_tol)
                      & (momentum_info.residual <= config.momentum_rtol * rhs_size))
         info = GasInfo(pressure_info, momentum_info, residual, converged,
-                       _max_abs(u) * config.dt / config.cell_size, config.inlet.background(time))
+                       _max_abs(u) * config.dt / config.cell_size, background)
         return GasState(u, state.pressure + dp, eps, time), info
 
     return step
