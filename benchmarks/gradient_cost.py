@@ -5,8 +5,9 @@ The demo bed (300 adhesive particles, coupled gas) after a 10 ms fall; the obser
 mean particle height after `gas_steps` gas steps of `sub_steps` particle steps each (16 × 647
 = 10 352 particle steps by default), its derivative with respect to log E. Memory is XLA's own
 account of the compiled program (`Compiled.memory_analysis`: the temporary buffers), time the
-best of `repeats` compiled calls. The gradient without `jax.checkpoint` is only compiled, for
-its memory (running it needs that memory). Usage, from the repository root:
+best of `repeats` compiled calls, for three checkpointing choices (`remat`: per gas step,
+nested in blocks of sub-steps, none). The gradient without `jax.checkpoint` is only compiled,
+for its memory (running it needs that memory). The gradients must agree to 1e-3. Usage, from the repository root:
 
     python -m benchmarks.gradient_cost [--quick]
 """
@@ -51,17 +52,28 @@ def main(argv=None):
         out, _, _ = rollout(particles, state.gas, material.replace(youngs_modulus=jnp.exp(log_e)))
         return jnp.mean(out.bodies.position[:, 2])
 
-    programs = {"forward": jax.jit(lambda y: height(y, True)),
-                "gradient, checkpoint per gas step": jax.jit(jax.grad(lambda y: height(y, True))),
-                "gradient, no checkpoint": jax.jit(jax.grad(lambda y: height(y, False)))}
-    rows = []
+    programs = {"forward": jax.jit(lambda y: height(y, "gas_step")),
+                "gradient, checkpoint per gas step": jax.jit(jax.grad(
+                    lambda y: height(y, "gas_step"))),
+                "gradient, nested checkpoints (blocks of √n_sub sub-steps)": jax.jit(jax.grad(
+                    lambda y: height(y, "nested"))),
+                "gradient, no checkpoint": jax.jit(jax.grad(lambda y: height(y, "none")))}
+    rows, gradients = [], []
     for name, program in programs.items():
         compiled = program.lower(x).compile()
         row = {"program": name, "temporary_MiB": (_temporary_bytes(compiled) or 0) / 2**20,
-               "seconds": None}
+               "seconds": None, "value": None}
         if name != "gradient, no checkpoint":
             row["seconds"] = common.best_time(lambda: compiled(x), repeats)
+            row["value"] = float(compiled(x))
+            if name != "forward":
+                gradients.append(row["value"])
         rows.append(row)
+    spread = (max(gradients) - min(gradients)) / abs(gradients[0])
+    print(f"checkpointed gradients {gradients}: relative spread {spread:.1e} (the recomputed "
+          "forward steps may round differently; a chaotic bed amplifies that)")
+    if spread > 1e-3:
+        raise AssertionError(f"the checkpointed gradients differ: {gradients}")
     steps = gas_steps * sub_steps
     for row in rows:
         row.update(particle_steps=steps, particles=int(particles.bodies.radius.shape[0]),
@@ -76,7 +88,7 @@ def main(argv=None):
         ("memory_vs_forward", "× forward", ".1f")]))
     common.write_results(NAME if not args.quick else f"{NAME}_quick", rows,
                          {"scene": "demo", "gas_steps": gas_steps, "sub_steps": sub_steps,
-                          "repeats": repeats})
+                          "repeats": repeats, "gradient_relative_spread": spread})
 
 
 if __name__ == "__main__":

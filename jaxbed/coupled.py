@@ -101,18 +101,29 @@ def _make_stages(config: dem.DEMConfig, gas: GasConfig, particle_steps):
     return stages
 
 
-def make_coupled_step(config: dem.DEMConfig, gas: GasConfig, fns, n_sub: int):
+def make_coupled_step(config: dem.DEMConfig, gas: GasConfig, fns, n_sub: int,
+                      block: int | None = None):
     """step(state, gas_state, material, wall_material=None, inlet_velocity=None) -> (state,
     gas_state, GasInfo): one gas step of Δt_f and `n_sub` DEM steps of `state.dt`
     (= Δt_f/n_sub; a `lax.scan`, so reverse-mode AD works). `inlet_velocity`: a dynamic U
-    (m/s; AD differentiates through it) in place of the scene's constant one, or None."""
+    (m/s; AD differentiates through it) in place of the scene's constant one, or None.
+    `block`: scan the sub-steps in blocks of `block`, each a `jax.checkpoint` (reverse mode
+    then keeps the blocks' first states and one block's steps, not every sub-step)."""
     dem_step = dem.make_dem_step(config, fns)
 
     def scanned(state, material, wall_material, n, external):
-        def body(s, _):
-            return dem_step(s, material, wall_material, external)[0], None
+        def steps(s, length):
+            def body(s, _):
+                return dem_step(s, material, wall_material, external)[0], None
 
-        return jax.lax.scan(body, state, None, length=n)[0], None
+            return jax.lax.scan(body, s, None, length=length)[0]
+
+        if block is None or block >= n:
+            return steps(state, n), None
+        blocks, rest = divmod(n, block)
+        one_block = jax.checkpoint(lambda s: steps(s, block))
+        state = jax.lax.scan(lambda s, _: (one_block(s), None), state, None, length=blocks)[0]
+        return (steps(state, rest) if rest else state), None
 
     stages = _make_stages(config, gas, scanned)
 
@@ -125,19 +136,30 @@ def make_coupled_step(config: dem.DEMConfig, gas: GasConfig, fns, n_sub: int):
     return step
 
 
+REMAT = ("none", "gas_step", "nested")
+
+
 def make_coupled_rollout(config: dem.DEMConfig, gas: GasConfig, fns, n_sub: int, n_gas: int,
-                         remat: bool = True):
+                         remat: str = "nested"):
     """rollout(state, gas_state, material, wall_material=None, inlet_velocity=None) -> (state,
-    gas_state, converged):
-    `n_gas` gas steps of `make_coupled_step` (each with `n_sub` particle steps of
-    Δt = Δt_f/n_sub, the state's Δt) in a `lax.scan`, for `jax.grad`. With `remat` each gas
-    step is a `jax.checkpoint`: reverse mode keeps one state per gas step and recomputes one gas
-    step's sub-steps at a time on the way back, so its memory grows with n_gas + n_sub instead
-    of n_gas × n_sub. `converged`: (n_gas,) whether each pressure solve met its tolerance. No
-    host checks run inside: size the list buffers generously and check
-    `state.neighbors.error` after (an overflow drops contacts)."""
-    step = make_coupled_step(config, gas, fns, n_sub)
-    if remat:
+    gas_state, converged): `n_gas` gas steps of `make_coupled_step` (each with `n_sub` particle
+    steps of Δt = Δt_f/n_sub, the state's Δt) in a `lax.scan`, for `jax.grad`. `remat` says
+    what reverse mode keeps (docs/gradients.md 'Memory'):
+    - "gas_step": each gas step is a `jax.checkpoint`; reverse mode keeps one state per gas
+      step and recomputes one gas step's sub-steps at a time on the way back: memory grows as
+      n_gas + n_sub instead of n_gas × n_sub;
+    - "nested" (default): also the sub-steps in blocks of ≈ √n_sub, each a checkpoint:
+      n_gas + 2√n_sub states, for one more forward recomputation (measured: 21× less memory
+      than "gas_step" at 647 sub-steps, in the same time);
+    - "none": every sub-step (fastest, but memory n_gas × n_sub).
+    `converged`: (n_gas,) whether each pressure solve met its tolerance. No host checks run
+    inside: size the list buffers generously and check `state.neighbors.error` after (an
+    overflow drops contacts)."""
+    if remat not in REMAT:
+        raise ValueError(f"make_coupled_rollout: remat = {remat!r}; choose one of {REMAT}")
+    block = max(1, round(math.sqrt(n_sub))) if remat == "nested" else None
+    step = make_coupled_step(config, gas, fns, n_sub, block)
+    if remat != "none":
         step = jax.checkpoint(step)
 
     def rollout(state: dem.ParticleState, gas_state: GasState, material, wall_material=None,

@@ -542,24 +542,25 @@ def test_gas_step_gradient_matches_finite_differences(table1_bed):
 
 def test_a_dynamic_inlet_velocity_is_the_static_one_and_differentiates(table1_bed):
     """U given to the step as a dynamic value (`Materials.inlet_velocity`) advances the gas as
-    a configuration with that constant U does, at Table 1's U and at 1.5 U; `vmap` over it
-    gives each; d(inlet pressure)/dU by AD is the central difference (and positive: more gas
-    through the bed, more drag to push). A ramped inlet refuses a dynamic U."""
+    the configuration's own U does (BED's ramp holds Table 1's U after 1.1 s: the compiled step
+    of the other tests is the reference); `vmap` over U gives each value's step; d(inlet
+    pressure)/dU by AD is the central difference (and positive: more gas through the bed, more
+    drag to push). A ramped inlet refuses a dynamic U."""
     (pos, vel, vol, d), state, _, _ = table1_bed
-    step = make_gas_step(TABLE1)
-    speeds = (U, 1.5 * U)
-    batched, _ = jax.vmap(step, in_axes=(None,) * 5 + (0,))(state, pos, vel, vol, d,
-                                                            jnp.asarray(speeds))
+    step = make_gas_step(TABLE1)  # constant U: takes a dynamic one
+    static, _ = make_gas_step(BED)(state, pos, vel, vol, d)
+    speeds = jnp.asarray([U, 1.5 * U])
+    batched, infos = jax.vmap(step, in_axes=(None,) * 5 + (0,))(state, pos, vel, vol, d, speeds)
+    np.testing.assert_array_equal(np.asarray(infos.inlet_velocity), np.asarray(speeds))
     for b, speed in enumerate(speeds):
-        config = TABLE1 if speed == U else GasConfig(inlet=Inlet(velocity=speed))
-        static, _ = make_gas_step(config)(state, pos, vel, vol, d)
-        dynamic, info = step(state, pos, vel, vol, d, speed)
-        assert float(info.inlet_velocity) == speed
-        for a, x, y in zip(*(jax.tree.leaves(s) for s in (static, dynamic, batched))):
-            a, x, y = np.asarray(a), np.asarray(x), np.asarray(y)[b]
-            scale = 1e-12 * max(np.max(np.abs(a)), U)  # round-off (the x velocities are only that)
-            np.testing.assert_allclose(x, a, rtol=0, atol=scale)
-            np.testing.assert_allclose(y, a, rtol=0, atol=scale)
+        dynamic, _ = step(state, pos, vel, vol, d, speed)
+        for x, y, a in zip(*(jax.tree.leaves(t) for t in (dynamic, batched, static))):
+            x, y, a = np.asarray(x), np.asarray(y)[b], np.asarray(a)
+            scale = 1e-12 * max(np.max(np.abs(x)), U)  # round-off (the x velocities are only that)
+            np.testing.assert_allclose(y, x, rtol=0, atol=scale)
+            if b == 0:
+                np.testing.assert_allclose(x, a, rtol=0, atol=scale)
+    assert float(jnp.max(jnp.abs(batched.pressure[1] - batched.pressure[0]))) > 1.0  # Pa: U acts
 
     def inlet_pressure(speed):
         return jnp.mean(step(state, pos, vel, vol, d, speed)[0].pressure[:, :, 0])

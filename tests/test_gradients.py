@@ -18,7 +18,7 @@ N_SUB, N_GAS = 200, 3  # 600 particle steps of 1e-6 s under 3 gas steps
 @pytest.mark.slow  # ≈ 75 s, nearly all compilation: CI's ten minutes run the DEM and gas gradients
 def test_the_gradient_of_the_bed_height_through_gas_steps_is_the_central_difference():
     """d(mean particle height after 3 gas steps)/d(log E) and /dU (the inlet velocity, given as
-    `inlet_velocity`) for 60 adhesive particles of the demo bed released on its floor into the
+    `inlet_velocity`), checkpointed per gas step and nested, for 60 adhesive particles of the demo bed released on its floor into the
     gas. The map is piecewise smooth (contacts start and end, adhesion switches, Coulomb
     clamps): central differences agree with AD only for steps small enough not to cross an
     event (on a settled bed h = 1e-6 agrees to 2e-5, while h = 1e-3 gives the opposite sign)."""
@@ -28,7 +28,7 @@ def test_the_gradient_of_the_bed_height_through_gas_steps_is_the_central_differe
     particles = state.particles._replace(dt=jnp.asarray(model.gas.dt / N_SUB))
     material = model.materials.particle
 
-    def height(log_e, u, remat=True):
+    def height(log_e, u, remat="gas_step"):
         rollout = coupled.make_coupled_rollout(model.config, model.gas, model.fns, N_SUB, N_GAS,
                                                remat=remat)
         out, _, converged = rollout(particles, state.gas,
@@ -47,3 +47,6 @@ def test_the_gradient_of_the_bed_height_through_gas_steps_is_the_central_differe
     assert float(g[0]) == pytest.approx(float(fd), rel=1e-3)
     assert float(g[1]) == pytest.approx(float(fd_u), rel=1e-3)
     assert float(forward(x, u)) == float(value)
+    nested = jax.jit(jax.grad(lambda y, v: height(y, v, "nested")[0], argnums=(0, 1)))(x, u)
+    for a, b in zip(nested, g):  # blocks of √n_sub checkpointed sub-steps: the same gradient
+        assert float(a) == pytest.approx(float(b), rel=1e-12)
