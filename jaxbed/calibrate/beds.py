@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import functools
 import time
-from typing import Callable, NamedTuple, Sequence
+from typing import Any, Callable, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -31,7 +31,7 @@ import numpy as np
 import scipy.optimize
 
 from jaxbed import coupled, dem, integrate
-from jaxbed.engine import State
+from jaxbed.engine import Materials, State, check_inlet_velocity
 from jaxbed.ensemble import stack
 from jaxbed.gas import GasState
 from jaxbed.model import Model
@@ -46,6 +46,8 @@ class Windows(NamedTuple):
 
     particles: dem.ParticleState
     gas: GasState
+    inlet_velocity: Any = None  # (K,) each window's superficial inlet velocity U (m/s), or
+    # None: the scene's inlet for all
 
 
 class BedFit(NamedTuple):
@@ -72,15 +74,25 @@ def bed_observables(bodies: integrate.Bodies) -> jnp.ndarray:
                       jnp.mean(spin_speed2) / 3])
 
 
-def make_windows(model: Model, states: Sequence[State], n_sub: int) -> tuple[Model, Windows]:
+def make_windows(model: Model, states: Sequence[State], n_sub: int,
+                 inlet_velocities: Sequence[float] | None = None) -> tuple[Model, Windows]:
     """Windows starting from each of `states` (with gas; from runs of `model`, whose buffers
     may have grown along the way), in one set of list buffers that holds each of them, their
     particle step set to Δt_f/n_sub, which must not exceed any state's own (docs/model.md §7).
+    `inlet_velocities`: one superficial inlet velocity per window (m/s; `Materials.inlet_velocity`),
+    for an experiment at several U (a bed-expansion curve); None: the scene's inlet.
     Returns the model of those buffers and the windows."""
     if model.gas is None:
         raise ValueError("make_windows: a bed calibration needs a scene with gas")
     if not states:
         raise ValueError("make_windows: give at least one state")
+    inlet = None
+    if inlet_velocities is not None:
+        if len(inlet_velocities) != len(states):
+            raise ValueError(f"make_windows: {len(inlet_velocities)} inlet velocities for "
+                             f"{len(states)} windows")
+        inlet = jnp.asarray(inlet_velocities, dtype=float)
+        check_inlet_velocity(model.gas, Materials(model.materials.particle, None, inlet))
     dt = min(float(s.particles.dt) for s in states)
     if model.gas.dt / n_sub > dt * (1 + 1e-9):
         raise ValueError(f"n_sub = {n_sub}: Δt_f/n_sub = {model.gas.dt / n_sub:.3g} s exceeds the "
@@ -91,7 +103,7 @@ def make_windows(model: Model, states: Sequence[State], n_sub: int) -> tuple[Mod
     placed = [model.allocated(s, largest) for s in states]
     step = jnp.asarray(model.gas.dt / n_sub)
     return placed[0][0], Windows(stack([s.particles._replace(dt=step) for _, s in placed]),
-                                 stack([s.gas for _, s in placed]))
+                                 stack([s.gas for _, s in placed]), inlet)
 
 
 def make_window_observables(model: Model, n_sub: int, n_gas: int,
@@ -112,11 +124,11 @@ def make_window_observables(model: Model, n_sub: int, n_gas: int,
     base, wall = model.materials.particle, model.materials.wall
     step = coupled.make_coupled_step(model.config, model.gas, model.fns, n_sub)
 
-    def window(log_params, particles, gas_state):
+    def window(log_params, particles, gas_state, inlet_velocity):
         material = base.replace(**{f: jnp.exp(x) for f, x in zip(fields, log_params)})
 
         def body(carry, _):
-            p, g, info = step(*carry, material, wall)
+            p, g, info = step(*carry, material, wall, inlet_velocity)
             return (p, g), (observe(p.bodies), info.converged)
 
         (p, _), (values, converged) = jax.lax.scan(body, (particles, gas_state), None,
@@ -124,7 +136,9 @@ def make_window_observables(model: Model, n_sub: int, n_gas: int,
         return values, jnp.all(converged) & (p.neighbors.error == 0)
 
     def observables(log_params, windows: Windows):
-        return jax.vmap(window, in_axes=(None, 0, 0))(log_params, windows.particles, windows.gas)
+        inlet = None if windows.inlet_velocity is None else 0
+        return jax.vmap(window, in_axes=(None, 0, 0, inlet))(log_params, windows.particles,
+                                                             windows.gas, windows.inlet_velocity)
 
     observables.fields = fields  # what measure and make_residuals read, so the orders agree
     return observables
