@@ -167,16 +167,52 @@ def _has_checkpoint(folder: Path, name: str) -> bool:
     return bool(Checkpoints.paths(folder, name))
 
 
+# Scene keys added after studies were first recorded, each with the value the code ran as
+# before it existed: a plan written without one ran with that value (docs/studies.md).
+ADDED_LATER = {("contact", "swept"): False, ("contact", "precision"): "float64"}
+
+
 def _write_plan(study: Study, out_dir: Path) -> None:
     """`out_dir/study.json`: the study and its members' settings; a folder holding another
-    study's runs is refused."""
+    study's runs is refused, naming the first value that differs. A plan written before a
+    key of `ADDED_LATER` existed is read with that key at the value the code then ran as."""
     plan = json.loads(json.dumps({**study.as_dict(), "members": [
         {"name": m.name, "settings": m.settings} for m in study.members()]}))
     path = out_dir / "study.json"
-    if path.exists() and json.loads(path.read_text()) != plan:
-        raise ValueError(f"{out_dir}: holds the runs of another study (or of this one with "
-                         "other values): use another --out")
+    if path.exists():
+        differs = _first_difference(_upgraded(json.loads(path.read_text())), plan)
+        if differs is not None:
+            key, held, wanted = differs
+            raise ValueError(f"{out_dir}: holds the runs of another study (or of this one with "
+                             f"other values: {key} is {held!r} there, {wanted!r} here): use "
+                             "another --out")
     path.write_text(json.dumps(plan, indent=1))
+
+
+def _upgraded(plan: dict) -> dict:
+    """`plan` with the keys of `ADDED_LATER` it lacks at the values its runs had."""
+    scene = plan.get("scene", {})
+    for (table, key), value in ADDED_LATER.items():
+        if table in scene:
+            scene[table].setdefault(key, value)
+    return plan
+
+
+def _first_difference(held, wanted, key: str = ""):
+    """(dotted key, held value, wanted value) of the first difference, or None."""
+    if isinstance(held, dict) and isinstance(wanted, dict):
+        for k in list(held) + [k for k in wanted if k not in held]:
+            found = _first_difference(held.get(k), wanted.get(k), f"{key}.{k}" if key else k)
+            if found is not None:
+                return found
+        return None
+    if isinstance(held, list) and isinstance(wanted, list) and len(held) == len(wanted):
+        for i, (a, b) in enumerate(zip(held, wanted)):
+            found = _first_difference(a, b, f"{key}[{i}]")
+            if found is not None:
+                return found
+        return None
+    return None if held == wanted else (key, held, wanted)
 
 
 def read_plan(out_dir: str | Path) -> dict:

@@ -543,24 +543,21 @@ def test_gas_step_gradient_matches_finite_differences(table1_bed):
 def test_a_dynamic_inlet_velocity_is_the_static_one_and_differentiates(table1_bed):
     """U given to the step as a dynamic value (`Materials.inlet_velocity`) advances the gas as
     the configuration's own U does (BED's ramp holds Table 1's U after 1.1 s: the compiled step
-    of the other tests is the reference); `vmap` over U gives each value's step; d(inlet
-    pressure)/dU by AD is the central difference (and positive: more gas through the bed, more
-    drag to push). A ramped inlet refuses a dynamic U."""
+    of the other tests is the reference); d(inlet pressure)/dU by AD is the central difference
+    (and positive: more gas through the bed, more drag to push). A ramped inlet refuses a
+    dynamic U. (Batched over U, the step runs in notebook 05's windows.)"""
     (pos, vel, vol, d), state, _, _ = table1_bed
     step = make_gas_step(TABLE1)  # constant U: takes a dynamic one
     static, _ = make_gas_step(BED)(state, pos, vel, vol, d)
-    speeds = jnp.asarray([U, 1.5 * U])
-    batched, infos = jax.vmap(step, in_axes=(None,) * 5 + (0,))(state, pos, vel, vol, d, speeds)
-    np.testing.assert_array_equal(np.asarray(infos.inlet_velocity), np.asarray(speeds))
-    for b, speed in enumerate(speeds):
-        dynamic, _ = step(state, pos, vel, vol, d, speed)
-        for x, y, a in zip(*(jax.tree.leaves(t) for t in (dynamic, batched, static))):
-            x, y, a = np.asarray(x), np.asarray(y)[b], np.asarray(a)
-            scale = 1e-12 * max(np.max(np.abs(x)), U)  # round-off (the x velocities are only that)
-            np.testing.assert_allclose(y, x, rtol=0, atol=scale)
-            if b == 0:
-                np.testing.assert_allclose(x, a, rtol=0, atol=scale)
-    assert float(jnp.max(jnp.abs(batched.pressure[1] - batched.pressure[0]))) > 1.0  # Pa: U acts
+    dynamic, info = step(state, pos, vel, vol, d, U)
+    assert float(info.inlet_velocity) == U
+    for x, a in zip(jax.tree.leaves(dynamic), jax.tree.leaves(static)):
+        x, a = np.asarray(x), np.asarray(a)
+        scale = 1e-12 * max(np.max(np.abs(a)), U)  # round-off (the x velocities are only that)
+        np.testing.assert_allclose(x, a, rtol=0, atol=scale)
+    faster, _ = step(state, pos, vel, vol, d, 1.5 * U)
+    np.testing.assert_allclose(np.asarray(faster.velocity.z[:, :, 0]),
+                               1.5 * U / np.asarray(faster.eps[:, :, 0]), rtol=1e-12)
 
     def inlet_pressure(speed):
         return jnp.mean(step(state, pos, vel, vol, d, speed)[0].pressure[:, :, 0])

@@ -11,7 +11,7 @@ from jaxbed.analysis.statistics import block_average
 from jaxbed.model import load_state
 from jaxbed.scenes import SceneError
 from jaxbed.driver import Checkpoints
-from jaxbed.study import AT_REST, load_study, run_study
+from jaxbed.study import AT_REST, _write_plan, load_study, run_study
 
 STUDY = """
 name = "tiny"
@@ -98,10 +98,31 @@ def test_an_interrupted_settling_resumes_from_its_checkpoint(ran, tmp_path, monk
 
 
 def test_a_folder_of_another_study_is_refused(ran, tmp_path):
-    _, out, _ = ran
+    study, out, _ = ran
     other = load_study(_study_file(tmp_path, STUDY.replace("5e6]", "6e6]")))
-    with pytest.raises(ValueError, match="another study"):
+    with pytest.raises(ValueError, match=r"another study.*vary\.material\.youngs_modulus\[1\] "
+                                         r"is 5000000\.0 there, 6000000\.0 here"):
         run_study(other, out, progress=False)
+
+
+def test_a_plan_from_before_a_key_existed_is_read_at_the_value_its_runs_had(ran, tmp_path):
+    """A folder whose plan predates `contact.precision` ran in float64 (the default now: it
+    resumes); one that predates `contact.swept` ran the point law (now not the default: it is
+    refused, naming the key)."""
+    study, out, _ = ran
+    plan = json.loads((out / "study.json").read_text())
+    for key, resumes in (("precision", True), ("swept", False)):
+        old = json.loads(json.dumps(plan))
+        del old["scene"]["contact"][key]
+        folder = tmp_path / key
+        folder.mkdir()
+        (folder / "study.json").write_text(json.dumps(old))
+        if resumes:
+            _write_plan(study, folder)
+            assert json.loads((folder / "study.json").read_text()) == plan
+        else:
+            with pytest.raises(ValueError, match=r"scene\.contact\.swept is False there, True"):
+                _write_plan(study, folder)
 
 
 def test_the_report_measures_every_member(ran):
