@@ -70,9 +70,10 @@ def _mean_pressure_drop_and_weight(scene, series, t_average):
 def test_fluidized_bed_pressure_drop_equals_its_weight_per_area(bed):
     s = bed["series"]
     mean, weight = _mean_pressure_drop_and_weight(SCENE, s, T_AVERAGE)
-    # Measured: −1.6 % for this bed; −4.6 to −5.8 % for other packings and a 2 × 4 column, with
-    # averages from 0.03–0.1 s to 0.12–0.2 s: so small a bed slugs in so narrow a column (ΔP
-    # swings ±1 Pa over ≈ 0.05 s), ≈ 2 % of its weight rests on the floor while a slug
+    # Measured: −5.0 % for this bed (2026-12-18; −1.6 % in an earlier version of the contact
+    # law); −4.6 to −5.8 % for other packings and a 2 × 4 column, with averages from
+    # 0.03–0.1 s to 0.12–0.2 s (−7.0 % over 0.03–0.08 s): so small a bed slugs in so narrow
+    # a column (ΔP swings ±1 Pa over ≈ 0.05 s), ≈ 2 % of its weight rests on the floor while a slug
     # collapses (contact forces sampled each chunk), and with 3 diameters a cell ΔP and the gas
     # force on the particles differ by 1–3 % at an instant. The 3 % of a fluidized bed holds for
     # a deeper, wider one (the slow test below); this one is held to 7 %.
