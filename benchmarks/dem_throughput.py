@@ -428,6 +428,8 @@ def main(argv=None):
     p.add_argument("--skin", type=float, default=SKIN,
                    help=f"neighbour skin of both codes (m; default {SKIN})")
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2], help="LAMMPS MPI ranks")
+    p.add_argument("--no-lammps", action="store_true",
+                   help="jaxbed only (a machine without LAMMPS, e.g. a GPU's: no ratios)")
     p.add_argument("--capacity-factor", type=float, default=dem.DEMConfig.capacity_factor,
                    help="jaxbed's list buffers hold occupancy × this (+ 2 √occupancy; default "
                         f"DEMConfig's, {dem.DEMConfig.capacity_factor}); every empty pair slot "
@@ -469,29 +471,18 @@ def main(argv=None):
                                   **time_jaxbed(c, state, material, s, args.repeats),
                                   list_partners_per_particle=bed["list_partners_per_particle"],
                                   pair_slots=bed["pair_slots"]))
-        for adhesion, variant in LAMMPS_VARIANTS.items():
-            for r in (args.ranks if adhesion else [max(args.ranks)]):
-                size_rows.append(dict(common, variant=variant, **time_lammps(
-                    state, config.box, s, r, args.lammps_repeats, adhesion=adhesion,
-                    skin=args.skin)))
-        peers = {adhesion: min((r for r in size_rows if r["variant"] == variant),
-                               key=lambda r: r["ns_per_particle_step"])
-                 for adhesion, variant in LAMMPS_VARIANTS.items()}
-        for jb in (r for r in size_rows if r["code"] == "jaxbed"):
-            jb["ratio_to_fastest_lammps"] = (jb["ns_per_particle_step"]
-                                             / peers[True]["ns_per_particle_step"])
-            jb["ratio_to_native_lammps"] = (jb["ns_per_particle_step"]
-                                            / peers[False]["ns_per_particle_step"])
+        if not args.no_lammps:
+            _add_lammps(size_rows, common, state, config.box, s, args)
         rows += size_rows
         print(format_table(size_rows, MAIN_COLUMNS), flush=True)
-        for jb in (r for r in size_rows if r["code"] == "jaxbed"):
+        for jb in (r for r in size_rows if r["code"] == "jaxbed" and not args.no_lammps):
             print(f"N = {n}, jaxbed {jb['variant']}: / LAMMPS with adhesion "
-                  f"({peers[True]['ranks']} ranks) = {jb['ratio_to_fastest_lammps']:.2f}; "
-                  f"/ LAMMPS native granular without adhesion ({peers[False]['ranks']} ranks) = "
-                  f"{jb['ratio_to_native_lammps']:.2f}; peak RSS {jb['peak_rss_mb']:.0f} MB",
-                  flush=True)
+                  f"({jb['fastest_lammps_ranks']} ranks) = {jb['ratio_to_fastest_lammps']:.2f}; "
+                  f"/ LAMMPS native granular without adhesion ({jb['native_lammps_ranks']} "
+                  f"ranks) = {jb['ratio_to_native_lammps']:.2f}; peak RSS "
+                  f"{jb['peak_rss_mb']:.0f} MB", flush=True)
         jb = size_rows[0]  # float64: the switch costs and the breakdown
-        if k == 0 and not args.no_switches:
+        if k == 0 and not args.no_switches and not args.no_lammps:
             switches = time_switches(config, state, material, s, args.repeats,
                                      args.lammps_repeats, args.ranks, jb)
             print(format_table(switches, [("switch", f"switch off, N = {n}", "s"),
@@ -516,16 +507,36 @@ def main(argv=None):
                                    ("exponent", "time ∝ N^a", ".2f")]))
     name = args.name or ("dem_throughput_quick" if args.quick else "dem_throughput")
     write_results(name, rows, dict(n=args.n, steps=steps, dt=DT, repeats=args.repeats,
-                                   lammps_repeats=args.lammps_repeats, ranks=args.ranks,
+                                   lammps_repeats=args.lammps_repeats,
+                                   ranks=None if args.no_lammps else args.ranks,
                                    skin=args.skin, capacity_factor=args.capacity_factor,
                                    list_skin=neighbors.candidate_skin(args.skin),
                                    precisions=PRECISIONS, model="full",
                                    bed="packed and relaxed (see beds)"),
                   extra=dict(beds=beds, switches=switches, breakdown=parts, trace=trace,
                              scaling=scale))
-    for jb in (r for r in rows if r["code"] == "jaxbed"):
+    for jb in (r for r in rows if r["code"] == "jaxbed" and not args.no_lammps):
         print(f"N = {jb['n']}: jaxbed full model ({jb['variant']}) / LAMMPS native granular "
               f"without adhesion = {jb['ratio_to_native_lammps']:.2f}")
+
+
+def _add_lammps(size_rows: list, common: dict, state, box, steps: int, args) -> None:
+    """LAMMPS' rows of one size (adhesive on every rank count, native on the most), and each
+    jaxbed row's ratios to the fastest of each."""
+    for adhesion, variant in LAMMPS_VARIANTS.items():
+        for r in (args.ranks if adhesion else [max(args.ranks)]):
+            size_rows.append(dict(common, variant=variant, **time_lammps(
+                state, box, steps, r, args.lammps_repeats, adhesion=adhesion, skin=args.skin)))
+    peers = {adhesion: min((r for r in size_rows if r["variant"] == variant),
+                           key=lambda r: r["ns_per_particle_step"])
+             for adhesion, variant in LAMMPS_VARIANTS.items()}
+    for jb in (r for r in size_rows if r["code"] == "jaxbed"):
+        jb["ratio_to_fastest_lammps"] = (jb["ns_per_particle_step"]
+                                         / peers[True]["ns_per_particle_step"])
+        jb["ratio_to_native_lammps"] = (jb["ns_per_particle_step"]
+                                        / peers[False]["ns_per_particle_step"])
+        jb["fastest_lammps_ranks"] = peers[True]["ranks"]
+        jb["native_lammps_ranks"] = peers[False]["ranks"]
 
 
 if __name__ == "__main__":

@@ -27,6 +27,8 @@ def _members(size: int) -> np.ndarray:
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="B = 1, 2 and one repeat")
+    parser.add_argument("--name", default=None,
+                        help=f"results/NAME.{{json,csv}} (default {NAME}, or {NAME}_quick)")
     args = parser.parse_args(argv)
     import jax
 
@@ -71,7 +73,7 @@ def main(argv=None):
         ("sequential_ns_per_particle_step", "one by one ns/p-step", ".0f"),
         ("speedup", "speed-up", ".2f"), ("cost_per_member_vs_one", "vs B=1", ".2f")]))
     print(f"device: {jax.devices()[0].device_kind}, {len(jax.devices())} device(s)")
-    common.write_results(NAME if not args.quick else f"{NAME}_quick", rows,
+    common.write_results(args.name or (NAME if not args.quick else f"{NAME}_quick"), rows,
                          {"scene": "demo", "dt": DT, "gas_steps": gas_steps, "repeats": repeats,
                           "device": str(jax.devices()[0].device_kind)})
 

@@ -30,6 +30,8 @@ def _temporary_bytes(compiled) -> int | None:
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="4 gas steps, one repeat")
+    parser.add_argument("--name", default=None,
+                        help=f"results/NAME.{{json,csv}} (default {NAME}, or {NAME}_quick)")
     args = parser.parse_args(argv)
     import jax
     import jax.numpy as jnp
@@ -86,7 +88,7 @@ def main(argv=None):
         ("program", "program", "s"), ("seconds", "time (s)", ".3f"),
         ("time_vs_forward", "× forward", ".2f"), ("temporary_MiB", "temporary MiB", ".1f"),
         ("memory_vs_forward", "× forward", ".1f")]))
-    common.write_results(NAME if not args.quick else f"{NAME}_quick", rows,
+    common.write_results(args.name or (NAME if not args.quick else f"{NAME}_quick"), rows,
                          {"scene": "demo", "gas_steps": gas_steps, "sub_steps": sub_steps,
                           "repeats": repeats, "gradient_relative_spread": spread})
 
