@@ -521,6 +521,24 @@ def test_linear_solve_gradient_matches_finite_differences():
     assert float(jax.grad(loss)(theta)) == pytest.approx(float(fd), rel=1e-7)
 
 
+def test_a_solve_whose_right_side_depends_on_the_parameter_in_one_leaf_differentiates():
+    """A pytree right side with one leaf in θ and a matrix without θ, under jit: the case of
+    d/dU (JAX issue 11213 makes custom_linear_solve fail on it; `solve_spd` works around it).
+    Diagonal blocks, so x = b / d exactly."""
+    d = (jnp.array([2.0, 3.0]), jnp.array([4.0, 5.0, 6.0]))
+    b_fixed = jnp.array([1.0, -1.0])
+
+    def loss(theta):
+        b = (b_fixed, theta * jnp.array([1.0, 2.0, 3.0]))
+        x, _ = solver.solve_spd(lambda v: (d[0] * v[0], d[1] * v[1]), b,
+                                lambda r: (r[0] / d[0], r[1] / d[1]), lambda _: 1e-14, 1e-14, 10)
+        return jnp.sum(x[0]) + jnp.sum(x[1] ** 2)
+
+    theta = 0.7  # loss = Σ b_fixed/d0 + θ² Σ (k/d1_k)², so dloss/dθ = 2θ Σ (k/d1_k)²
+    exact = 2 * theta * float(jnp.sum((jnp.array([1.0, 2.0, 3.0]) / d[1]) ** 2))
+    assert float(jax.jit(jax.grad(loss))(theta)) == pytest.approx(exact, rel=1e-12)
+
+
 def test_gas_step_gradient_matches_finite_differences(table1_bed):
     """jax.grad through one gas step (deposition, drag, both solves) of the inlet pressure with
     respect to a particle-volume scale and a common particle velocity, against central
