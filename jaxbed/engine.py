@@ -52,9 +52,7 @@ def check_inlet_velocity(gas: GasConfig | None, materials: Materials) -> None:
         return
     if gas is None:
         raise ValueError("Materials.inlet_velocity is set, but the scene has no gas")
-    if gas.inlet.ramp_times:
-        raise ValueError("Materials.inlet_velocity replaces the constant Inlet.velocity; this "
-                         f"inlet is ramped (ramp_times = {gas.inlet.ramp_times})")
+    gas.inlet.check_dynamic()
     values = np.asarray(u, dtype=float)
     if not np.all(np.isfinite(values) & (values >= 0)):
         raise ValueError(f"Materials.inlet_velocity = {u!r}: must be finite and >= 0 (m/s; gas "

@@ -62,6 +62,14 @@ class Inlet:
         _require(all(math.isfinite(v) and v >= 0 for v in self.ramp_velocities),
                  "Inlet.ramp_velocities", "must be finite and >= 0 (m/s)", self.ramp_velocities)
 
+    def check_dynamic(self) -> None:
+        """Refuse a dynamic U (`Materials.inlet_velocity`) for a ramped inlet: it replaces the
+        constant `velocity`, and which of a ramp's points would one value move?"""
+        if self.ramp_times:
+            raise ValueError("a dynamic inlet velocity (Materials.inlet_velocity) replaces the "
+                             f"constant Inlet.velocity; this inlet is ramped (ramp_times = "
+                             f"{self.ramp_times}): give the ramp in the scene, or no ramp")
+
     def background(self, time):
         """U(t), the superficial velocity outside the jet (m/s)."""
         if not self.ramp_times:

@@ -323,14 +323,11 @@ def project(config: GasConfig, u_star: Faces, a: Faces, eps, eps_old):
 
 def background_velocity(config: GasConfig, time, inlet_velocity=None):
     """U at `time` (m/s, §9): the configuration's `Inlet.background`, or `inlet_velocity` (a
-    dynamic value) in place of its constant `Inlet.velocity`. A dynamic U cannot replace a ramp
-    (which of its points would it move?): that is refused."""
+    dynamic value) in place of its constant `Inlet.velocity` (refused for a ramp,
+    `Inlet.check_dynamic`)."""
     if inlet_velocity is None:
         return config.inlet.background(time)
-    if config.inlet.ramp_times:
-        raise ValueError("a dynamic inlet_velocity replaces the constant Inlet.velocity; this "
-                         f"inlet is ramped (ramp_times = {config.inlet.ramp_times}): give the "
-                         "ramp in the scene, or an inlet without one")
+    config.inlet.check_dynamic()
     return jnp.asarray(inlet_velocity, dtype=float) + jnp.zeros(jnp.shape(time))
 
 
