@@ -7,7 +7,8 @@ mean particle height after `gas_steps` gas steps of `sub_steps` particle steps e
 account of the compiled program (`Compiled.memory_analysis`: the temporary buffers), time the
 best of `repeats` compiled calls, for three checkpointing choices (`remat`: per gas step,
 nested in blocks of sub-steps, none). The gradient without `jax.checkpoint` is only compiled,
-for its memory (running it needs that memory). The gradients must agree to 1e-3. Usage, from the repository root:
+for its memory (running it needs that memory). The gradients must agree to 1e-3. Usage,
+from the repository root:
 
     python -m benchmarks.gradient_cost [--quick]
 """
