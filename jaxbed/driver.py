@@ -222,7 +222,7 @@ def run(model: Model, state: State, *, t_end: float | None = None, n_steps: int 
     if materials is not None:  # the run's parameters, for the observers' frames too
         model = dataclasses.replace(model, materials=materials)
     materials = model.materials
-    check_inlet_velocity(model.gas, materials)
+    check_inlet_velocity(model.gas, materials.inlet_velocity)
     if dt is not None:
         state = _with_dt(state, _fitted(model, dt))
     series = Series()

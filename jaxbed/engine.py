@@ -44,10 +44,10 @@ class Materials(NamedTuple):
     # constant `Inlet.velocity` (a jet keeps its own speed); None: the scene's inlet (§9)
 
 
-def check_inlet_velocity(gas: GasConfig | None, materials: Materials) -> None:
-    """Refuse a dynamic `Materials.inlet_velocity` the scene cannot take: without a gas, with a
-    ramped inlet (§9), or not finite and >= 0 in every member."""
-    u = materials.inlet_velocity
+def check_inlet_velocity(gas: GasConfig | None, u) -> None:
+    """Refuse a dynamic inlet velocity `u` (`Materials.inlet_velocity`: a value, one per member,
+    or None) the scene cannot take: without a gas, with a ramped inlet (§9), or not finite and
+    >= 0 in every member."""
     if u is None:
         return
     if gas is None:

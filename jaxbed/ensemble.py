@@ -123,7 +123,7 @@ def run_ensemble(model: Model, state: State, materials: Materials, *, t_end: flo
     sharded over `devices` (default all) when B is a multiple of their number. `dt`: a fixed
     particle Δt, or None for the smallest of the members' §7 steps, refreshed every chunk."""
     size = size_of(materials)
-    check_inlet_velocity(model.gas, materials)
+    check_inlet_velocity(model.gas, materials.inlet_velocity)
     if materials.inlet_velocity is not None and np.shape(materials.inlet_velocity) != (size,):
         raise ValueError(f"run_ensemble: inlet_velocity has shape "
                          f"{np.shape(materials.inlet_velocity)}, not one value per member "

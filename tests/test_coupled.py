@@ -171,6 +171,6 @@ def test_the_scan_form_of_a_coupled_step_is_the_driven_one(bed):
     np.testing.assert_allclose(np.asarray(scanned_gas.velocity.z[:, :, 0]),
                                1.5 * U / np.asarray(scanned_gas.eps[:, :, 0]), rtol=1e-12)
     with pytest.raises(ValueError, match="no gas"):
-        check_inlet_velocity(None, faster)
+        check_inlet_velocity(None, faster.inlet_velocity)
     with pytest.raises(ValueError, match="finite and >= 0"):
         run(model, state, n_steps=1, progress=False, materials=faster._replace(inlet_velocity=-U))

@@ -31,7 +31,7 @@ import numpy as np
 import scipy.optimize
 
 from jaxbed import coupled, dem, integrate
-from jaxbed.engine import Materials, State, check_inlet_velocity
+from jaxbed.engine import State, check_inlet_velocity
 from jaxbed.ensemble import stack
 from jaxbed.gas import GasState
 from jaxbed.model import Model
@@ -92,7 +92,7 @@ def make_windows(model: Model, states: Sequence[State], n_sub: int,
             raise ValueError(f"make_windows: {len(inlet_velocities)} inlet velocities for "
                              f"{len(states)} windows")
         inlet = jnp.asarray(inlet_velocities, dtype=float)
-        check_inlet_velocity(model.gas, Materials(model.materials.particle, None, inlet))
+        check_inlet_velocity(model.gas, inlet)
     dt = min(float(s.particles.dt) for s in states)
     if model.gas.dt / n_sub > dt * (1 + 1e-9):
         raise ValueError(f"n_sub = {n_sub}: Δt_f/n_sub = {model.gas.dt / n_sub:.3g} s exceeds the "
