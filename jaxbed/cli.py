@@ -92,6 +92,8 @@ def _study_parser(commands) -> None:
     run.add_argument("study", metavar="STUDY",
                      help="a built-in study name (see `jaxbed studies`) or a study TOML file")
     run.add_argument("--out", type=Path, required=True, metavar="DIR", help="the study's folder")
+    run.add_argument("--members", type=_member_list, metavar="K,…",
+                     help="run only these members (indices or names, comma-separated)")
     run.add_argument("--report", action="store_true", help="write the report when all have run")
     report = actions.add_parser("report", help="tables and figures of a study's folder",
                                 description="Write DIR/report.json, DIR/summary.csv and PNG "
@@ -209,6 +211,10 @@ def _scenes(_args) -> int:
     return 0
 
 
+def _member_list(text: str) -> list[int | str]:
+    return [int(k) if k.strip().isdigit() else k.strip() for k in text.split(",")]
+
+
 def _study(args) -> int:
     from jaxbed.study import load_study
 
@@ -223,7 +229,7 @@ def _study(args) -> int:
               f"{study.scene.name}; each: {summary(study.members()[0].scene)}", file=sys.stderr)
         from jaxbed.study import run_study
 
-        written = run_study(study, args.out)
+        written = run_study(study, args.out, members=args.members)
         if args.report:
             from jaxbed.report import study_report
 

@@ -10,6 +10,7 @@ import dataclasses
 import itertools
 import json
 import tomllib
+from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
 
@@ -137,12 +138,16 @@ def _optional(data: dict, key: str) -> float | None:
     return None if data.get(key) is None else float(data[key])
 
 
-def run_study(study: Study, out_dir: str | Path, progress: bool = True) -> list[Path]:
+def run_study(study: Study, out_dir: str | Path, progress: bool = True,
+              members: Sequence[int | str] | None = None) -> list[Path]:
     """Run every member of `study` into `out_dir/<member>/` (`simulate.run_scene`, a checkpoint
     after every chunk); members already finished are kept, an interrupted one resumes from
-    its newest checkpoint, so a rerun loses at most one chunk. Returns the members' records."""
+    its newest checkpoint, so a rerun loses at most one chunk. `members` (indices or names)
+    runs only those, in the study's order — the cheap ones first, or a share of a study per
+    machine. Returns the records of the members run."""
     from jaxbed.simulate import run_scene, settled_bed
 
+    chosen = _chosen(study, members)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     _write_plan(study, out_dir)
@@ -151,6 +156,8 @@ def run_study(study: Study, out_dir: str | Path, progress: bool = True) -> list[
         settled = settled_bed(study.settling_scene(), out_dir / SETTLED, AT_REST, progress)
     records = []
     for member in study.members(settled):
+        if member.name not in chosen:
+            continue
         folder = out_dir / member.name
         record = member.scene.record_path(folder)
         if not (folder / f"{member.name}_final.h5").exists():
@@ -159,6 +166,21 @@ def run_study(study: Study, out_dir: str | Path, progress: bool = True) -> list[
                       overwrite=not resume, checkpoint_seconds=None, checkpoint_chunks=1)
         records.append(record)
     return records
+
+
+def _chosen(study: Study, members: Sequence[int | str] | None) -> set[str]:
+    """The names of the `members` (indices or names) of `study`; all of them for None."""
+    names = [m.name for m in study.members()]
+    if members is None:
+        return set(names)
+    chosen = set()
+    for member in members:
+        name = names[member] if isinstance(member, int) and 0 <= member < len(names) else member
+        if name not in names:
+            raise SceneError(f"study {study.name} has no member {member!r}: its members are "
+                             f"0 … {len(names) - 1}, {names[0]} … {names[-1]}")
+        chosen.add(name)
+    return chosen
 
 
 def _has_checkpoint(folder: Path, name: str) -> bool:

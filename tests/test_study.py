@@ -68,7 +68,8 @@ def test_a_rerun_keeps_finished_members_and_resumes_an_interrupted_one(ran):
     before = load_state(final).particles.bodies.position
     stamp = kept.stat().st_mtime_ns
     final.unlink()  # as if killed after its last checkpoint
-    run_study(study, out, progress=False)
+    assert run_study(study, out, progress=False, members=[3]) == [
+        study.members()[3].scene.record_path(out / "tiny-03")]
     assert kept.stat().st_mtime_ns == stamp
     np.testing.assert_array_equal(np.asarray(load_state(final).particles.bodies.position),
                                   np.asarray(before))
@@ -103,6 +104,13 @@ def test_a_folder_of_another_study_is_refused(ran, tmp_path):
     with pytest.raises(ValueError, match=r"another study.*vary\.material\.youngs_modulus\[1\] "
                                          r"is 5000000\.0 there, 6000000\.0 here"):
         run_study(other, out, progress=False)
+
+
+@pytest.mark.parametrize("members", [[4], ["tiny-7"], [-1]])
+def test_a_member_the_study_lacks_is_refused(ran, members):
+    study, out, _ = ran
+    with pytest.raises(SceneError, match="no member"):
+        run_study(study, out, progress=False, members=members)
 
 
 def test_a_plan_from_before_a_key_existed_is_read_at_the_value_its_runs_had(ran, tmp_path):
