@@ -6,8 +6,10 @@
 
 float64 is the reference precision (docs/model.md; docs/facts.md 'Precision'), so jaxbed turns on
 JAX's 64-bit mode, unless the environment sets JAXBED_PRECISION=float32 (benchmarks and two-body
-studies only: bed positions need float64). The public names are imported when first used, so
-`import jaxbed` (and the command line's checks of its arguments) costs no JAX import.
+studies only: bed positions need float64). It also compiles for the CPU with XLA's legacy loop
+emitters (docs/facts.md 'Kernel speed on XLA:CPU': as fast, ≈ 20 % less compile time), unless
+XLA_FLAGS names `xla_cpu_use_fusion_emitters` itself. The public names are imported when first
+used, so `import jaxbed` (and the command line's checks of its arguments) costs no JAX import.
 """
 
 import importlib
@@ -21,6 +23,9 @@ if "jax" in sys.modules:  # imported before jaxbed: set its mode directly
     sys.modules["jax"].config.update("jax_enable_x64", PRECISION == "float64")
 else:  # read by JAX when it is imported
     os.environ["JAX_ENABLE_X64"] = "1" if PRECISION == "float64" else "0"
+if "xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", ""):  # read at JAX's first use
+    os.environ["XLA_FLAGS"] = " ".join(filter(None, [os.environ.get("XLA_FLAGS"),
+                                                     "--xla_cpu_use_fusion_emitters=false"]))
 
 _PUBLIC = {  # name: the module that defines it (a module itself when the name is its own)
     "ContactModel": "jaxbed.contact", "Material": "jaxbed.materials",
