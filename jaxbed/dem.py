@@ -22,6 +22,7 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax.ops import segment_sum
 
 from jaxbed import assembly, materials, neighbors, timestep
@@ -120,7 +121,7 @@ def neighbor_spec(config: DEMConfig, radius, material: Material | None = None,
                   capacities: neighbors.Capacities = neighbors.Capacities()):
     """The list spec of a scene with these radii (host side; capacities are filled by
     `neighbors.allocate`). The contact distance is 2 r_max plus the adhesion range (§4)."""
-    r_max = float(jnp.max(radius))
+    r_max = float(np.max(radius))
     reach = -float(config.model.adhesion_model.interaction_start(
         materials.pair_constants(material or Material(), r_max, r_max)))
     return neighbors.NeighborSpec(
@@ -147,11 +148,12 @@ def _max(x):
     return jnp.max(x, initial=0.0)
 
 
-def outside(config: DEMConfig, position):
-    """Per particle: centre beyond a y or z face of the box, or not finite (§1)."""
+def outside(config: DEMConfig, position, xp=jnp):
+    """Per particle: centre beyond a y or z face of the box, or not finite (§1); `xp` = numpy
+    checks a host array without compiling."""
     _, ly, lz = config.box
     y, z = position[:, 1], position[:, 2]
-    return (y < 0) | (y > ly) | (z < 0) | (z > lz) | ~jnp.all(jnp.isfinite(position), -1)
+    return (y < 0) | (y > ly) | (z < 0) | (z > lz) | ~xp.all(xp.isfinite(position), -1)
 
 
 def make_forces(config: DEMConfig):

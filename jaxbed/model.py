@@ -115,13 +115,7 @@ def make_state(config: DEMConfig, material: Material, position, radius, velocity
         minimum = neighbors.headroom(neighbors.packed_capacities(spec, radius),
                                      config.capacity_factor)
     fns, nb = neighbors.allocate(spec, position, radius, config.capacity_factor, minimum)
-    zeros = jnp.zeros_like(position)
-    bodies = Bodies(position, velocity, spin, radius, materials.sphere_mass(material, radius),
-                    zeros, zeros)
-    p = ParticleState(bodies, nb, ContactHistory.zeros(nb.i.shape),
-                      ContactHistory.zeros(nb.wall_particle.shape), jnp.zeros(()),
-                      jnp.asarray(1.0 if dt is None else dt, dtype=jnp.float64),
-                      jnp.zeros((), jnp.int64))
+    p = _fresh_particles(nb, position, radius, velocity, spin, material, 1.0 if dt is None else dt)
     model = Model(config, fns, gas, Materials(material, wall_material))
     eng = model.engine
     _check_overlaps(eng, p, model.materials)
@@ -131,25 +125,38 @@ def make_state(config: DEMConfig, material: Material, position, radius, velocity
     return model, State(p, None if gas is None else coupled.initial_gas_state(gas, p))
 
 
+@jax.jit
+def _fresh_particles(nb, position, radius, velocity, spin, material, dt) -> ParticleState:
+    """A particle state on the lists `nb` with no springs and no forces yet, at t = 0."""
+    zeros = jnp.zeros_like(position)
+    bodies = Bodies(position, velocity, spin, radius, materials.sphere_mass(material, radius),
+                    zeros, zeros)
+    return ParticleState(bodies, nb, ContactHistory.zeros(nb.i.shape),
+                         ContactHistory.zeros(nb.wall_particle.shape), jnp.zeros(()),
+                         jnp.asarray(dt, dtype=jnp.float64), jnp.zeros((), jnp.int64))
+
+
 def _checked_arrays(config: DEMConfig, position, radius, velocity, spin):
-    position = jnp.asarray(position, dtype=jnp.float64)
-    radius = jnp.asarray(radius, dtype=jnp.float64)
-    n = radius.shape[0]
+    """The arrays as float64 numpy (x wrapped into the box), checked (host side: a new bed's
+    checks compile nothing)."""
+    position = np.asarray(position, dtype=np.float64)
+    radius = np.asarray(radius, dtype=np.float64)
+    n = radius.shape[0] if radius.ndim else 0
     if position.shape != (n, 3) or radius.ndim != 1:
         raise ValueError(f"position {position.shape} and radius {radius.shape}: need (N, 3), (N,)")
-    if not (bool(jnp.all(jnp.isfinite(position))) and bool(jnp.all(radius > 0))):
+    if not (np.all(np.isfinite(position)) and np.all(radius > 0)):
         raise ValueError("position must be finite and radius > 0 (m)")
-    zeros = jnp.zeros_like(position)
-    velocity = zeros if velocity is None else jnp.asarray(velocity, dtype=jnp.float64)
-    spin = zeros if spin is None else jnp.asarray(spin, dtype=jnp.float64)
+    zeros = np.zeros_like(position)
+    velocity = zeros if velocity is None else np.asarray(velocity, dtype=np.float64)
+    spin = zeros if spin is None else np.asarray(spin, dtype=np.float64)
     for name, v in (("velocity", velocity), ("spin", spin)):
-        if v.shape != (n, 3) or not bool(jnp.all(jnp.isfinite(v))):
+        if v.shape != (n, 3) or not np.all(np.isfinite(v)):
             raise ValueError(f"{name}: need finite values of shape ({n}, 3)")
-    outside = np.flatnonzero(np.asarray(dem.outside(config, position)))
+    outside = np.flatnonzero(dem.outside(config, position, np))
     if len(outside):
         raise ValueError(f"particles {outside[:10].tolist()} have centres outside the box "
-                         f"{config.box} in y or z (first at {np.asarray(position[outside[0]])})")
-    return neighbors.wrap_x(position, config.box), radius, velocity, spin
+                         f"{config.box} in y or z (first at {position[outside[0]]})")
+    return neighbors.wrap_x(position, config.box, np), radius, velocity, spin
 
 
 def _check_overlaps(eng: engine.Engine, state: ParticleState, m: Materials):
@@ -159,7 +166,7 @@ def _check_overlaps(eng: engine.Engine, state: ParticleState, m: Materials):
             (c.pair_overlap, c.pair_constants, (nb.i, nb.j), "particles {} and {}"),
             (c.wall_overlap, c.wall_constants, (nb.wall_particle, nb.wall),
              "particle {} and wall {}")):
-        ratio = np.asarray(overlap / k.r_eff)
+        ratio = np.asarray(overlap) / np.asarray(k.r_eff)
         if ratio.size and ratio.max() > eng.config.max_overlap_ratio:
             s = int(np.argmax(ratio))
             raise ValueError(

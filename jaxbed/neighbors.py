@@ -101,10 +101,10 @@ def periodic_x_displacement(box) -> Callable:
     return displacement
 
 
-def wrap_x(position, box):
-    """Bring x into [0, Lx); y and z are untouched (§1)."""
+def wrap_x(position, box, xp=jnp):
+    """Bring x into [0, Lx); y and z are untouched (§1); `xp` = numpy wraps a host array."""
     period, inverse = _period(box)
-    return position - period * jnp.floor(position * inverse)
+    return position - period * xp.floor(position * inverse)
 
 
 def wall_planes(box):
@@ -332,6 +332,9 @@ def _close_pairs(spec: NeighborSpec, position, radius, receiver, sender, margin=
     return (receiver < n) & (jnp.sum(d * d, -1) < reach * reach)
 
 
+_compiled_close_pairs = jax.jit(_close_pairs, static_argnums=0)  # host-side measurements
+
+
 def _make_candidates(spec: NeighborSpec, template):
     """candidates(nb, position) -> nb with jax-md's list rebuilt at `position` (x wrapped)."""
     lists = _jax_md_lists(spec.box, spec.cutoff, spec.all_pairs)
@@ -455,22 +458,21 @@ def measure(spec: NeighborSpec, position, radius) -> Capacities:
 
 def _measure(spec: NeighborSpec, position, radius):
     lists = _jax_md_lists(spec.box, spec.cutoff, spec.all_pairs)
-    position = jnp.asarray(wrap_x(position, spec.box))
-    radius = jnp.asarray(radius)
-    nl = lists.allocate(position)  # capacity multiplier 1: the occupancies themselves
-    receiver, sender = nl.idx
+    position = wrap_x(np.asarray(position, dtype=float), spec.box, np)
+    radius = np.asarray(radius, dtype=float)
+    nl = lists.allocate(jnp.asarray(position))  # capacity multiplier 1: the occupancies themselves
+    receiver, sender = (np.asarray(k) for k in nl.idx)
     n = position.shape[0]
-    keep = _close_pairs(spec, position, radius, receiver, sender)
-    close = int(jnp.sum(keep))
-    degree = np.bincount(np.concatenate([np.asarray(receiver)[np.asarray(keep)],
-                                         np.asarray(sender)[np.asarray(keep)]]), minlength=1)
-    candidates = int(jnp.sum(receiver < n))
+    keep = np.asarray(_compiled_close_pairs(spec, position, radius, receiver, sender))
+    close = int(np.sum(keep))
+    degree = np.bincount(np.concatenate([receiver[keep], sender[keep]]), minlength=1)
+    candidates = int(np.sum(receiver < n))
     cells = 0 if nl.cell_list_capacity is None else int(nl.cell_list_capacity)
     walls = 0
     if spec.walls:
         points, normals = wall_planes(spec.box)
         gap = position @ normals.T - np.sum(points * normals, -1) - radius[:, None]
-        walls = int(jnp.sum(gap < spec.skin + spec.reach))
+        walls = int(np.sum(gap < spec.skin + spec.reach))
     return Capacities(close, candidates, cells, walls, int(degree.max())), nl
 
 
@@ -489,17 +491,18 @@ def packed_capacities(spec: NeighborSpec, radius, packing_fraction: float = 0.64
     estimate (14 340), but a fluidized bed then carries twice the pair slots it uses while
     buffers never shrink: the demo bed of benchmarks/coupled_cost ran 1.5–2× slower."""
     n = int(radius.shape[0])
-    density = packing_fraction / float(jnp.mean(4.0 / 3.0 * math.pi * radius**3))
-    core = (2 * float(jnp.min(radius))) ** 3
+    radius = np.asarray(radius)
+    density = packing_fraction / float(np.mean(4.0 / 3.0 * math.pi * radius**3))
+    core = (2 * float(np.min(radius))) ** 3
 
     def pairs(distance):
         return int(math.ceil(0.5 * n * density * 4.0 / 3.0 * math.pi * (distance**3 - core)))
 
     cell = math.prod(length / max(1, math.floor(length / spec.cutoff)) for length in spec.box)
     lx, ly, lz = spec.box
-    layer = float(jnp.mean(radius)) + spec.skin  # centres this close to a wall are candidates
+    layer = float(np.mean(radius)) + spec.skin  # centres this close to a wall are candidates
     walls = min(n, density * layer * 2 * lx * (ly + lz)) if spec.walls else 0
-    close = 2 * float(jnp.mean(radius)) + spec.reach + spec.skin
+    close = 2 * float(np.mean(radius)) + spec.reach + spec.skin
     per_cell = density * cell
     partners = 2.0 * pairs(close) / max(n, 1)
     return Capacities(pairs(close), pairs(spec.cutoff),
@@ -550,19 +553,18 @@ def allocate(spec: NeighborSpec, position, radius, factor: float,
     n = int(position.shape[0])
     fns = neighbor_functions(spec, position, template)
 
-    def filled(size):
-        return jnp.full((size,), n, jnp.int32)
+    def filled(size):  # host arrays: an empty list compiles nothing
+        return np.full((size,), n, np.int32)
 
-    zero = jnp.zeros((), jnp.int32)
+    zero = np.zeros((), np.int32)
+    position = wrap_x(np.asarray(position, dtype=float), spec.box, np)
     empty = Neighbors(filled(caps.pairs), filled(caps.pairs), filled(caps.walls),
-                      jnp.zeros((caps.walls,), jnp.int32),
-                      jnp.full((n, caps.partners), 2 * caps.pairs, jnp.int32),
-                      jnp.asarray(position),
-                      filled(caps.candidates), filled(caps.candidates), jnp.asarray(position),
-                      jnp.zeros((), jnp.uint8), zero, zero, jnp.asarray(caps.cells, jnp.int32))
-    position = wrap_x(jnp.asarray(position), spec.box)
-    nb = jax.jit(fns.rebuild)(empty, position, jnp.asarray(radius))
-    return fns, nb._replace(rebuilds=zero, cell_list_builds=zero)
+                      np.zeros((caps.walls,), np.int32),
+                      np.full((n, caps.partners), 2 * caps.pairs, np.int32), position,
+                      filled(caps.candidates), filled(caps.candidates), position,
+                      np.zeros((), np.uint8), zero, zero, np.asarray(caps.cells, np.int32))
+    nb = jax.jit(fns.rebuild)(empty, position, np.asarray(radius, dtype=float))
+    return fns, nb._replace(rebuilds=jnp.asarray(zero), cell_list_builds=jnp.asarray(zero))
 
 
 def spec_of(spec: NeighborSpec, nb: Neighbors) -> NeighborSpec:

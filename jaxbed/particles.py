@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
@@ -33,6 +34,11 @@ def truncated_gaussian_diameters(key, n: int, mean: float = DIAMETER_MEAN,
         raise ValueError(f"n = {n}: need at least one particle")
     if not (sd > 0 and 0 < low < high):
         raise ValueError(f"sd = {sd}, bounds = {bounds}: need sd > 0 and 0 < low < high (m)")
+    return _truncated_gaussian(key, n, mean, sd, low, high)
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def _truncated_gaussian(key, n, mean, sd, low, high):
     z = jax.random.truncated_normal(key, (low - mean) / sd, (high - mean) / sd, (n,),
                                     dtype=jnp.float64)
     return jnp.clip(mean + sd * z, low, high)
@@ -51,12 +57,11 @@ def lattice_packing(key, radius, box, *, gap: float = 0.1, bottom: float = 0.0):
     a = (1 + gap)·d_max, each jittered uniformly by up to (a − d_max)/2 per axis, filled layer by
     layer from z = `bottom` (random sites in the top layer). Along x the spacing is stretched to
     divide Lx (periodic, §1); in y and z every sphere stays inside the walls (m)."""
-    radius = jnp.asarray(radius)
-    n = radius.shape[0]
+    n = np.shape(radius)[0]
     lx, ly, lz = (float(v) for v in box)
     if gap <= 0:
         raise ValueError(f"gap = {gap}: must be > 0 (a fraction of the largest diameter)")
-    d_max = 2.0 * float(jnp.max(radius))
+    d_max = 2.0 * float(np.max(radius))
     a = (1.0 + gap) * d_max
     nx = int(lx // a)
     if nx < 1:
@@ -71,15 +76,21 @@ def lattice_packing(key, radius, box, *, gap: float = 0.1, bottom: float = 0.0):
         raise ValueError(
             f"{n} particles need {layers} lattice layers of {nx}×{ny} sites, spacing {a:.3g} m: "
             f"up to z = {top:.4g} m, but Lz = {lz} m (reduce n or gap, or enlarge the box)")
+    inner = 0.5 * d_max + jitter  # nearest site to a wall or the floor
+    y0 = inner + 0.5 * (span - (ny - 1) * a)  # rows centred between the walls
+    return _jittered_sites(key, (n, nx, ny, layers), ax, a, y0, bottom + inner, jitter)
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def _jittered_sites(key, counts, ax, a, y0, z0, jitter):
+    """`lattice_packing`'s n sites of the (nx, ny, layers) lattice, jittered."""
+    n, nx, ny, layers = counts
     ix, iy, iz = jnp.meshgrid(jnp.arange(nx), jnp.arange(ny), jnp.arange(layers), indexing="ij")
     ix, iy, iz = ix.reshape(-1), iy.reshape(-1), iz.reshape(-1)
     k_pick, k_jitter = jax.random.split(key)
     order = jnp.argsort(iz + jax.random.uniform(k_pick, iz.shape))  # layer by layer, random within
     site = order[:n]
-    inner = 0.5 * d_max + jitter  # nearest site to a wall or the floor
-    y0 = inner + 0.5 * (span - (ny - 1) * a)  # rows centred between the walls
-    centres = jnp.stack([(ix[site] + 0.5) * ax, y0 + iy[site] * a, bottom + inner + iz[site] * a],
-                        -1)
+    centres = jnp.stack([(ix[site] + 0.5) * ax, y0 + iy[site] * a, z0 + iz[site] * a], -1)
     return centres + jax.random.uniform(k_jitter, (n, 3), minval=-jitter, maxval=jitter)
 
 

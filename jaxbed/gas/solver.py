@@ -268,6 +268,7 @@ def hydrostatic_pressure(config: GasConfig):
     return jnp.broadcast_to(p, config.shape)
 
 
+@functools.partial(jax.jit, static_argnums=0)
 def initial_state(config: GasConfig, positions, volumes, time=0.0) -> GasState:
     """Gas at rest with the hydrostatic pressure and ε from the particles (§9): the first
     step's ε⁰. (Starting from P = 0 instead leaves a transient the first projection cannot
