@@ -9,6 +9,7 @@ import sys
 import textwrap
 
 import h5py
+import jax
 import numpy as np
 import pytest
 
@@ -90,33 +91,37 @@ SHARDED = textwrap.dedent("""
     os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
     sys.path.insert(0, {tests!r})
     import jax, numpy as np
-    import jaxbed
     from jaxbed import ensemble
-    from jaxbed.engine import Materials
-    from test_ensemble import DT, MODULI, _bed
+    from test_ensemble import _sharded_against
     assert len(jax.devices()) == 2
-    model, state = _bed(fallen=False)
-    materials = Materials(ensemble.sweep(model.materials.particle, youngs_modulus=MODULI))
-    runs = {{}}
-    for name, devices in (("sharded", jax.devices()), ("one device", jax.devices()[:1])):
-        result = ensemble.run_ensemble(model, state, materials, n_steps=1000, chunk_steps=500,
-                                       dt=DT, devices=devices)
-        used = len(result.state.particles.bodies.velocity.sharding.device_set)
-        runs[name] = (used, np.asarray(result.state.particles.bodies.velocity))
-    (two, a), (one, b) = runs["sharded"], runs["one device"]
-    print("RESULT", two, one, np.max(np.abs(a - b)))
+    result = _sharded_against(jax.devices())
+    np.save({out!r}, np.asarray(result.state.particles.bodies.velocity))
+    print("DEVICES", len(result.state.particles.bodies.velocity.sharding.device_set))
 """)
 
 
-def test_the_member_axis_shards_over_two_devices():
-    code = SHARDED.format(tests=os.path.dirname(__file__))
+def _sharded_against(devices):
+    """The two-modulus ensemble from the bed before it falls, its members over `devices`."""
+    model, state = _bed(fallen=False)
+    materials = Materials(ensemble.sweep(model.materials.particle, youngs_modulus=MODULI))
+    return ensemble.run_ensemble(model, state, materials, n_steps=1000, chunk_steps=500, dt=DT,
+                                 devices=devices)
+
+
+def test_the_member_axis_shards_over_two_devices(tmp_path):
+    """A subprocess with two XLA host devices runs the ensemble sharded; this process, with one
+    device, runs it batched: the members agree."""
+    saved = tmp_path / "sharded.npy"
+    code = SHARDED.format(tests=os.path.dirname(__file__), out=str(saved))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=600, env={**os.environ, "JAX_PLATFORMS": "cpu"})
     assert out.returncode == 0, out.stderr[-2000:]
-    result = next(line for line in out.stdout.splitlines() if line.startswith("RESULT"))
-    two, one, difference = result.split()[1:]
-    assert (int(two), int(one)) == (2, 1)  # the members really were on two devices
-    assert float(difference) <= 1e-12
+    devices = next(line for line in out.stdout.splitlines() if line.startswith("DEVICES"))
+    assert devices.split()[1] == "2"  # the members really were on two devices
+    batched = _sharded_against(jax.devices()[:1])
+    assert len(batched.state.particles.bodies.velocity.sharding.device_set) == 1
+    np.testing.assert_allclose(np.load(saved), np.asarray(batched.state.particles.bodies.velocity),
+                               rtol=0, atol=1e-12)
 
 
 def test_sweep_materials_batches_the_inlet_velocity_with_the_material_fields(bed):
