@@ -1,7 +1,29 @@
 """Shared test setup: import jaxbed first, so float64 is on before any test builds an array;
-the longest files first, so that the workers finish together."""
+the longest files first, so that the workers finish together; one compilation cache for the
+session's processes."""
+
+import os
+import shutil
+import tempfile
 
 import jaxbed  # noqa: F401
+
+# The suite's time is mostly XLA compilation, and its processes (the two workers, the notebooks'
+# kernels, the subprocesses) compile some of the same programs: a persistent cache for this
+# session, of the programs that take over half a second to compile, shares them. Set before the
+# workers start (they inherit the environment) and before JAX compiles anything.
+CACHE_ENV = "JAX_COMPILATION_CACHE_DIR"
+
+
+def pytest_configure(config):
+    if CACHE_ENV not in os.environ and not hasattr(config, "workerinput"):
+        os.environ[CACHE_ENV] = config._jaxbed_cache = tempfile.mkdtemp(prefix="jaxbed-jit-")
+        os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.5"
+
+
+def pytest_unconfigure(config):
+    if getattr(config, "_jaxbed_cache", None):
+        shutil.rmtree(config._jaxbed_cache, ignore_errors=True)
 
 # pytest-xdist (--dist loadfile) hands whole files to the workers in collection order: a long
 # file collected last runs alone while the other worker idles. These take longest here
