@@ -28,6 +28,10 @@ from jaxbed.materials import Material
 from jaxbed.scenes import Scene
 
 
+# the springs carried from one set of lists to another, host side: one program, not ~50 eager ops
+_remap_memories = jax.jit(neighbors.remap_memories, static_argnums=4)
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Model:
     """The static half of a simulation (see the module docstring)."""
@@ -80,7 +84,7 @@ class Model:
         fns, nb = neighbors.allocate(self.fns.spec, p.bodies.position, p.bodies.radius,
                                      self.config.capacity_factor, minimum)
         n = p.bodies.position.shape[0]
-        pair_history, wall_history = neighbors.remap_memories(
+        pair_history, wall_history = _remap_memories(
             p.neighbors, nb, p.pair_history, p.wall_history, n)
         nb = nb._replace(rebuilds=p.neighbors.rebuilds,
                          cell_list_builds=p.neighbors.cell_list_builds)
@@ -205,7 +209,7 @@ def _branch(scene: Scene, saved: ParticleState) -> tuple[Model, State]:
                          f"its initial bed {scene.initial} holds {b.radius.shape[0]} particles")
     model, state = make_state(scene.dem, scene.material, b.position, b.radius, b.velocity, b.spin,
                               dt=scene.run.dt, gas=scene.gas, expect_packed=False)
-    pair_history, wall_history = neighbors.remap_memories(
+    pair_history, wall_history = _remap_memories(
         saved.neighbors, state.particles.neighbors, saved.pair_history, saved.wall_history,
         b.radius.shape[0])
     p = state.particles._replace(pair_history=pair_history, wall_history=wall_history)
