@@ -153,7 +153,7 @@ def study_report(out_dir: str | os.PathLike, threshold: float = 0.8) -> list[Pat
 def export_fields(record: str | os.PathLike, path: str | os.PathLike) -> Path:
     """A small `.npz` of a coupled run for notebooks and plots without the record: the frames'
     times, gas fractions (frames, nx, ny, nz; float32), cell size and bed heights, and the
-    series' times and pressure drops beside the bed's weight per area."""
+    series' times, pressure drops (beside the bed's weight per area) and mean coordination."""
     meta = io.read_metadata(record)["config"]
     times, fields, cell = records.gas_fractions(record)
     frames = [io.read_frame(record, k) for k in range(len(times))]
@@ -162,6 +162,7 @@ def export_fields(record: str | os.PathLike, path: str | os.PathLike) -> Path:
         path, times=times, gas_fraction=np.stack(fields).astype(np.float32), cell_size=cell,
         bed_height=[bed_height(f["position"], f["radius"]) for f in frames],
         series_time=series["time"], pressure_drop=series["pressure_drop"],
+        mean_coordination=series["mean_coordination"],
         weight_per_area=_weight_per_area(meta, frames[0]["radius"]),
         periodic_x=bool(meta["gas"].get("periodic_x")))
     return Path(path)

@@ -157,6 +157,8 @@ def test_the_report_measures_every_member(ran):
     fields = np.load(report.export_fields(out / "tiny-00" / "tiny-00.h5", out / "fields.npz"))
     assert fields["gas_fraction"].shape[1:] == (2, 2, 12)
     assert fields["weight_per_area"] == pytest.approx(rows[0]["measures"]["weight_per_area"])
+    series = io.read_series(out / "tiny-00" / "tiny-00.h5")
+    np.testing.assert_array_equal(fields["mean_coordination"], series["mean_coordination"])
     lines = (out / "summary.csv").read_text().splitlines()
     assert len(lines) == 5 and lines[0].startswith("member,status,t_end,material.youngs_modulus")
 
