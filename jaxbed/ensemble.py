@@ -12,6 +12,8 @@ Decisions (docs/ensembles.md says why):
   order of the slots, not the physics: a member's results equal its run alone to round-off.
 - One set of buffers for all, sized for the largest member's need and grown for all.
 - A member that fails is dropped with its error located and named; the others go on.
+- Each member can have observers of its own, as `driver.run`'s (a record, frames,
+  checkpoints), called after every kept chunk with that member's state and `ChunkStats`.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import functools
 import math
 import time as _time
 from types import SimpleNamespace
-from typing import Any, NamedTuple
+from typing import Any, Callable, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -29,7 +31,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxbed import coupled, guard
-from jaxbed.driver import ProgressBar, _fitted, _steps_left
+from jaxbed.driver import Counters, ProgressBar, _fitted, _stats, _steps_left
 from jaxbed.engine import MEMBER_AXIS, Engine, Materials, State, check_inlet_velocity
 from jaxbed.materials import Material
 from jaxbed.model import Model
@@ -116,13 +118,21 @@ class EnsembleResult(NamedTuple):
 
 def run_ensemble(model: Model, state: State, materials: Materials, *, t_end: float | None = None,
                  n_steps: int | None = None, dt: float | None = None, chunk_steps: int = 1000,
-                 devices=None, max_retries: int = 20, progress: bool = False) -> EnsembleResult:
+                 devices=None, max_retries: int = 20, progress: bool = False,
+                 observers: Sequence[Sequence[Callable]] | None = None) -> EnsembleResult:
     """Advance B members to `t_end` (s) or by `n_steps` (gas steps with a gas) in compiled
     chunks of `chunk_steps`. `materials`: batched (`sweep`, or `stack` of Materials); `state`:
     one State, the start of every member, or a batched one (`stack`). The member axis is
     sharded over `devices` (default all) when B is a multiple of their number. `dt`: a fixed
-    particle Δt, or None for the smallest of the members' §7 steps, refreshed every chunk."""
+    particle Δt, or None for the smallest of the members' §7 steps, refreshed every chunk.
+    `observers`: one sequence per member of `driver.run`'s observers (`observer(model, state,
+    stats)`, e.g. `driver.Frames` on a recorder of the member's own, `driver.Checkpoints`),
+    called after every kept chunk for the members still running, each with its own materials
+    in `model`, its state and its `ChunkStats` (the chunk's wall time is the batch's); their
+    return values are ignored, and they are closed at the end."""
     size = size_of(materials)
+    if observers is not None and len(observers) != size:
+        raise ValueError(f"run_ensemble: {len(observers)} observer lists for {size} members")
     check_inlet_velocity(model.gas, materials.inlet_velocity)
     if materials.inlet_velocity is not None and np.shape(materials.inlet_velocity) != (size,):
         raise ValueError(f"run_ensemble: inlet_velocity has shape "
@@ -141,32 +151,58 @@ def run_ensemble(model: Model, state: State, materials: Materials, *, t_end: flo
         batched = _with_dt_all(batched, _fitted(model, dt))
     alive, failures, rows = list(range(size)), {}, []
     dt_limit, taken = math.inf, 0
+    counts = [Counters() for _ in range(size)]
     bar = ProgressBar(_time_of(batched), t_end, n_steps) if progress else None
-    while alive:
-        chunk, timestep, measure = _batched(model.engine)
-        if dt is None:
-            limit = min(float(jnp.min(timestep(batched.particles, materials))), dt_limit)
-            batched = _with_dt_all(batched, _fitted(model, limit))
-        left = _steps_left(model, member(batched, 0), t_end, n_steps, taken)
-        if left <= 0:
-            break
-        n = min(chunk_steps, left)
-        model, batched, materials, alive, dt_limit, wall = _chunk(
-            model, place(batched), place(materials), n, dt is None, max_retries, alive,
-            failures, dt_limit)
-        taken += n
-        rows.append(_row(model, batched, materials, measure, alive, size, n, wall))
-        if bar is not None and alive:
-            bar(model, None, SimpleNamespace(
-                time=_time_of(batched), dt=float(batched.particles.dt[0]), gas={},
-                steps=n * (coupled.sub_steps(model.gas, float(batched.particles.dt[0]))
-                           if model.gas is not None else 1),
-                particle_steps_per_second=float(rows[-1]["particle_steps_per_second"][0]),
-                contacts=int(np.nansum(rows[-1]["contacts"]))))
+    try:
+        while alive:
+            chunk, timestep, measure = _batched(model.engine)
+            if dt is None:
+                limit = min(float(jnp.min(timestep(batched.particles, materials))), dt_limit)
+                batched = _with_dt_all(batched, _fitted(model, limit))
+            left = _steps_left(model, member(batched, 0), t_end, n_steps, taken)
+            if left <= 0:
+                break
+            n = min(chunk_steps, left)
+            model, batched, materials, alive, dt_limit, wall, report, reruns = _chunk(
+                model, place(batched), place(materials), n, dt is None, max_retries, alive,
+                failures, dt_limit)
+            taken += n
+            rows.append(_row(model, batched, materials, measure, alive, size, n, wall))
+            if observers is not None:
+                _observe(model, batched, materials, report, alive, n, wall, dt_limit, reruns,
+                         counts, observers)
+            if bar is not None and alive:
+                bar(model, None, SimpleNamespace(
+                    time=_time_of(batched), dt=float(batched.particles.dt[0]), gas={},
+                    steps=n * (coupled.sub_steps(model.gas, float(batched.particles.dt[0]))
+                               if model.gas is not None else 1),
+                    particle_steps_per_second=float(rows[-1]["particle_steps_per_second"][0]),
+                    contacts=int(np.nansum(rows[-1]["contacts"]))))
+    finally:
+        for watch in (w for own in observers or () for w in own):
+            getattr(watch, "close", lambda: None)()
     if bar is not None:
         bar.close()
     series = {k: np.stack([r[k] for r in rows]) for k in rows[0]} if rows else {}
     return EnsembleResult(model, batched, tuple(alive), series, failures)
+
+
+def _observe(model, batched, materials, report, alive, n, wall, dt_limit, reruns, counts,
+             observers) -> None:
+    """Each live member's observers, with its own materials, state, counters and ChunkStats."""
+    reallocations, retries = reruns
+    for k, b in enumerate(alive):
+        count = counts[b]
+        count.chunks += 1
+        count.taken += n
+        count.reallocations += reallocations
+        count.retries += retries
+        count.dt_limit = dt_limit
+        own = dataclasses.replace(model, materials=member(materials, k))
+        state = member(batched, k)
+        stats = _stats(own, state, own.materials, member(report, k), n, wall, count)
+        for watch in observers[b]:
+            watch(own, state, stats)
 
 
 def _time_of(batched: State) -> float:
@@ -181,7 +217,10 @@ def _with_dt_all(batched: State, dt: float) -> State:
 
 def _chunk(model, start, materials, n, adaptive, max_retries, alive, failures, dt_limit):
     """One kept chunk of the live members: failing members dropped, buffers grown for all or
-    Δt lowered for all and the chunk rerun, as `guard.judge` says of each member."""
+    Δt lowered for all and the chunk rerun, as `guard.judge` says of each member. Returns the
+    model, the end state, materials and indices of the live members, the Δt limit, the wall
+    time, the kept chunk's report and its (re-allocations, Δt retries)."""
+    reallocations = retries = 0
     for _ in range(max_retries + 1):
         chunk = _batched(model.engine)[0]
         tic = _time.perf_counter()
@@ -200,17 +239,20 @@ def _chunk(model, start, materials, n, adaptive, max_retries, alive, failures, d
             keep = np.array([b for b in range(len(alive)) if b not in failed], dtype=int)
             alive = [alive[b] for b in keep]
             if not alive:
-                return model, start, materials, alive, dt_limit, wall
+                return model, start, materials, alive, dt_limit, wall, None, (0, 0)
             start, end, report, materials = (jax.tree.map(lambda x: x[keep], t)
                                              for t in (start, end, report, materials))
             verdicts = [verdicts[b] for b in keep]
         if any(isinstance(v, guard.Reallocate) for v in verdicts):
             model, start = _reallocate(model, start, end)
+            reallocations += 1
         elif any(isinstance(v, guard.Retry) for v in verdicts):
             dt_limit = min(v.dt_limit for v in verdicts if isinstance(v, guard.Retry))
             start = _with_dt_all(start, _fitted(model, dt_limit))
+            retries += 1
         else:
-            return model, end, materials, alive, dt_limit * 1.1, wall
+            return (model, end, materials, alive, dt_limit * 1.1, wall, report,
+                    (reallocations, retries))
     raise guard.StabilityError(f"ensemble chunk at step {int(start.particles.step[0])} still "
                                f"failing after {max_retries} re-allocations or Δt reductions")
 

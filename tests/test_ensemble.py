@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import jaxbed
-from jaxbed import ensemble
+from jaxbed import driver, ensemble
 from jaxbed.engine import Materials
 from jaxbed.guard import SimulationError
 from jaxbed.scenes import load_scene
@@ -48,11 +48,18 @@ def _alone(model, state, modulus, n_steps):
 def test_members_equal_their_runs_alone(bed, tmp_path):
     model, state = bed
     materials = Materials(ensemble.sweep(model.materials.particle, youngs_modulus=MODULI))
-    result = ensemble.run_ensemble(model, state, materials, n_steps=1000, chunk_steps=500, dt=DT)
+    own = [driver.Series() for _ in MODULI]  # each member's observers, as a run alone has them
+    result = ensemble.run_ensemble(model, state, materials, n_steps=1000, chunk_steps=500, dt=DT,
+                                   observers=[[series] for series in own])
     assert result.members == (0, 1) and not result.failures
     assert result.series["time"].shape == (2, 2)
     for b, modulus in enumerate(MODULI):
         alone = _alone(model, state, modulus, 1000)
+        seen = own[b].arrays()
+        for name in ("time", "step", "contacts", "wall_contacts"):
+            np.testing.assert_array_equal(seen[name], alone.series[name])
+        np.testing.assert_allclose(seen["kinetic_energy"], alone.series["kinetic_energy"],
+                                   rtol=1e-9)
         mine = ensemble.member(result.state, b).particles.bodies
         np.testing.assert_allclose(np.asarray(mine.position),
                                    np.asarray(alone.state.particles.bodies.position),
