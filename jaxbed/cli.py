@@ -94,6 +94,9 @@ def _study_parser(commands) -> None:
     run.add_argument("--out", type=Path, required=True, metavar="DIR", help="the study's folder")
     run.add_argument("--members", type=_member_list, metavar="K,…",
                      help="run only these members (indices or names, comma-separated)")
+    run.add_argument("--batched", action="store_true",
+                     help="run the members that differ only in the particle material together, "
+                          "as one ensemble (one Δt: the smallest of theirs)")
     run.add_argument("--report", action="store_true", help="write the report when all have run")
     report = actions.add_parser("report", help="tables and figures of a study's folder",
                                 description="Write DIR/report.json, DIR/summary.csv and PNG "
@@ -229,7 +232,7 @@ def _study(args) -> int:
               f"{study.scene.name}; each: {summary(study.members()[0].scene)}", file=sys.stderr)
         from jaxbed.study import run_study
 
-        written = run_study(study, args.out, members=args.members)
+        written = run_study(study, args.out, members=args.members, batched=args.batched)
         if args.report:
             from jaxbed.report import study_report
 

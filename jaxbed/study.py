@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
 
+from jaxbed.materials import Material
 from jaxbed.scenes import Scene, SceneError, load_scene, scene_from_dict, with_settings
 
 _KEYS = ("name", "description", "scene", "settle", "t_end", "average_from", "sample_height", "set",
@@ -139,12 +140,14 @@ def _optional(data: dict, key: str) -> float | None:
 
 
 def run_study(study: Study, out_dir: str | Path, progress: bool = True,
-              members: Sequence[int | str] | None = None) -> list[Path]:
+              members: Sequence[int | str] | None = None, batched: bool = False) -> list[Path]:
     """Run every member of `study` into `out_dir/<member>/` (`simulate.run_scene`, a checkpoint
     after every chunk); members already finished are kept, an interrupted one resumes from
     its newest checkpoint, so a rerun loses at most one chunk. `members` (indices or names)
     runs only those, in the study's order — the cheap ones first, or a share of a study per
-    machine. Returns the records of the members run."""
+    machine. `batched`: members not yet started whose scenes differ only in the particle
+    material run together as one ensemble (`_run_batch`). Returns the records of the members
+    run."""
     from jaxbed.simulate import run_scene, settled_bed
 
     chosen = _chosen(study, members)
@@ -154,18 +157,95 @@ def run_study(study: Study, out_dir: str | Path, progress: bool = True,
     settled = None
     if study.settle is not None:
         settled = settled_bed(study.settling_scene(), out_dir / SETTLED, AT_REST, progress)
-    records = []
-    for member in study.members(settled):
-        if member.name not in chosen:
-            continue
+    todo = [m for m in study.members(settled) if m.name in chosen]
+    waiting = [m for m in todo if not (out_dir / m.name / f"{m.name}_final.h5").exists()]
+    if batched:
+        for group in _batches([m for m in waiting if not _started(out_dir, m)]):
+            if len(group) > 1:
+                _run_batch(group, out_dir, progress)
+    for member in waiting:
         folder = out_dir / member.name
-        record = member.scene.record_path(folder)
         if not (folder / f"{member.name}_final.h5").exists():
-            resume = record.exists() and _has_checkpoint(folder, member.name)
+            resume = _started(out_dir, member)
             run_scene(member.scene, folder, progress=progress, resume=resume,
                       overwrite=not resume, checkpoint_seconds=None, checkpoint_chunks=1)
-        records.append(record)
-    return records
+    return [m.scene.record_path(out_dir / m.name) for m in todo]
+
+
+def _started(out_dir: Path, member: Member) -> bool:
+    """A record and a checkpoint of `member` are there: it resumes (alone)."""
+    folder = out_dir / member.name
+    return member.scene.record_path(folder).exists() and _has_checkpoint(folder, member.name)
+
+
+def _batches(members: list[Member]) -> list[list[Member]]:
+    """`members` grouped by their scenes but for the particle material (a dynamic parameter):
+    each group can run as one ensemble."""
+    groups: list[list[Member]] = []
+    for member in members:
+        key = _without_material(member.scene)
+        for group in groups:
+            if _without_material(group[0].scene) == key:
+                group.append(member)
+                break
+        else:
+            groups.append([member])
+    return groups
+
+
+def _without_material(scene: Scene) -> Scene:
+    return dataclasses.replace(scene, name="member", description="", material=Material())
+
+
+def _run_batch(group: list[Member], out_dir: Path, progress: bool) -> None:
+    """The members of `group` (scenes equal but for the particle material), none started, as
+    one ensemble (`ensemble.run_ensemble`, docs/ensembles.md: one Δt, the smallest of theirs),
+    each into its own folder as `run_scene` writes it: its record and frames, a checkpoint
+    after every chunk and its final state. An interrupted batch resumes member by member
+    (`run_scene`, each at its own Δt from its newest checkpoint). A member that fails raises
+    its error once the others are saved."""
+    import contextlib
+
+    from jaxbed import driver, ensemble, io
+    from jaxbed.model import build, save_state
+    from jaxbed.simulate import _plan
+
+    built = [build(m.scene) for m in group]
+    while len({b[0].capacities for b in built}) > 1:  # one set of buffers, the largest of any
+        largest = type(built[0][0].capacities)(*map(max, zip(*(b[0].capacities for b in built))))
+        built = [model.allocated(state, largest) for model, state in built]
+    model = built[0][0]
+    plans = [_plan(m.scene, b[0], b[1], None) for m, b in zip(group, built)]
+    scene = group[0].scene
+    with contextlib.ExitStack() as stack:
+        observers = []
+        for member, plan in zip(group, plans):
+            folder = out_dir / member.name
+            folder.mkdir(parents=True, exist_ok=True)
+            for stale in driver.Checkpoints.paths(folder, member.name):
+                stale.unlink()
+            recorder = stack.enter_context(io.Recorder(
+                member.scene.record_path(folder), member.name,
+                {"config": member.scene.as_dict()}, overwrite=True))
+            observers.append([
+                driver.Frames(recorder, 1, scene.run.record_contacts),
+                driver.Checkpoints(folder, member.name, every_chunks=1, every_seconds=None,
+                                   recorder=recorder, meta=plan)])
+        result = ensemble.run_ensemble(
+            model, ensemble.stack([state for _, state in built]),
+            ensemble.stack([b[0].materials for b in built]), t_end=plans[0]["t_end"],
+            dt=scene.run.dt, chunk_steps=plans[0]["chunk_steps"], progress=progress,
+            observers=observers)
+    for k, b in enumerate(result.members):
+        name = group[b].name
+        save_state(out_dir / name / f"{name}_final.h5", result.model,
+                   ensemble.member(result.state, k),
+                   {"scene": name, "batched_with": [m.name for m in group]})
+    if result.failures:
+        b, error = next(iter(result.failures.items()))
+        error.add_note(f"study member {group[b].name} (run batched with the others of "
+                       f"{[m.name for m in group]})")
+        raise error
 
 
 def _chosen(study: Study, members: Sequence[int | str] | None) -> set[str]:

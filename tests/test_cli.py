@@ -149,7 +149,8 @@ def test_cli_study_runs_the_study_then_reports(monkeypatch, tmp_path, capsys):
     `jaxbed study report DIR` writes the report of a folder."""
     calls = []
     monkeypatch.setattr("jaxbed.study.run_study",
-                        lambda study, out, members: calls.append(("run", study.name, out, members))
+                        lambda study, out, members, batched: calls.append(
+                            ("run", study.name, out, members, batched))
                         or [out / "a.h5"])
     monkeypatch.setattr("jaxbed.report.study_report",
                         lambda out: calls.append(("report", out)) or [out / "report.json"])
@@ -157,8 +158,10 @@ def test_cli_study_runs_the_study_then_reports(monkeypatch, tmp_path, capsys):
     assert cli.main(["study", "report", str(tmp_path)]) == 0
     assert cli.main(["study", "run", "restitution", "--out", str(tmp_path),
                      "--members", "1,restitution-03"]) == 0
-    assert calls == [("run", "restitution", tmp_path, None), ("report", tmp_path),
-                     ("report", tmp_path), ("run", "restitution", tmp_path, [1, "restitution-03"])]
+    assert cli.main(["study", "run", "restitution", "--out", str(tmp_path), "--batched"]) == 0
+    assert calls == [("run", "restitution", tmp_path, None, False), ("report", tmp_path),
+                     ("report", tmp_path), ("run", "restitution", tmp_path, [1, "restitution-03"],
+                                            False), ("run", "restitution", tmp_path, None, True)]
     assert "study restitution: 4 members of scene bubbling" in capsys.readouterr().err
 
 

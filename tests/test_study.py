@@ -2,6 +2,7 @@
 the report, on a tiny coupled bed; block averaging against processes of known error."""
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -73,6 +74,29 @@ def test_a_rerun_keeps_finished_members_and_resumes_an_interrupted_one(ran):
     assert kept.stat().st_mtime_ns == stamp
     np.testing.assert_array_equal(np.asarray(load_state(final).particles.bodies.position),
                                   np.asarray(before))
+
+
+def test_members_run_batched_equal_their_runs_one_by_one(ran, tmp_path):
+    """Members 00 and 01 (one E, two friction coefficients) as one ensemble, from the same
+    settled bed: each member's record, checkpoints and final state as `run_scene` writes them,
+    and the same trajectory as the member run alone (the same Δt: equal E)."""
+    study, out, records = ran
+    batched = tmp_path / "out"
+    batched.mkdir()
+    shutil.copy(out / "settled.h5", batched / "settled.h5")
+    got = run_study(study, batched, progress=False, members=[0, 1], batched=True)
+    assert [p.parent.name for p in got] == ["tiny-00", "tiny-01"]
+    assert not (batched / "tiny-02").exists()
+    for mine, alone in zip(got, records[:2]):
+        assert (mine.parent / f"{mine.parent.name}_final.h5").exists()
+        assert Checkpoints.paths(mine.parent, mine.parent.name)
+        a, b = io.read_series(mine), io.read_series(alone)
+        np.testing.assert_array_equal(a["time"], b["time"])
+        np.testing.assert_array_equal(a["contacts"], b["contacts"])
+        last = len(io.frame_times(alone)) - 1
+        assert len(io.frame_times(mine)) == last + 1
+        np.testing.assert_allclose(io.read_frame(mine, last)["position"],
+                                   io.read_frame(alone, last)["position"], rtol=0, atol=1e-14)
 
 
 def test_an_interrupted_settling_resumes_from_its_checkpoint(ran, tmp_path, monkeypatch):
