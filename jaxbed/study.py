@@ -206,14 +206,23 @@ def _run_batch(group: list[Member], out_dir: Path, progress: bool) -> None:
     its error once the others are saved."""
     import contextlib
 
-    from jaxbed import driver, ensemble, io
+    from jaxbed import driver, ensemble, io, neighbors
     from jaxbed.model import build, save_state
     from jaxbed.simulate import _plan
 
     built = [build(m.scene) for m in group]
-    while len({b[0].capacities for b in built}) > 1:  # one set of buffers, the largest of any
-        largest = type(built[0][0].capacities)(*map(max, zip(*(b[0].capacities for b in built))))
+    # One set of buffers, at least a packed bed's (as a new bed gets): a growth would rerun the
+    # chunk of every member and recompile the batched program.
+    first, bed = built[0]
+    largest = neighbors.headroom(neighbors.packed_capacities(first.fns.spec,
+                                                             bed.particles.bodies.radius),
+                                 first.config.capacity_factor)
+    while True:
         built = [model.allocated(state, largest) for model, state in built]
+        sizes = {b[0].capacities for b in built}
+        if len(sizes) == 1:
+            break
+        largest = neighbors.Capacities(*map(max, zip(*sizes)))
     model = built[0][0]
     plans = [_plan(m.scene, b[0], b[1], None) for m, b in zip(group, built)]
     scene = group[0].scene

@@ -97,6 +97,11 @@ def test_members_run_batched_equal_their_runs_one_by_one(ran, tmp_path):
         assert len(io.frame_times(mine)) == last + 1
         np.testing.assert_allclose(io.read_frame(mine, last)["position"],
                                    io.read_frame(alone, last)["position"], rtol=0, atol=1e-14)
+    final = batched / "tiny-01" / "tiny-01_final.h5"  # as if killed after its last checkpoint
+    before = np.asarray(load_state(final).particles.bodies.position)
+    final.unlink()
+    run_study(study, batched, progress=False, members=[0, 1], batched=True)  # resumes it alone
+    np.testing.assert_array_equal(np.asarray(load_state(final).particles.bodies.position), before)
 
 
 def test_an_interrupted_settling_resumes_from_its_checkpoint(ran, tmp_path, monkeypatch):
