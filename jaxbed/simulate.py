@@ -84,12 +84,9 @@ def run_scene(scene: Scene, out_dir, t_end: float | None = None, progress: bool 
     else:
         if h5_path.exists() and not overwrite:
             raise FileExistsError(f"{h5_path} exists: resume it or overwrite it")
-        out_dir.mkdir(parents=True, exist_ok=True)
-        for stale in Checkpoints.paths(out_dir, scene.name):  # of a run this one replaces
-            stale.unlink()
         model, state = build(scene)
         counters, plan = None, _plan(scene, model, state, t_end)
-        recorder = io.Recorder(h5_path, scene.name, {"config": scene.as_dict()}, overwrite=True)
+        recorder = new_record(scene, out_dir)
     checkpoints = Checkpoints(out_dir, scene.name, every_chunks=checkpoint_chunks,
                               every_seconds=checkpoint_seconds, recorder=recorder, meta=plan)
     with recorder:
@@ -100,6 +97,16 @@ def run_scene(scene: Scene, out_dir, t_end: float | None = None, progress: bool 
     final = save_state(out_dir / f"{scene.name}_final.h5", result.model, result.state,
                        {"scene": scene.name, "driver": dataclasses.asdict(result.counters)})
     return [h5_path, recorder.xdmf_path, final]
+
+
+def new_record(scene: Scene, out_dir: Path) -> io.Recorder:
+    """A fresh record of `scene` in `out_dir` (replacing one there, and the checkpoints of the
+    run it held)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for stale in Checkpoints.paths(out_dir, scene.name):
+        stale.unlink()
+    return io.Recorder(scene.record_path(out_dir), scene.name, {"config": scene.as_dict()},
+                       overwrite=True)
 
 
 def _plan(scene: Scene, model: Model, state, t_end: float | None) -> dict:

@@ -206,9 +206,9 @@ def _run_batch(group: list[Member], out_dir: Path, progress: bool) -> None:
     its error once the others are saved."""
     import contextlib
 
-    from jaxbed import driver, ensemble, io, neighbors
+    from jaxbed import driver, ensemble, neighbors
     from jaxbed.model import build, save_state
-    from jaxbed.simulate import _plan
+    from jaxbed.simulate import _plan, new_record
 
     built = [build(m.scene) for m in group]
     # One set of buffers, at least a packed bed's (as a new bed gets): a growth would rerun the
@@ -230,12 +230,7 @@ def _run_batch(group: list[Member], out_dir: Path, progress: bool) -> None:
         observers = []
         for member, plan in zip(group, plans):
             folder = out_dir / member.name
-            folder.mkdir(parents=True, exist_ok=True)
-            for stale in driver.Checkpoints.paths(folder, member.name):
-                stale.unlink()
-            recorder = stack.enter_context(io.Recorder(
-                member.scene.record_path(folder), member.name,
-                {"config": member.scene.as_dict()}, overwrite=True))
+            recorder = stack.enter_context(new_record(member.scene, folder))
             observers.append([
                 driver.Frames(recorder, 1, scene.run.record_contacts),
                 driver.Checkpoints(folder, member.name, every_chunks=1, every_seconds=None,
