@@ -158,18 +158,21 @@ def run_study(study: Study, out_dir: str | Path, progress: bool = True,
     if study.settle is not None:
         settled = settled_bed(study.settling_scene(), out_dir / SETTLED, AT_REST, progress)
     todo = [m for m in study.members(settled) if m.name in chosen]
-    waiting = [m for m in todo if not (out_dir / m.name / f"{m.name}_final.h5").exists()]
+    waiting = [m for m in todo if not _finished(out_dir, m)]
     if batched:
         for group in _batches([m for m in waiting if not _started(out_dir, m)]):
             if len(group) > 1:
                 _run_batch(group, out_dir, progress)
     for member in waiting:
-        folder = out_dir / member.name
-        if not (folder / f"{member.name}_final.h5").exists():
+        if not _finished(out_dir, member):  # a batch above may have run it
             resume = _started(out_dir, member)
-            run_scene(member.scene, folder, progress=progress, resume=resume,
+            run_scene(member.scene, out_dir / member.name, progress=progress, resume=resume,
                       overwrite=not resume, checkpoint_seconds=None, checkpoint_chunks=1)
     return [m.scene.record_path(out_dir / m.name) for m in todo]
+
+
+def _finished(out_dir: Path, member: Member) -> bool:
+    return (out_dir / member.name / f"{member.name}_final.h5").exists()
 
 
 def _started(out_dir: Path, member: Member) -> bool:
