@@ -131,8 +131,8 @@ def make_window_observables(model: Model, n_sub: int, n_gas: int,
             p, g, info = step(*carry, material, wall, inlet_velocity)
             return (p, g), (observe(p.bodies), info.converged)
 
-        (p, _), (values, converged) = jax.lax.scan(body, (particles, gas_state), None,
-                                                   length=n_gas)
+        start = _depending_on(log_params, (particles, gas_state))
+        (p, _), (values, converged) = jax.lax.scan(body, start, None, length=n_gas)
         return values, jnp.all(converged) & (p.neighbors.error == 0)
 
     def observables(log_params, windows: Windows):
@@ -142,6 +142,18 @@ def make_window_observables(model: Model, n_sub: int, n_gas: int,
 
     observables.fields = fields  # what measure and make_residuals read, so the orders agree
     return observables
+
+
+def _depending_on(x, tree):
+    """`tree` + 0·Σx in every float leaf: the same values, but to JAX's transformations each
+    leaf now depends on x. The windows' scans then start with a tangent (and, under the
+    Jacobian's vmap, a batch axis) in every carry, so `jvp` and `vmap` of the nested loops find
+    their fixed points at once instead of transforming every loop body again for each carry
+    that gains one in the first step: tracing the Jacobian of four 20-particle windows took
+    16.5 s without this, 5.2 s with it."""
+    zero = 0.0 * jnp.sum(x)
+    return jax.tree.map(lambda a: a + zero.astype(a.dtype)
+                        if jnp.issubdtype(a.dtype, jnp.floating) else a, tree)
 
 
 class Residuals(NamedTuple):
