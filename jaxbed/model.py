@@ -199,16 +199,17 @@ def build(scene: Scene) -> tuple[Model, State]:
 def _branch(scene: Scene, saved: ParticleState) -> tuple[Model, State]:
     """A bed branched from `saved` (a checkpoint's particles) into `scene`: positions,
     velocities, spins and contact springs kept (a new material's Coulomb limit applies from the
-    first step on); the clock at 0; masses, lists (sized to the bed), Δt and forces for the
-    scene's material and configuration; the gas, if any, at rest. A bed
-    settled with another E or Δγ starts out of its adhesive equilibrium and relaxes in its first
+    first step on); the clock at 0; masses, lists (sized to the bed and at least a packed bed's,
+    as a new bed's: a bed saved before it settled would otherwise overflow them in its first
+    chunk), Δt and forces for the scene's material and configuration; the gas, if any, at
+    rest. A bed settled with another E or Δγ starts out of its adhesive equilibrium and relaxes in its first
     contact periods (≈ 1e-5 s, far below a gas step) — run it a while before measuring."""
     b = saved.bodies
     if scene.particles is not None and scene.particles.count != b.radius.shape[0]:
         raise ValueError(f"scene {scene.name!r}: particles.count = {scene.particles.count}, but "
                          f"its initial bed {scene.initial} holds {b.radius.shape[0]} particles")
     model, state = make_state(scene.dem, scene.material, b.position, b.radius, b.velocity, b.spin,
-                              dt=scene.run.dt, gas=scene.gas, expect_packed=False)
+                              dt=scene.run.dt, gas=scene.gas)
     pair_history, wall_history = _remap_memories(
         saved.neighbors, state.particles.neighbors, saved.pair_history, saved.wall_history,
         b.radius.shape[0])

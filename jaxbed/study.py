@@ -214,12 +214,9 @@ def _run_batch(group: list[Member], out_dir: Path, progress: bool) -> None:
     from jaxbed.simulate import _plan, new_record
 
     built = [build(m.scene) for m in group]
-    # One set of buffers, at least a packed bed's (as a new bed gets): a growth would rerun the
+    # One set of buffers (each member's are at least a packed bed's): a growth would rerun the
     # chunk of every member and recompile the batched program.
-    first, bed = built[0]
-    largest = neighbors.headroom(neighbors.packed_capacities(first.fns.spec,
-                                                             bed.particles.bodies.radius),
-                                 first.config.capacity_factor)
+    largest = neighbors.Capacities(*map(max, zip(*(model.capacities for model, _ in built))))
     while True:
         built = [model.allocated(state, largest) for model, state in built]
         sizes = {b[0].capacities for b in built}
