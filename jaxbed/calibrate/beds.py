@@ -131,7 +131,7 @@ def make_window_observables(model: Model, n_sub: int, n_gas: int,
             p, g, info = step(*carry, material, wall, inlet_velocity)
             return (p, g), (observe(p.bodies), info.converged)
 
-        start = _depending_on(log_params, (particles, gas_state))
+        start = _depending_on(log_params, particles, gas_state)
         (p, _), (values, converged) = jax.lax.scan(body, start, None, length=n_gas)
         return values, jnp.all(converged) & (p.neighbors.error == 0)
 
@@ -144,16 +144,30 @@ def make_window_observables(model: Model, n_sub: int, n_gas: int,
     return observables
 
 
-def _depending_on(x, tree):
-    """`tree` + 0·Σx in every float leaf: the same values, but to JAX's transformations each
-    leaf now depends on x. The windows' scans then start with a tangent (and, under the
-    Jacobian's vmap, a batch axis) in every carry, so `jvp` and `vmap` of the nested loops find
-    their fixed points at once instead of transforming every loop body again for each carry
-    that gains one in the first step: tracing the Jacobian of four 20-particle windows took
-    16.5 s without this, 5.2 s with it."""
+def _depending_on(x, particles, gas_state):
+    """The window's start, with 0·Σx added to every field a step changes (the bodies' motion
+    and forces, the contact springs, the gas velocity, pressure and ε): the same values, but
+    to JAX's transformations these fields depend on x from the start. The window's scans then
+    begin with a tangent (and, under the Jacobian's vmap, a batch axis) in every carry that
+    would gain one in the first step, and `jvp` and `vmap` of the nested loops find their
+    fixed points sooner instead of transforming every loop body again: tracing the Jacobian of
+    two 20-particle windows took 19.7 s without this, 12.0 s with it, and runs as fast (0.40 s).
+    (Giving every float leaf a tangent, radii and masses too, traced in 8.6 s but ran 25 %
+    slower.)"""
     zero = 0.0 * jnp.sum(x)
-    return jax.tree.map(lambda a: a + zero.astype(a.dtype)
-                        if jnp.issubdtype(a.dtype, jnp.floating) else a, tree)
+
+    def dependent(tree):
+        return jax.tree.map(lambda a: a + zero.astype(a.dtype), tree)
+
+    b = particles.bodies
+    bodies = b._replace(**dependent(dict(position=b.position, velocity=b.velocity, spin=b.spin,
+                                         force=b.force, torque=b.torque)))
+    particles = particles._replace(bodies=bodies, pair_history=dependent(particles.pair_history),
+                                   wall_history=dependent(particles.wall_history))
+    gas_state = gas_state._replace(velocity=dependent(gas_state.velocity),
+                                   pressure=dependent(gas_state.pressure),
+                                   eps=dependent(gas_state.eps))
+    return particles, gas_state
 
 
 class Residuals(NamedTuple):
