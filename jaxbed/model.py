@@ -202,8 +202,9 @@ def _branch(scene: Scene, saved: ParticleState) -> tuple[Model, State]:
     first step on); the clock at 0; masses, lists (sized to the bed and at least a packed bed's,
     as a new bed's: a bed saved before it settled would otherwise overflow them in its first
     chunk), Δt and forces for the scene's material and configuration; the gas, if any, at
-    rest. A bed settled with another E or Δγ starts out of its adhesive equilibrium and relaxes in its first
-    contact periods (≈ 1e-5 s, far below a gas step) — run it a while before measuring."""
+    rest. A bed settled with another E or Δγ starts out of its adhesive equilibrium and
+    relaxes in its first contact periods (≈ 1e-5 s, far below a gas step) — run it a while
+    before measuring."""
     b = saved.bodies
     if scene.particles is not None and scene.particles.count != b.radius.shape[0]:
         raise ValueError(f"scene {scene.name!r}: particles.count = {scene.particles.count}, but "

@@ -53,6 +53,8 @@ def measure(record: str | os.PathLike, average_from: float = 0.0, threshold: flo
     for a record with contacts, of the force ratio; the wall time per simulated second."""
     meta = io.read_metadata(record)["config"]
     series, times = io.read_series(record), io.frame_times(record)
+    if "time" not in series:  # a run stopped before its first chunk was recorded
+        raise ValueError(f"{record}: no chunk recorded yet")
     late = series["time"] >= average_from
     frames = [io.read_frame(record, k) for k in np.flatnonzero(times >= average_from)]
     if len(frames) < 2 or late.sum() < 2:

@@ -192,6 +192,20 @@ def test_the_report_measures_every_member(ran):
     assert len(lines) == 5 and lines[0].startswith("member,status,t_end,material.youngs_modulus")
 
 
+def test_the_report_lists_a_member_stopped_before_its_first_chunk(ran, tmp_path):
+    study, out, _ = ran
+    folder = tmp_path / "out"
+    shutil.copytree(out, folder)
+    member = study.members()[1]
+    simulate.new_record(member.scene, folder / member.name).close()  # a record, no chunk yet
+    (folder / member.name / f"{member.name}_final.h5").unlink()
+    report.study_report(folder)
+    rows = json.loads((folder / "report.json").read_text())["members"]
+    record = member.scene.record_path(folder / member.name)
+    assert rows[1]["status"] == f"not measurable yet: {record}: no chunk recorded yet"
+    assert "measures" not in rows[1] and "measures" in rows[0]
+
+
 @pytest.mark.parametrize("change, replacement", [
     ('average_from = 0.001', 'average_from = 0.01'),  # after t_end
     ('"material.friction"', '"particles.count"'),  # the settled bed's particles varied
