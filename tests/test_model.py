@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import jaxbed  # noqa: F401  (float64)
-from jaxbed import materials
+from jaxbed import materials, neighbors
 from jaxbed.driver import run
 from jaxbed.model import build, load_state, make_state, model_for, save_state
 from jaxbed.scenes import scene_from_dict
@@ -75,6 +75,11 @@ def test_a_scene_branches_from_a_checkpoint(settled):
     assert _springs(p).keys() == _springs(saved).keys() and len(_springs(saved)) > 10
     for key, value in _springs(saved).items():
         np.testing.assert_array_equal(_springs(p)[key], value)
+    # its buffers hold the bed and, as a new bed's, a packed bed of its particles
+    packed = neighbors.headroom(neighbors.packed_capacities(model.fns.spec, p.bodies.radius),
+                                model.config.capacity_factor)
+    seen = neighbors.measure(model.fns.spec, p.bodies.position, p.bodies.radius)
+    assert all(c >= max(a, b) for c, a, b in zip(model.capacities, packed, seen))
 
 
 def test_a_branch_takes_the_new_material(settled):
