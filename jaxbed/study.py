@@ -214,15 +214,10 @@ def _run_batch(group: list[Member], out_dir: Path, progress: bool) -> None:
     from jaxbed.simulate import _plan, new_record
 
     built = [build(m.scene) for m in group]
-    # One set of buffers (each member's are at least a packed bed's): a growth would rerun the
-    # chunk of every member and recompile the batched program.
+    # One set of buffers, the largest of each kind (each member's hold its bed and a packed
+    # bed): a growth would rerun the chunk of every member and recompile the batched program.
     largest = neighbors.Capacities(*map(max, zip(*(model.capacities for model, _ in built))))
-    while True:
-        built = [model.allocated(state, largest) for model, state in built]
-        sizes = {b[0].capacities for b in built}
-        if len(sizes) == 1:
-            break
-        largest = neighbors.Capacities(*map(max, zip(*sizes)))
+    built = [model.allocated(state, largest) for model, state in built]
     model = built[0][0]
     plans = [_plan(m.scene, b[0], b[1], None) for m, b in zip(group, built)]
     scene = group[0].scene
