@@ -21,7 +21,7 @@ other jobs: `load` says how shared).
 Runs are checkpointed under `out/bed_accuracy/` and a rerun resumes them; the table, the
 Pareto plot (error against wall time) and the JSON/CSV go to benchmarks/results/.
 
-    python -m benchmarks.bed_accuracy                 # 3 seeds × 11 configurations (≈ 1.5 h here)
+    python -m benchmarks.bed_accuracy                 # 3 seeds × 13 configurations (≈ 1.8 h here)
     python -m benchmarks.bed_accuracy --seeds 0 1     # fewer seeds
     python -m benchmarks.bed_accuracy --quick         # 2 seeds, 3 configurations, 0.03 s (smoke)
 """
@@ -48,8 +48,8 @@ SCENE = "demo"
 SETTLE, T_END, AVERAGE_FROM = 0.02, 0.1, 0.04  # s: as the demo-column studies
 BUBBLE_THRESHOLD = 0.8
 OUT = common.REPO / "out" / NAME
-# name: the settings that differ from the scene's defaults (N_c = 50, skin 2 µm,
-# Δt_f = 2e-4 s, float64, the swept contact law)
+# name: the settings that differ from the scene's defaults (N_c = 50, skin 2 µm, list skin
+# 10 µm, Δt_f = 2e-4 s, float64, the swept contact law)
 CONFIGS = {
     "reference": {"dem.steps_per_period": 100, "gas.dt": 1e-4},
     "default": {},
@@ -60,6 +60,8 @@ CONFIGS = {
     "Δt_f = 1e-4 s": {"gas.dt": 1e-4},
     "skin 1 µm": {"dem.skin": 1e-6},
     "skin 4 µm": {"dem.skin": 4e-6},
+    "list skin 5 µm": {"dem.list_skin": 5e-6},
+    "list skin 20 µm": {"dem.list_skin": 20e-6},
     "mixed precision": {"contact.precision": "mixed"},
     "point law (swept = false)": {"contact.swept": False},
 }
