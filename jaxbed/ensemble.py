@@ -11,7 +11,8 @@ Decisions (docs/ensembles.md says why):
   and copy the whole state at every step of the rebuild loop. A rebuild too early changes the
   order of the slots, not the physics: a member's results equal its run alone to round-off.
 - One set of buffers for all, sized for the largest member's need and grown for all.
-- A member that fails is dropped with its error located and named; the others go on.
+- A member that fails is dropped with its error located and named; the others go on, padded
+  with copies of one of them to a multiple of the devices, so the member axis stays sharded.
 - Each member can have observers of its own, as `driver.run`'s (a record, frames,
   checkpoints), called after every kept chunk with that member's state and `ChunkStats`.
 """
@@ -123,7 +124,9 @@ def run_ensemble(model: Model, state: State, materials: Materials, *, t_end: flo
     """Advance B members to `t_end` (s) or by `n_steps` (gas steps with a gas) in compiled
     chunks of `chunk_steps`. `materials`: batched (`sweep`, or `stack` of Materials); `state`:
     one State, the start of every member, or a batched one (`stack`). The member axis is
-    sharded over `devices` (default all) when B is a multiple of their number. `dt`: a fixed
+    sharded over `devices` (default all); when the members still running do not divide evenly
+    over them (from the start, or after a member failed) the batch is padded with copies of
+    one of them, whose results are dropped (`_padded`). `dt`: a fixed
     particle Δt, or None for the smallest of the members' §7 steps, refreshed every chunk.
     `observers`: one sequence per member of `driver.run`'s observers (`observer(model, state,
     stats)`, e.g. `driver.Frames` on a recorder of the member's own, `driver.Checkpoints`),
@@ -144,9 +147,6 @@ def run_ensemble(model: Model, state: State, materials: Materials, *, t_end: flo
                          f"for {size} members")
     over = mesh(devices)
 
-    def place(tree):  # sharded while the live members divide evenly over the devices
-        return shard(tree, over) if len(alive) % over.devices.size == 0 else tree
-
     if dt is not None:
         batched = _with_dt_all(batched, _fitted(model, dt))
     alive, failures, rows = list(range(size)), {}, []
@@ -154,7 +154,8 @@ def run_ensemble(model: Model, state: State, materials: Materials, *, t_end: flo
     counts = [Counters() for _ in range(size)]
     bar = ProgressBar(_time_of(batched), t_end, n_steps) if progress else None
     try:
-        while alive:
+        while _live(alive):
+            batched, materials, alive = _padded(batched, materials, alive, over.devices.size)
             chunk, timestep, measure = _batched(model.engine)
             if dt is None:
                 limit = min(float(jnp.min(timestep(batched.particles, materials))), dt_limit)
@@ -164,14 +165,14 @@ def run_ensemble(model: Model, state: State, materials: Materials, *, t_end: flo
                 break
             n = min(chunk_steps, left)
             model, batched, materials, alive, dt_limit, wall, report, reruns = _chunk(
-                model, place(batched), place(materials), n, dt is None, max_retries, alive,
-                failures, dt_limit)
+                model, shard(batched, over), shard(materials, over), n, dt is None, max_retries,
+                alive, failures, dt_limit)
             taken += n
             rows.append(_row(model, batched, materials, measure, alive, size, n, wall))
             if observers is not None:
                 _observe(model, batched, materials, report, alive, n, wall, dt_limit, reruns,
                          counts, observers)
-            if bar is not None and alive:
+            if bar is not None and _live(alive):
                 bar(model, None, SimpleNamespace(
                     time=_time_of(batched), dt=float(batched.particles.dt[0]), gas={},
                     steps=n * (coupled.sub_steps(model.gas, float(batched.particles.dt[0]))
@@ -184,14 +185,35 @@ def run_ensemble(model: Model, state: State, materials: Materials, *, t_end: flo
     if bar is not None:
         bar.close()
     series = {k: np.stack([r[k] for r in rows]) for k in rows[0]} if rows else {}
-    return EnsembleResult(model, batched, tuple(alive), series, failures)
+    live = _live(alive)
+    if len(live) < len(alive):  # the copies that padded the batch
+        batched = jax.tree.map(lambda x: x[np.asarray(live)], batched)
+    return EnsembleResult(model, batched, tuple(alive[k] for k in live), series, failures)
+
+
+def _live(alive: list) -> list[int]:
+    """The batch slots that run a member (`alive[k]`, its index); None marks a padding copy."""
+    return [k for k, b in enumerate(alive) if b is not None]
+
+
+def _padded(batched: State, materials: Materials, alive: list, multiple: int) -> tuple:
+    """The batch, its materials and slots padded to a multiple of `multiple` (the devices)
+    with copies of its first slot, so that the member axis stays sharded evenly after a member
+    failed; a copy runs, fails or is rerun exactly as its original and is never reported."""
+    pad = (-len(alive)) % multiple
+    if pad == 0:
+        return batched, materials, alive
+    index = np.concatenate([np.arange(len(alive)), np.zeros(pad, dtype=int)])
+    batched, materials = (jax.tree.map(lambda x: x[index], t) for t in (batched, materials))
+    return batched, materials, list(alive) + [None] * pad
 
 
 def _observe(model, batched, materials, report, alive, n, wall, dt_limit, reruns, counts,
              observers) -> None:
     """Each live member's observers, with its own materials, state, counters and ChunkStats."""
     reallocations, retries = reruns
-    for k, b in enumerate(alive):
+    for k in _live(alive):
+        b = alive[k]
         count = counts[b]
         count.chunks += 1
         count.taken += n
@@ -230,7 +252,7 @@ def _chunk(model, start, materials, n, adaptive, max_retries, alive, failures, d
         verdicts = [guard.judge(model.engine, member(start, b), member(end, b), member(report, b),
                                 adaptive) for b in range(len(alive))]
         failed = [b for b, v in enumerate(verdicts) if isinstance(v, guard.Fail)]
-        for b in failed:
+        for b in (b for b in failed if alive[b] is not None):
             v = verdicts[b]
             located = guard.locate(model.engine, member(start, b), member(materials, b), n) \
                 if v.locate else None
@@ -238,7 +260,7 @@ def _chunk(model, start, materials, n, adaptive, max_retries, alive, failures, d
         if failed:
             keep = np.array([b for b in range(len(alive)) if b not in failed], dtype=int)
             alive = [alive[b] for b in keep]
-            if not alive:
+            if not _live(alive):
                 return model, start, materials, alive, dt_limit, wall, None, (0, 0)
             start, end, report, materials = (jax.tree.map(lambda x: x[keep], t)
                                              for t in (start, end, report, materials))
@@ -269,21 +291,23 @@ def _reallocate(model: Model, start: State, end: State) -> tuple[Model, State]:
 
 
 def _row(model, batched, materials, measure, alive, size, n, wall) -> dict:
-    """The series values of a chunk for all `size` members (NaN for those not alive)."""
-    out = {}
-    if alive:
+    """The series values of a chunk for all `size` members (NaN for those not alive; the
+    padding copies left out)."""
+    out, live = {}, _live(alive)
+    if live:
         m = jax.device_get(measure(batched.particles, materials))
         steps = n * (coupled.sub_steps(model.gas, float(batched.particles.dt[0]))
                      if model.gas is not None else 1)
         values = {"time": np.asarray(batched.particles.time), "dt": np.asarray(batched.particles.dt),
                   **{k: np.asarray(v, dtype=float) for k, v in m.items()}}
-        for k, v in values.items():
+        members = [alive[k] for k in live]
+        for name, v in values.items():
             full = np.full(size, np.nan)
-            full[alive] = v
-            out[k] = full
+            full[members] = v[live]
+            out[name] = full
         out["wall_seconds"] = np.full(size, wall)
         out["particle_steps_per_second"] = np.full(
-            size, len(alive) * batched.particles.bodies.radius.shape[1] * steps / max(wall, 1e-12))
+            size, len(live) * batched.particles.bodies.radius.shape[1] * steps / max(wall, 1e-12))
     return out
 
 

@@ -102,22 +102,25 @@ SHARDED = textwrap.dedent("""
     from test_ensemble import _sharded_against
     assert len(jax.devices()) == 2
     result = _sharded_against(jax.devices())
+    assert result.members == (0, 1, 2) and not result.failures, result.members
     np.save({out!r}, np.asarray(result.state.particles.bodies.velocity))
     print("DEVICES", len(result.state.particles.bodies.velocity.sharding.device_set))
 """)
 
 
 def _sharded_against(devices):
-    """The two-modulus ensemble from the bed before it falls, its members over `devices`."""
+    """A three-modulus ensemble from the bed before it falls, its members over `devices` (on
+    two devices, padded to four by a copy of the first member)."""
     model, state = _bed(fallen=False)
-    materials = Materials(ensemble.sweep(model.materials.particle, youngs_modulus=MODULI))
+    materials = Materials(ensemble.sweep(model.materials.particle,
+                                         youngs_modulus=MODULI + [5e6]))
     return ensemble.run_ensemble(model, state, materials, n_steps=1000, chunk_steps=500, dt=DT,
                                  devices=devices)
 
 
 def test_the_member_axis_shards_over_two_devices(tmp_path):
-    """A subprocess with two XLA host devices runs the ensemble sharded; this process, with one
-    device, runs it batched: the members agree."""
+    """A subprocess with two XLA host devices runs the ensemble sharded (three members, padded
+    to four); this process, with one device, runs it batched: the members agree."""
     saved = tmp_path / "sharded.npy"
     code = SHARDED.format(tests=os.path.dirname(__file__), out=str(saved))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
