@@ -1,12 +1,22 @@
-"""Shared test setup: import jaxbed first, so float64 is on before any test builds an array;
-the longest files first, so that the workers finish together; one compilation cache for the
-session's processes."""
+"""Shared test setup: XLA:CPU's backend at a lower optimisation level; import jaxbed first, so
+float64 is on before any test builds an array; the longest files first, so that the workers
+finish together; one compilation cache for the session's processes."""
 
 import os
 import shutil
 import tempfile
 
-import jaxbed  # noqa: F401
+# The tests compile far more than they run: XLA:CPU's LLVM backend at optimisation level 1
+# instead of its default 2 compiles faster, the suite here 455 → 428 s (796 against 848 core-s),
+# and every test passes as at level 2. (Level 0: 389 s, but then the rerun after a buffer
+# re-allocation and the run with ample buffers from the start, two programs, round apart by
+# 6e-9 over 1 ms of a falling pile, beyond `test_driver._same`.) Set before JAX starts; the
+# workers, notebook kernels and subprocesses inherit it; a developer's XLA_FLAGS naming it win.
+OPTIMISATION = "--xla_backend_optimization_level"
+if OPTIMISATION not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {OPTIMISATION}=1".strip()
+
+import jaxbed  # noqa: E402, F401
 
 # The suite's time is mostly XLA compilation, and its processes (the two workers, the notebooks'
 # kernels, the subprocesses) compile some of the same programs: a persistent cache for this
