@@ -7,8 +7,8 @@ import shutil
 import tempfile
 
 # The tests compile far more than they run: XLA:CPU's LLVM backend at optimisation level 1
-# instead of its default 2 compiles faster, the suite here 455 → 428 s (796 against 848 core-s),
-# and every test passes as at level 2. (Level 0: 389 s, but then the rerun after a buffer
+# instead of its default 2 compiles faster (≈ 8 % less CPU for a coupled chunk's compilation
+# here, docs/facts.md) and every test passes as at level 2. (Level 0: 389 s, but then the rerun after a buffer
 # re-allocation and the run with ample buffers from the start, two programs, round apart by
 # 6e-9 over 1 ms of a falling pile, beyond `test_driver._same`.) Set before JAX starts; the
 # workers, notebook kernels and subprocesses inherit it; a developer's XLA_FLAGS naming it win.
