@@ -80,9 +80,10 @@ def table1_dem_ns_per_particle_step(path=RESULTS_DIR / "dem_throughput.json", n:
 @functools.cache
 def dem_substeps(config, fns):
     """steps(particles, material, wall_material, n, external): the particle steps of the
-    engine's chunk (`dem.make_dem_steps`, compiled as the engine compiles it), to time a gas
-    step's n_sub sub-steps alone under its frozen force (`Engine.chunk` solves the gas too)."""
-    return engine.jit(dem.make_dem_steps(config, fns))
+    coupled chunk (`dem.make_dem_steps` on the near slots, compiled as the engine compiles it),
+    to time a gas step's n_sub sub-steps alone under its frozen force (`Engine.chunk` solves
+    the gas too)."""
+    return engine.jit(dem.make_dem_steps(config, fns, near_only=True))
 
 
 def time_modulus(model, state, materials: Materials, warmup: int, steps: int, repeats: int):

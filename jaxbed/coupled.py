@@ -175,12 +175,15 @@ def make_coupled_rollout(config: dem.DEMConfig, gas: GasConfig, fns, n_sub: int,
     return rollout
 
 
-def make_coupled_steps(config: dem.DEMConfig, gas: GasConfig, fns, member_axis: str | None = None):
+def make_coupled_steps(config: dem.DEMConfig, gas: GasConfig, fns, member_axis: str | None = None,
+                       near_only: bool = True):
     """steps(state, gas_state, material, wall_material, n, inlet_velocity=None) -> (state,
     gas_state, StepInfo, GasReport): `n` (traced) coupled steps, each with its Δt_f/Δt
     particle steps of `dem.make_dem_steps` (forward only; `make_coupled_step` is the
-    differentiable form); `member_axis`: for a batch under `vmap` (`dem.make_refresh`)."""
-    stages = _make_stages(config, gas, dem.make_dem_steps(config, fns, member_axis))
+    differentiable form); `member_axis`: for a batch under `vmap` (`dem.make_refresh`).
+    `near_only` (default): the contact law on the near slots only — a bed the gas blows is
+    fluidized, and few of its slots touch (docs/facts.md 'Near slots')."""
+    stages = _make_stages(config, gas, dem.make_dem_steps(config, fns, member_axis, near_only))
 
     def steps(state: dem.ParticleState, gas_state: GasState, material, wall_material, n,
               inlet_velocity=None):

@@ -156,29 +156,115 @@ def outside(config: DEMConfig, position, xp=jnp):
     return (y < 0) | (y > ly) | (z < 0) | (z > lz) | ~xp.all(xp.isfinite(position), -1)
 
 
-def make_forces(config: DEMConfig):
-    """forces(bodies, nb, pair_history, wall_history, material, wall_material, dt) ->
-    (force, torque, pair_history, wall_history, (max δ/r*, max ω²)): contact forces (§3–§5) on
-    the list slots (`jaxbed.assembly`), walls (§6) and gravity at `bodies.position`."""
+# Pair slots per pass of the near-slot loop (`make_pair_sums`), and the fewest slots it runs on:
+# a smaller list runs on all slots, its step being mostly the fixed cost of its operations, which
+# the loop adds to (docs/facts.md 'Near slots').
+NEAR_SLOT_BLOCK = 1024
+NEAR_SLOTS_FROM = 4096
+
+
+def near_pairs(config: DEMConfig, b: Bodies, nb: neighbors.Neighbors, material: Material, dt):
+    """Per pair slot: whether the pair can feel a force in the coming force evaluation — centres
+    closer than r_i + r_j + reach + Δt(|v̂_i| + |v̂_j|), v̂ the velocities predicted at the
+    force time (§6). That distance is twice what the kick window sweeps (½|v̂_n|Δt, §6), so every
+    slot outside it gets exactly zero from the contact law (§3–§5) and keeps no spring."""
+    b = jax.lax.stop_gradient(b)
+    n = b.position.shape[0]
+    velocity, _ = predicted(b, dt)
+    travel = dt * jnp.sqrt(jnp.sum(velocity * velocity, -1))
+    reach = config.model.adhesion_model.reach * jax.lax.stop_gradient(material.equilibrium_distance)
+    separation = neighbors.periodic_x_displacement(config.box)(b.position[nb.j], b.position[nb.i])
+    limit = b.radius[nb.i] + b.radius[nb.j] + reach + travel[nb.i] + travel[nb.j]
+    return (nb.j < n) & (jnp.sum(separation * separation, -1) < limit * limit)
+
+
+def make_pair_sums(config: DEMConfig, near_only: bool = False):
+    """pair_sums(bodies, nb, pair_history, material, dt) -> (force, arm, pair_history, max δ/r*,
+    max ω²): each particle's sums of the pair slots' forces (f on i, −f on j, §6) and of their
+    torque arms n̂ × f_t (None without friction), in the contact law's dtype.
+
+    All slots: the law on every slot, summed through the partner table (`neighbors.particle_sums`).
+    `near_only` (lists of NEAR_SLOTS_FROM slots or more): the law only on the `near_pairs`
+    slots, NEAR_SLOT_BLOCK at a time in a loop that stops after the last of them, each pass
+    scatter-adding its terms in slot order (as the partner table adds them); every other slot
+    contributes the law's exact zero and an empty spring. A fluidized bed, where few slots
+    touch, evaluates a fraction of its slots. The loop's trip count depends on the state, so
+    this form is for forward runs (jvp and vmap work through it; grad does not: reverse-mode
+    runs use all slots)."""
     pair_forces = assembly.make_pair_forces(config.model,
                                             neighbors.periodic_x_displacement(config.box))
+    friction = config.model.friction
+
+    def limits(s: assembly.SlotForces):
+        return (_max(s.geometry.overlap / s.constants.r_eff),
+                _max(omega_squared(s.geometry.overlap, s.constants)))
+
+    def all_slots(b: Bodies, nb, history: ContactHistory, material, dt):
+        s = pair_forces(b, nb.i, nb.j, nb.j < b.position.shape[0], history, material, dt)
+        force = neighbors.particle_sums(s.forces.force, nb.partner_slots, antisymmetric=True)
+        arm = (neighbors.particle_sums(s.torque_arm, nb.partner_slots, antisymmetric=False)
+               if friction else None)
+        return (force, arm, s.forces.history, *limits(s))
+
+    def near_slots(b: Bodies, nb, history: ContactHistory, material, dt):
+        n, p = b.position.shape[0], nb.i.shape[0]
+        if p < NEAR_SLOTS_FROM:
+            return all_slots(b, nb, history, material, dt)
+        block = min(NEAR_SLOT_BLOCK, p)
+        rank = jnp.cumsum(near_pairs(config, b, nb, material, dt).astype(jnp.int32))
+        count = rank[-1]
+        dtype = config.model.law_dtype or b.force.dtype
+
+        def one_pass(k, carry):
+            force, arm, spring, normal, ratio, stiffness = carry
+            wanted = k * block + jnp.arange(1, block + 1, dtype=jnp.int32)
+            live = wanted <= count
+            slot = jnp.minimum(jnp.searchsorted(rank, wanted), p - 1).astype(jnp.int32)
+            i, j = jnp.where(live, nb.i[slot], n), jnp.where(live, nb.j[slot], n)
+            s = pair_forces(b, i, j, live, ContactHistory(history.spring[slot],
+                                                         history.normal[slot]), material, dt)
+            f = s.forces.force
+            force = (force.at[i].add(f, indices_are_sorted=True, mode="drop")
+                     .at[j].add(-f, mode="drop"))
+            if friction:
+                a = s.torque_arm
+                arm = (arm.at[i].add(a, indices_are_sorted=True, mode="drop")
+                       .at[j].add(a, mode="drop"))
+            at = jnp.where(live, slot, p)
+            spring = spring.at[at].set(s.forces.history.spring, mode="drop")
+            normal = normal.at[at].set(s.forces.history.normal, mode="drop")
+            r, w2 = limits(s)
+            return (force, arm, spring, normal, jnp.maximum(ratio, r.astype(ratio.dtype)),
+                    jnp.maximum(stiffness, w2.astype(stiffness.dtype)))
+
+        zero = jnp.zeros((n, 3), dtype)
+        carry = (zero, zero if friction else None, jnp.zeros_like(history.spring), history.normal,
+                 jnp.zeros((), dtype), jnp.zeros((), dtype))
+        force, arm, spring, normal, ratio, stiffness = jax.lax.fori_loop(
+            0, (count + block - 1) // block, one_pass, carry)
+        return force, arm, ContactHistory(spring, normal), ratio, stiffness
+
+    return near_slots if near_only else all_slots
+
+
+def make_forces(config: DEMConfig, near_only: bool = False):
+    """forces(bodies, nb, pair_history, wall_history, material, wall_material, dt) ->
+    (force, torque, pair_history, wall_history, (max δ/r*, max ω²)): contact forces (§3–§5) on
+    the list slots (`make_pair_sums`, `near_only` there), walls (§6) and gravity at
+    `bodies.position`."""
+    pair_sums = make_pair_sums(config, near_only)
     wall_forces = assembly.make_wall_forces(config.model)
     friction = config.model.friction
     weight = jnp.array([0.0, 0.0, -config.gravity])
 
     def forces(b: Bodies, nb, pair_history, wall_history, material, wall_material, dt):
         n = b.position.shape[0]
-        s = pair_forces(b, nb.i, nb.j, nb.j < n, pair_history, material, dt)
+        force, arm, pair_history, ratio, stiffness = pair_sums(b, nb, pair_history, material, dt)
         state_dtype = b.force.dtype  # the law's sums come back to it (`ContactModel.precision`)
-        force = neighbors.particle_sums(s.forces.force, nb.partner_slots,
-                                        antisymmetric=True).astype(state_dtype)
+        force = force.astype(state_dtype)
         torque = jnp.zeros_like(force)
         if friction:  # T = r n̂ × f_t on both particles (§5)
-            torque = b.radius[:, None] * neighbors.particle_sums(
-                s.torque_arm, nb.partner_slots, antisymmetric=False).astype(state_dtype)
-        ratio = _max(s.geometry.overlap / s.constants.r_eff)
-        stiffness = _max(omega_squared(s.geometry.overlap, s.constants))
-        pair_history = s.forces.history
+            torque = b.radius[:, None] * arm.astype(state_dtype)
         if config.walls:
             p, *planes = _wall_arrays(config, b, nb)
             w = wall_forces(b, p, *planes, wall_history, material, wall_material, dt)
@@ -241,11 +327,12 @@ def make_refresh(config: DEMConfig, fns: neighbors.NeighborFns, member_axis: str
     return refresh, needs
 
 
-def make_advance(config: DEMConfig):
+def make_advance(config: DEMConfig, near_only: bool = False):
     """advance(state, material, wall_material=None, external=None) -> (state, StepInfo): one
     velocity-Verlet step of length `state.dt` (§6) on the lists as they are, x wrapped into
-    [0, Lx) (§1); an `ExternalForce` acts at the half-step velocities, as the contacts do."""
-    forces = make_forces(config)
+    [0, Lx) (§1); an `ExternalForce` acts at the half-step velocities, as the contacts do.
+    `near_only`: the pair forces of `make_pair_sums` (forward only)."""
+    forces = make_forces(config, near_only)
 
     def advance(state: ParticleState, material: Material, wall_material: Material | None = None,
                 external: ExternalForce | None = None):
@@ -296,15 +383,18 @@ def make_dem_step(config: DEMConfig, fns: neighbors.NeighborFns):
     return step
 
 
-def make_dem_steps(config: DEMConfig, fns: neighbors.NeighborFns, member_axis: str | None = None):
+def make_dem_steps(config: DEMConfig, fns: neighbors.NeighborFns, member_axis: str | None = None,
+                   near_only: bool = False):
     """steps(state, material, wall_material, n, external=None) -> (state, StepInfo over the
     steps): `n` (traced) steps of `make_dem_step`, the same rebuilds at the same steps. The
     rebuild test is the condition of an inner `while_loop` whose body is the bare `advance`, and
     `refresh` and one step run between inner loops: a `lax.cond` in every step would copy the lists and
     springs each step (≈ 20 % of the step on XLA:CPU). Forward only (reverse-mode AD needs the
-    scan of `make_dem_step`). `member_axis`: for a batch under `vmap` (`make_refresh`)."""
+    scan of `make_dem_step`). `member_axis`: for a batch under `vmap` (`make_refresh`).
+    `near_only`: the contact law on the near slots only (`make_pair_sums`; the same forces to
+    round-off), for fluidized beds, where few slots touch."""
     refresh, needs = make_refresh(config, fns, member_axis)
-    advance = make_advance(config)
+    advance = make_advance(config, near_only)
 
     def steps(state: ParticleState, material: Material, wall_material: Material | None, n,
               external: ExternalForce | None = None):

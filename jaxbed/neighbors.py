@@ -7,8 +7,9 @@ the force loop runs over, are the candidates closer than their own r_i + r_j + r
 sorted by the key (i, j), i > j, in a flat half list: each pair is evaluated once, and each
 particle sums the terms of its own slots, which a per-particle table names (`partner_table`,
 `particle_sums`: gathers, which XLA:CPU runs on all cores, where a scatter-add runs on one; the
-step at 35k particles is ≈ 10 % faster). Every slot, full or empty, costs a full
-contact-force evaluation, so slots are what matters: in a 4400-particle Table 1 bed one force
+step at 35k particles is ≈ 10 % faster). On all slots (the particle chunk, reverse-mode
+runs) every slot, full or empty, costs a full contact-force evaluation, so slots are what
+matters (the coupled chunk evaluates only the slots near touching, `jaxbed.dem.make_pair_sums`): in a 4400-particle Table 1 bed one force
 evaluation costs ≈ 1200–1450 ns per particle on jax-md's Dense rows (18 slots per particle, each
 pair twice), ≈ 780 on its OrderedSparse list (6 slots) and ≈ 540 on a filtered half list (4.2
 slots at a 10 µm skin) (benchmarks/dem_step.py; docs/facts.md measured OrderedSparse 9–28 % faster than

@@ -132,6 +132,53 @@ def test_mixed_precision_forces_match_float64_to_float32_rounding(cluster):
     assert np.all(np.abs(np.sum(np.asarray(force), 0)) < 1e-6 * scale * N_CLUSTER)
 
 
+def _all_and_near_forces(state, batch=False):
+    """make_forces on every slot and on the near slots only (small passes, so several run)."""
+    b, nb = state.bodies, state.neighbors
+    args = (state.pair_history, state.wall_history, MATERIAL, None, 1e-7)
+    forces = [dem.make_forces(CLUSTER, near_only) for near_only in (False, True)]
+    if batch:
+        forces = [jax.vmap(f, in_axes=(0, 0, 0, 0, None, None, None)) for f in forces]
+    return [jax.jit(f)(b, nb, *args) for f in forces]
+
+
+def test_the_law_on_the_near_slots_only_gives_every_slot_s_forces_and_springs(cluster,
+                                                                              monkeypatch):
+    """`make_pair_sums(near_only=True)`: the slots outside `near_pairs` get the law's exact zero,
+    so forces, torques, springs and limits are those of every slot, to the rounding of the sums'
+    order — for a loosened cluster too (half its slots apart), for fast particles (the margin of
+    the kick window), for both in one vmapped batch, and their jvp."""
+    monkeypatch.setattr(dem, "NEAR_SLOT_BLOCK", 64)  # several passes of the loop
+    monkeypatch.setattr(dem, "NEAR_SLOTS_FROM", 0)
+    state = run(*cluster, n_steps=20, chunk_steps=20, progress=False).state.particles
+    assert np.any(np.abs(np.asarray(state.pair_history.spring)) > 0)
+    b, nb = state.bodies, state.neighbors
+    loose = state._replace(bodies=b._replace(position=b.position.at[:, 1:].multiply(1.03)))
+    fast = loose._replace(bodies=loose.bodies._replace(velocity=20.0 * b.velocity))
+    for s in (state, loose, fast):
+        near = np.asarray(dem.near_pairs(CLUSTER, s.bodies, nb, MATERIAL, 1e-7))
+        valid = np.asarray(nb.j) < N_CLUSTER
+        every, only_near = _all_and_near_forces(s)
+        touching = np.asarray(dem.contacts(CLUSTER, s, MATERIAL).pair_overlap) > 0
+        assert np.all(near[touching]) and 64 < near.sum() < valid.sum()  # skips slots, in passes
+        _assert_same(every, only_near)
+    states = jax.tree.map(lambda *x: jnp.stack(x), state, loose)
+    _assert_same(*_all_and_near_forces(states, batch=True))
+    tangent = jax.random.normal(jax.random.PRNGKey(0), b.position.shape) * 1e-9
+    jvps = [jax.jit(lambda x, f=dem.make_forces(CLUSTER, near_only): jax.jvp(
+        lambda y: f(b._replace(position=y), nb, state.pair_history, state.wall_history,
+                    MATERIAL, None, 1e-7)[0], (x,), (tangent,)))(b.position)
+            for near_only in (False, True)]  # forward mode goes through the loop
+    _assert_same(*jvps)
+
+
+def _assert_same(tree, other):
+    for a, c in zip(jax.tree.leaves(tree), jax.tree.leaves(other)):
+        if a.size:
+            scale = float(np.max(np.abs(np.asarray(a))))
+            np.testing.assert_allclose(c, a, rtol=0, atol=1e-14 * scale)
+
+
 def test_hertz_static_overlap_on_the_floor():
     """Spheres released touching the floor settle at δ = (m g / K_n)^{2/3} (§3, damping at rest
     is zero), each with its own radius."""
