@@ -74,7 +74,8 @@ class Model:
 
     def compact(self, state: State) -> tuple[Model, State]:
         """Buffers fitted to the occupancy of `state` × capacity_factor (springs carried), e.g.
-        after settling: every empty pair slot costs as much per step as a full one."""
+        after settling: on all slots every empty pair slot costs as much per step as a full one
+        (the coupled chunk's near slots cost less, docs/facts.md 'Near slots')."""
         return self.allocated(state, None)
 
     def allocated(self, state: State, minimum: neighbors.Capacities | None) -> tuple[Model, State]:

@@ -513,7 +513,8 @@ def packed_capacities(spec: NeighborSpec, radius, packing_fraction: float = 0.64
 
 def bucket(size: int) -> int:
     """`size` rounded up to 16…31 × 2^k (at most 6.25 % more), so that scenes of similar size
-    share buffer shapes and compiled code (every padding slot costs a contact-law evaluation)."""
+    share buffer shapes and compiled code (on all slots every padding slot costs a contact-law
+    evaluation)."""
     if size <= 32:
         return max(0, int(size))
     k = 1 << (int(size).bit_length() - 5)
