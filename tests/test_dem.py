@@ -172,6 +172,29 @@ def test_the_law_on_the_near_slots_only_gives_every_slot_s_forces_and_springs(cl
     _assert_same(*jvps)
 
 
+def test_near_slots_reach_as_far_as_the_dmt_attraction(monkeypatch):
+    """With the DMT model pairs attract across a gap (up to 50 ε₀ = 25 nm): a row of spheres at
+    rest 10 nm apart (attracting) and 1 µm apart (within the slots' skin, beyond the reach)
+    gets the same forces on its near slots as on every slot, and only the 10 nm gaps are near."""
+    monkeypatch.setattr(dem, "NEAR_SLOTS_FROM", 0)
+    config = dataclasses.replace(CLUSTER, model=ContactModel(adhesion="dmt"))
+    r, gaps = 30e-6, np.array([10e-9, 1e-6] * 3 + [10e-9])
+    y = 0.1e-3 + r + np.concatenate([[0.0], np.cumsum(2 * r + gaps)])
+    position = np.stack([np.full_like(y, 0.18e-3), y, np.full_like(y, 0.4e-3)], -1)
+    _, state = make_state(config, MATERIAL, position, np.full(y.shape, r))
+    p = state.particles
+    near = np.asarray(dem.near_pairs(config, p.bodies, p.neighbors, MATERIAL, 1e-7))
+    gap = dem.contacts(config, p, MATERIAL).pair_overlap
+    valid = np.asarray(p.neighbors.j) < y.size
+    assert valid.sum() == gaps.size and near.sum() == 4  # the 10 nm gaps only
+    assert np.all(np.asarray(gap)[near] > -20e-9)
+    every, only_near = (jax.jit(dem.make_forces(config, near_only))(
+        p.bodies, p.neighbors, p.pair_history, p.wall_history, MATERIAL, None, 1e-7)
+        for near_only in (False, True))
+    assert float(np.max(np.abs(np.asarray(every[0])))) > 0  # they attract
+    _assert_same(every, only_near)
+
+
 def _assert_same(tree, other):
     for a, c in zip(jax.tree.leaves(tree), jax.tree.leaves(other)):
         if a.size:
