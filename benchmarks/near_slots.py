@@ -47,20 +47,21 @@ COLUMNS = [("bed", "bed", "s"), ("n", "N", "d"), ("pair_slots", "slots", "d"),
            ("max_dv_rel", "max |dv| rel.", ".1e")]
 
 
-def _chunks(model, state: State, gas_steps: int):
-    """{near_only: chunk(state) -> state} of `model` (coupled when it has a gas)."""
+def _chunks(model, state: State, length: int):
+    """{near_only: chunk(state) -> state} of `model`: `length` gas steps of the coupled chunk
+    when it has a gas, else `length` particle steps."""
     m, fns, config = model.materials, model.fns, model.config
     out = {}
     for near_only in (True, False):
         if model.gas is None:
             steps = engine.jit(dem.make_dem_steps(config, fns, near_only=near_only))
             out[near_only] = lambda s, steps=steps: State(
-                steps(s.particles, m.particle, m.wall, gas_steps)[0], None)
+                steps(s.particles, m.particle, m.wall, length)[0], None)
         else:
             steps = engine.jit(coupled.make_coupled_steps(config, model.gas, fns,
                                                           near_only=near_only))
             out[near_only] = lambda s, steps=steps: State(*steps(
-                s.particles, s.gas, m.particle, m.wall, gas_steps, m.inlet_velocity)[:2])
+                s.particles, s.gas, m.particle, m.wall, length, m.inlet_velocity)[:2])
     return out
 
 
