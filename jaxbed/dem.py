@@ -169,13 +169,11 @@ def near_pairs(config: DEMConfig, b: Bodies, nb: neighbors.Neighbors, material: 
     force time (§6). That distance is twice what the kick window sweeps (½|v̂_n|Δt, §6), so every
     slot outside it gets exactly zero from the contact law (§3–§5) and keeps no spring."""
     b = jax.lax.stop_gradient(b)
-    n = b.position.shape[0]
     velocity, _ = predicted(b, dt)
     travel = dt * jnp.sqrt(jnp.sum(velocity * velocity, -1))
     reach = config.model.adhesion_model.reach * jax.lax.stop_gradient(material.equilibrium_distance)
-    separation = neighbors.periodic_x_displacement(config.box)(b.position[nb.j], b.position[nb.i])
-    limit = b.radius[nb.i] + b.radius[nb.j] + reach + travel[nb.i] + travel[nb.j]
-    return (nb.j < n) & (jnp.sum(separation * separation, -1) < limit * limit)
+    return (nb.j < b.position.shape[0]) & neighbors.closer_than(
+        config.box, b.position, b.radius, nb.i, nb.j, reach + travel[nb.i] + travel[nb.j])
 
 
 def make_pair_sums(config: DEMConfig, near_only: bool = False):

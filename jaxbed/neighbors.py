@@ -324,13 +324,19 @@ def _jax_md_lists(box: tuple, cutoff: float, all_pairs: bool):
         format=partition.NeighborListFormat.OrderedSparse)
 
 
+def closer_than(box, position, radius, i, j, gap):
+    """Per pair (i, j) (index arrays): centres closer than r_i + r_j + `gap` (m, a scalar or one
+    per pair), the minimum image along x."""
+    d = periodic_x_displacement(box)(position[i], position[j])
+    reach = radius[i] + radius[j] + gap
+    return jnp.sum(d * d, -1) < reach * reach
+
+
 def _close_pairs(spec: NeighborSpec, position, radius, receiver, sender, margin=None):
     """Of jax-md's candidates, those closer than r_i + r_j + reach + margin (default: skin)."""
-    n = position.shape[0]
-    d = periodic_x_displacement(spec.box)(position[receiver], position[sender])
     margin = spec.skin if margin is None else margin
-    reach = radius[sender] + radius[receiver] + spec.reach + margin
-    return (receiver < n) & (jnp.sum(d * d, -1) < reach * reach)
+    return (receiver < position.shape[0]) & closer_than(spec.box, position, radius, receiver,
+                                                        sender, spec.reach + margin)
 
 
 _compiled_close_pairs = jax.jit(_close_pairs, static_argnums=0)  # host-side measurements
