@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from jaxbed import io
-from jaxbed.analysis import (bed_height, bed_weight_per_area, bubbles, coordination_pdf,
-                             records)
+from jaxbed.analysis import (bed_height, bed_weight_per_area, bubbles, bubbling_onset,
+                             coordination_pdf, minimum_fluidization, records)
 from jaxbed.analysis.forces import contact_force_ratios
 from jaxbed.analysis.statistics import block_average
 from jaxbed.contact import adhesion
@@ -50,7 +50,8 @@ def measure(record: str | os.PathLike, average_from: float = 0.0, threshold: flo
     the bed's weight per area), the bed height and the central-bubble count; PDFs of the
     coordination, the central-bubble volumes and rise velocities (bubbles: ε > `threshold`,
     tracked between frames; with `sample_height` (m) also of those crossing it, Fig. 14) and,
-    for a record with contacts, of the force ratio; the wall time per simulated second."""
+    for a record with contacts, of the force ratio; the wall time per simulated second. Under
+    a ramped inlet also `ramp` (`_ramp`: ΔP(U), u_mf and the bubbling onsets, Fig. 9)."""
     meta = io.read_metadata(record)["config"]
     series, times = io.read_series(record), io.frame_times(record)
     if "time" not in series:  # a run stopped before its first chunk was recorded
@@ -73,6 +74,10 @@ def measure(record: str | os.PathLike, average_from: float = 0.0, threshold: flo
         out["pressure_drop"] = _average(series["pressure_drop"][late])
         out["weight_per_area"] = _weight_per_area(meta, frames[0]["radius"])
         out.update(_bubbles(frames, meta, threshold, sample_height))
+        if np.ptp(series["inlet_velocity"][late]) > 0:
+            out["ramp"] = _ramp(series, late, [f["time"] for f in frames],
+                                out.pop("bubble_counts"), out["weight_per_area"])
+        out.pop("bubble_counts", None)
     if "contacts" in frames[-1] and adhesion.get(meta["contact"]["adhesion"]).adhesive:
         out["force_ratio_pdf"] = _force_ratios(frames, meta)
     return out
@@ -97,6 +102,7 @@ def _bubbles(frames: list[dict], meta: dict, threshold: float, height: float | N
     volumes = np.concatenate([b.volume for b in found])
     order = np.argsort(tracks.link_frame, kind="stable")
     out = {"bubble_count": _average([len(b) for b in found]),
+           "bubble_counts": [len(b) for b in found],
            "bubble_volume": _average(volumes), "bubble_volume_pdf": _pdf(volumes),
            "bubble_velocity": _average(tracks.rise_velocity[order]),
            "bubble_velocity_pdf": _pdf(tracks.rise_velocity)}
@@ -105,6 +111,23 @@ def _bubbles(frames: list[dict], meta: dict, threshold: float, height: float | N
         out["velocity_at_height"] = _average(crossing.rise_velocity[np.argsort(crossing.time)])
         out["velocity_at_height_pdf"] = _pdf(crossing.rise_velocity)
     return out
+
+
+def _ramp(series: dict, late, frame_times, bubble_counts, weight_per_area: float) -> dict:
+    """Fig. 9 off a ramped inlet: the chunks' ΔP (Pa) against U (m/s), the fit of
+    `minimum_fluidization` (u_mf, plateau, the onset of ΔP fluctuations; `fit_error` where the
+    ramp has no fixed-bed branch to fit) and `u_bubbles`, the U from which every frame holds
+    a central bubble (`bubbling_onset`)."""
+    u, dp = series["inlet_velocity"][late], series["pressure_drop"][late]
+    frame_u = np.interp(frame_times, series["time"], series["inlet_velocity"])
+    out = {"u": u.tolist(), "pressure_drop": dp.tolist(),
+           "u_bubbles": bubbling_onset(frame_u, bubble_counts)}
+    try:
+        fit = minimum_fluidization(u, dp, weight_per_area)
+    except ValueError as err:
+        return {**out, "fit_error": str(err)}
+    return {**out, **{k: float(v) if k != "fluidized" else bool(v)
+                      for k, v in fit._asdict().items()}}
 
 
 def _force_ratios(frames: list[dict], meta: dict) -> dict:
@@ -116,6 +139,7 @@ def _force_ratios(frames: list[dict], meta: dict) -> dict:
 
 SCALARS = ("mean_coordination", "pressure_drop", "bed_height", "bubble_count", "bubble_volume",
            "bubble_velocity", "velocity_at_height")
+RAMP_VELOCITIES = ("u_mf", "u_bubbling", "u_bubbles")  # m/s, of a ramped inlet (`_ramp`)
 LABELS = {"mean_coordination": "mean coordination", "pressure_drop": "pressure drop (Pa)",
           "bed_height": "bed height (m)", "bubble_count": "central bubbles per frame",
           "bubble_volume": "central bubble volume (m³)",
@@ -132,7 +156,7 @@ def study_report(out_dir: str | os.PathLike, threshold: float = 0.8) -> list[Pat
     (a row per member: its settings, means and errors) and the study's figures (PDFs and
     means against the first varied value) for the folder of `jaxbed study run`. Members not
     run, or run for less than two frames past `average_from`, are listed without measures."""
-    from jaxbed.plots import plot_study_means, plot_study_pdfs
+    from jaxbed.plots import plot_study_means, plot_study_pdfs, plot_study_ramps
 
     out_dir = Path(out_dir)
     plan = read_plan(out_dir)
@@ -149,6 +173,8 @@ def study_report(out_dir: str | os.PathLike, threshold: float = 0.8) -> list[Pat
     if measured and plan["vary"]:
         written.append(plot_study_means(measured, list(plan["vary"]), SCALARS, LABELS,
                                         out_dir / "means.png", plan["name"]))
+    if any("ramp" in r["measures"] for r in measured):
+        written.append(plot_study_ramps(measured, out_dir / "ramp.png", plan["name"]))
     return written
 
 
@@ -190,12 +216,13 @@ def _write_summary(rows: list[dict], varied: list[str], path: Path) -> Path:
         out = csv.writer(f)
         out.writerow(["member", "status", "t_end", *varied,
                       *[f"{k}_{s}" for k in SCALARS for s in ("mean", "error")],
-                      "weight_per_area", "wall_seconds_per_simulated_second"])
+                      "weight_per_area", "wall_seconds_per_simulated_second", *RAMP_VELOCITIES])
         for r in rows:
             m = r.get("measures", {})
             out.writerow([r["name"], r["status"], m.get("t_end", ""),
                           *[r["settings"][k] for k in varied],
                           *[m.get(k, {}).get(s, "") for k in SCALARS for s in ("mean", "error")],
                           m.get("weight_per_area", ""),
-                          m.get("wall_seconds_per_simulated_second", "")])
+                          m.get("wall_seconds_per_simulated_second", ""),
+                          *[m.get("ramp", {}).get(k, "") for k in RAMP_VELOCITIES]])
     return path

@@ -10,8 +10,9 @@ import pytest
 
 from jaxbed import Material, materials
 from jaxbed.analysis import (bed_expansion, bed_height, bed_weight_per_area, coordination_pdf,
-                             ergun_pressure_gradient, force_ratio_pdf, gas_fraction_profile,
-                             mean_coordination, minimum_fluidization, tangential_force_ratio)
+                             bubbling_onset, ergun_pressure_gradient, force_ratio_pdf,
+                             gas_fraction_profile, mean_coordination, minimum_fluidization,
+                             tangential_force_ratio)
 from jaxbed.gas import drag
 
 
@@ -193,6 +194,22 @@ def test_minimum_fluidization_rejects_bad_ramps():
         minimum_fluidization(-u, u, weight)
     with pytest.raises(ValueError, match="finite"):
         minimum_fluidization(u, np.full(u.size, np.nan), weight)
+
+
+def test_bubbling_onset_is_the_first_run_of_frames_that_all_hold_a_bubble():
+    """Single sightings (a slow wave, a void at a wall) do not count; the first `frames`
+    consecutive frames with bubbles do."""
+    u = np.linspace(0.0, 0.02, 21)
+    counts = [0, 0, 1, 0, 0, 0, 1, 1, 1, 1, 0, 1, 1, 1, 1, 1, 2, 3, 0, 1, 1]
+    assert bubbling_onset(u, counts) == u[11]
+    assert bubbling_onset(u, counts, frames=4) == u[6]
+    assert bubbling_onset(u, counts, frames=1) == u[2]
+    assert np.isnan(bubbling_onset(u, np.zeros(21)))
+    assert np.isnan(bubbling_onset(u[:3], [1, 1, 1]))  # fewer frames than a run
+    with pytest.raises(ValueError, match="one count per frame"):
+        bubbling_onset(u, counts[:-1])
+    with pytest.raises(ValueError, match="frames"):
+        bubbling_onset(u, counts, frames=0)
 
 
 # --- bed height, expansion, ε(z) -------------------------------------------------------------

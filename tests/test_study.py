@@ -4,10 +4,12 @@ the report, on a tiny coupled bed; block averaging against processes of known er
 import json
 import shutil
 
+import h5py
 import numpy as np
 import pytest
 
 from jaxbed import io, report, simulate
+from jaxbed.analysis import minimum_fluidization
 from jaxbed.analysis.statistics import block_average
 from jaxbed.model import load_state
 from jaxbed.scenes import SceneError
@@ -190,6 +192,43 @@ def test_the_report_measures_every_member(ran):
     np.testing.assert_array_equal(fields["mean_coordination"], series["mean_coordination"])
     lines = (out / "summary.csv").read_text().splitlines()
     assert len(lines) == 5 and lines[0].startswith("member,status,t_end,material.youngs_modulus")
+
+
+def test_the_report_reads_u_mf_and_the_bubbling_onsets_off_a_ramped_member(ran, tmp_path):
+    """A member whose series has a ramped inlet (written into a copy of a record) gets the
+    Fig. 9 measures: its ΔP(U) from t >= average_from, the fit of `minimum_fluidization` on
+    exactly those points (or why it could not be fitted), the bubble onset, the summary's
+    columns and the ramp figure; the members at a constant inlet get none."""
+    study, out, _ = ran
+    folder = tmp_path / "out"
+    shutil.copytree(out, folder)
+    record = folder / "tiny-01" / "tiny-01.h5"
+    with h5py.File(record, "r+") as f:
+        n = f["series/inlet_velocity"].shape[0]
+        f["series/inlet_velocity"][...] = np.linspace(0.0, 0.02, n)
+    written = {p.name for p in report.study_report(folder)}
+    assert "ramp.png" in written
+    rows = json.loads((folder / "report.json").read_text())["members"]
+    assert ["ramp" in r["measures"] for r in rows] == [False, True, False, False]
+    ramp, series = rows[1]["measures"]["ramp"], io.read_series(record)
+    late = series["time"] >= study.average_from
+    np.testing.assert_array_equal(ramp["u"], series["inlet_velocity"][late])
+    np.testing.assert_array_equal(ramp["pressure_drop"], series["pressure_drop"][late])
+    weight = rows[1]["measures"]["weight_per_area"]
+    try:
+        fit = minimum_fluidization(series["inlet_velocity"][late], series["pressure_drop"][late],
+                                   weight)
+    except ValueError as err:
+        assert ramp["fit_error"] == str(err)
+    else:
+        assert ramp["u_mf"] == fit.u_mf or np.isnan(fit.u_mf) and np.isnan(ramp["u_mf"])
+    u_frames = np.interp(io.frame_times(record), series["time"], series["inlet_velocity"])
+    late_frames = io.frame_times(record) >= study.average_from
+    counts = report.measure(out / "tiny-01" / "tiny-01.h5", study.average_from)["bubble_count"]
+    assert counts["samples"] == late_frames.sum()
+    assert ramp["u_bubbles"] in u_frames[late_frames] or np.isnan(ramp["u_bubbles"])
+    lines = (folder / "summary.csv").read_text().splitlines()
+    assert lines[0].endswith("u_mf,u_bubbling,u_bubbles") and lines[1].endswith(",,,")
 
 
 def test_the_report_lists_a_member_stopped_before_its_first_chunk(ran, tmp_path):

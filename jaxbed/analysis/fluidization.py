@@ -1,6 +1,6 @@
 """Fluidization measurements (docs/model.md §10, Fig. 9): bed weight, Ergun's fixed-bed pressure
-gradient, minimum fluidization and bubbling onset from a ΔP(U) ramp, bed height and expansion,
-and the x–y averaged gas fraction ε(z)."""
+gradient, minimum fluidization and bubbling onset from a ΔP(U) ramp (and from the bubbles seen
+along it), bed height and expansion, and the x–y averaged gas fraction ε(z)."""
 
 from __future__ import annotations
 
@@ -145,6 +145,24 @@ def minimum_fluidization(u, dp, weight_per_area: float, *, fixed_bed_fraction: f
             u_bubbling = float(u[first + exceed[0] + window // 2])
     return FluidizationFit(u_mf, plateau, u_bubbling, slope, float(weight_per_area), noise,
                            threshold, True)
+
+
+def bubbling_onset(u, bubble_counts, frames: int = 5) -> float:
+    """The superficial U (m/s) of the first of `frames` consecutive frames that each hold a
+    central bubble (§10, Fig. 9: bubbles forming freely), from frames in time order under an
+    upward ramp; nan if no such run. One void seen now and then (a slow, wavelike bubble below
+    u_mb, or a gap at a wall) does not count; `frames` sets how steady the bubbling must be."""
+    u, counts = _finite("u", u, ndim=1), _finite("bubble_counts", bubble_counts, ndim=1)
+    if u.shape != counts.shape:
+        raise ValueError(f"u {u.shape} and bubble_counts {counts.shape}: need one count per "
+                         "frame")
+    if frames < 1:
+        raise ValueError(f"frames = {frames!r}: must be >= 1")
+    if counts.size < frames:
+        return np.nan
+    steady = np.lib.stride_tricks.sliding_window_view(counts > 0, frames).all(axis=1)
+    found = np.flatnonzero(steady)
+    return float(u[found[0]]) if found.size else np.nan
 
 
 def _volume_below(z, centres, radii) -> float:
