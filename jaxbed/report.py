@@ -73,11 +73,11 @@ def measure(record: str | os.PathLike, average_from: float = 0.0, threshold: flo
     if "pressure_drop" in series:
         out["pressure_drop"] = _average(series["pressure_drop"][late])
         out["weight_per_area"] = _weight_per_area(meta, frames[0]["radius"])
-        out.update(_bubbles(frames, meta, threshold, sample_height))
+        found = _central_bubbles(frames, meta, threshold)
+        out.update(_bubbles(found, [f["time"] for f in frames], sample_height))
         if np.ptp(series["inlet_velocity"][late]) > 0:
             out["ramp"] = _ramp(series, late, [f["time"] for f in frames],
-                                out.pop("bubble_counts"), out["weight_per_area"])
-        out.pop("bubble_counts", None)
+                                [len(b) for b in found], out["weight_per_area"])
     if "contacts" in frames[-1] and adhesion.get(meta["contact"]["adhesion"]).adhesive:
         out["force_ratio_pdf"] = _force_ratios(frames, meta)
     return out
@@ -90,19 +90,22 @@ def _weight_per_area(config: dict, radius) -> float:
     return bed_weight_per_area(masses, box, config["dem"]["gravity"])
 
 
-def _bubbles(frames: list[dict], meta: dict, threshold: float, height: float | None) -> dict:
-    """Central bubbles of every frame, their volumes, and their rise velocities tracked (and
-    sampled where they cross `height`)."""
+def _central_bubbles(frames: list[dict], meta: dict, threshold: float) -> list:
+    """The central bubbles (ε > `threshold`) of every frame."""
     periodic = (bool(meta["gas"].get("periodic_x")), False, False)
-    found = [bubbles.central(bubbles.find(f["grid"]["gas_fraction"],
-                                          float(np.atleast_1d(f["grid"]["spacing"])[0]),
-                                          threshold, periodic)) for f in frames]
+    return [bubbles.central(bubbles.find(f["grid"]["gas_fraction"],
+                                         float(np.atleast_1d(f["grid"]["spacing"])[0]),
+                                         threshold, periodic)) for f in frames]
+
+
+def _bubbles(found: list, times, height: float | None) -> dict:
+    """The central bubbles `found` in frames at `times`: their number per frame, volumes, and
+    rise velocities tracked (and sampled where they cross `height`)."""
     h = found[0].cell_size
-    tracks = bubbles.track(found, [f["time"] for f in frames], gate=BUBBLE_GATE_CELLS * h)
+    tracks = bubbles.track(found, times, gate=BUBBLE_GATE_CELLS * h)
     volumes = np.concatenate([b.volume for b in found])
     order = np.argsort(tracks.link_frame, kind="stable")
     out = {"bubble_count": _average([len(b) for b in found]),
-           "bubble_counts": [len(b) for b in found],
            "bubble_volume": _average(volumes), "bubble_volume_pdf": _pdf(volumes),
            "bubble_velocity": _average(tracks.rise_velocity[order]),
            "bubble_velocity_pdf": _pdf(tracks.rise_velocity)}
@@ -116,8 +119,8 @@ def _bubbles(frames: list[dict], meta: dict, threshold: float, height: float | N
 def _ramp(series: dict, late, frame_times, bubble_counts, weight_per_area: float) -> dict:
     """Fig. 9 off a ramped inlet: the chunks' ΔP (Pa) against U (m/s), the fit of
     `minimum_fluidization` (u_mf, plateau, the onset of ΔP fluctuations; `fit_error` where the
-    ramp has no fixed-bed branch to fit) and `u_bubbles`, the U from which every frame holds
-    a central bubble (`bubbling_onset`)."""
+    ramp has no fixed-bed branch to fit) and `u_bubbles`, the U from which central bubbles
+    are seen in five frames in a row (`bubbling_onset`)."""
     u, dp = series["inlet_velocity"][late], series["pressure_drop"][late]
     frame_u = np.interp(frame_times, series["time"], series["inlet_velocity"])
     out = {"u": u.tolist(), "pressure_drop": dp.tolist(),
