@@ -1,13 +1,17 @@
 """Time against error of a coupled bed (issue 15, item 2): which N_c, skins, gas step and
 precision a fluidized bed needs.
 
-The bed is the demo column (`jaxbed/scenes/demo.toml`: 300 adhesive Table 1 particles,
-E = 3.16e6 Pa, 2 × 2 × 12 gas cells, U = 20 mm/s), settled without gas for `SETTLE` s once per
-seed (`Study.settling_scene`; the seed draws the diameters and the packing), then blown for
-`T_END` s and measured from `AVERAGE_FROM` s on (`jaxbed.report.measure`): the mean
-coordination, the pressure drop ΔP, the bed height and the fraction of frames' gas cells above
-the bubble threshold (ε > 0.8 in the bed: the column is too narrow for the central bubbles of
-the reduced bed, so this is its bubble statistic).
+Two beds (`--bed`), each settled without gas for its `settle` s once per seed
+(`Study.settling_scene`; the seed draws the diameters and the packing), then blown for its
+`t_end` s and measured from its `average_from` s on (`jaxbed.report.measure`):
+- `demo`, the demo column (`jaxbed/scenes/demo.toml`: 300 adhesive Table 1 particles,
+  E = 3.16e6 Pa, 2 × 2 × 12 gas cells, U = 20 mm/s): the mean coordination, the pressure drop
+  ΔP, the bed height and the fraction of frames' gas cells above the bubble threshold (ε > 0.8
+  in the bed: the column is too narrow for central bubbles, so this is its bubble statistic);
+- `bubbling`, a bed that bubbles: the reduced bed of the studies (`bubbling.toml`: the paper's
+  slab and cells, walls at y) cut to 6 × 26 cells and 2 900 particles, at the demo's E: the
+  same four and the number per frame and mean volume of the bubbles in the bed (most touch a
+  wall in a bed this narrow, so all are counted, the freeboard left out).
 
 Each configuration changes one setting of the default (`CONFIGS`); `reference` refines both
 steps (N_c = 100, Δt_f = 1e-4 s). Every configuration runs from the same settled beds, so the
@@ -18,12 +22,14 @@ and only an error larger than about twice that noise is a discretisation error. 
 median wall time per simulated second over the measured chunks (on a machine shared with
 other jobs: `load` says how shared).
 
-Runs are checkpointed under `out/bed_accuracy/` and a rerun resumes them; the table, the
-Pareto plot (error against wall time) and the JSON/CSV go to benchmarks/results/.
+Runs are checkpointed under `out/<result name>/` and a rerun resumes them; the table, the
+Pareto plot (error against wall time) and the JSON/CSV go to benchmarks/results/
+(`bed_accuracy.*` for the demo column, `bed_accuracy_bubbling.*`).
 
-    python -m benchmarks.bed_accuracy                 # 3 seeds × 13 configurations (≈ 1.8 h here)
+    python -m benchmarks.bed_accuracy                 # demo: 3 seeds × 13 configurations (≈ 1.8 h here)
+    python -m benchmarks.bed_accuracy --bed bubbling  # 3 seeds × 7 configurations (≈ 2 h here)
     python -m benchmarks.bed_accuracy --seeds 0 1     # fewer seeds
-    python -m benchmarks.bed_accuracy --quick         # 2 seeds, 3 configurations, 0.03 s (smoke)
+    python -m benchmarks.bed_accuracy --quick         # demo, 2 seeds, 3 configurations, 0.03 s (smoke)
 """
 
 from __future__ import annotations
@@ -33,21 +39,18 @@ import math
 import os
 import pathlib
 import re
+from typing import NamedTuple
 
 import numpy as np
 
 from benchmarks import common
 from jaxbed import io, report
-from jaxbed.analysis import bed_height
+from jaxbed.analysis import bed_height, bubbles
 from jaxbed.scenes import load_scene, with_settings
 from jaxbed.simulate import run_scene, settled_bed
 from jaxbed.study import AT_REST, Study
 
-NAME = "bed_accuracy"
-SCENE = "demo"
-SETTLE, T_END, AVERAGE_FROM = 0.02, 0.1, 0.04  # s: as the demo-column studies
 BUBBLE_THRESHOLD = 0.8
-OUT = common.REPO / "out" / NAME
 # name: the settings that differ from the scene's defaults (N_c = 50, skin 2 µm, list skin
 # 10 µm, Δt_f = 2e-4 s, float64, the swept contact law)
 CONFIGS = {
@@ -68,6 +71,44 @@ CONFIGS = {
 QUICK_CONFIGS = ("reference", "default", "mixed precision")
 OBSERVABLES = {"mean_coordination": "mean coordination", "pressure_drop": "ΔP (Pa)",
                "bed_height": "bed height (m)", "bubble_fraction": "bed cells with ε > 0.8"}
+# A bed 6 cells wide: most of its bubbles touch a wall, so the central ones are too few to count
+BUBBLES = {"bed_bubble_count": "bubbles in the bed per frame",
+           "bed_bubble_volume": "bubble volume (m³)"}
+SHORT = {"mean_coordination": "coord", "pressure_drop": "ΔP", "bed_height": "height",
+         "bubble_fraction": "ε>0.8", "bed_bubble_count": "bubbles", "bed_bubble_volume": "volume"}
+
+
+class Bed(NamedTuple):
+    """A bed the front is measured on: a built-in scene with `settings`, its settling, run and
+    averaging times (s), the configurations and seeds run by default, its observables."""
+
+    result: str  # the results' name (benchmarks/results/<result>.*) and run folder (out/<result>)
+    scene: str
+    settings: dict
+    settle: float
+    t_end: float
+    average_from: float
+    configs: tuple
+    seeds: tuple
+    observables: dict
+    title: str
+
+
+BEDS = {
+    "demo": Bed("bed_accuracy", "demo", {}, 0.02, 0.1, 0.04, tuple(CONFIGS), (0, 1, 2),
+                OBSERVABLES, "Demo column"),
+    # The reduced bed of the studies cut to 6 x 26 cells: 2 900 particles settle about 8 cells
+    # deep, E as the demo's, so Δt is the cheapest. Blown, the bed lifts as a plug that has
+    # broken into bubbles by 0.05 s. The skins are left out (they cannot change the physics,
+    # only which pairs are visited).
+    "bubbling": Bed("bed_accuracy_bubbling", "bubbling",
+                    {"particles.count": 2900, "box.ly": 1.08e-3, "box.lz": 4.68e-3,
+                     "material.youngs_modulus": 3.162e6},
+                    0.03, 0.1, 0.05,
+                    ("reference", "default", "N_c = 25", "N_c = 35", "Δt_f = 4e-4 s",
+                     "mixed precision", "point law (swept = false)"), (0, 1, 2),
+                    {**OBSERVABLES, **BUBBLES}, "Small bubbling bed (2 900 particles, 6 × 26 cells)"),
+}
 
 
 def _folder_name(config: str) -> str:
@@ -75,21 +116,25 @@ def _folder_name(config: str) -> str:
     return re.sub(r"[^A-Za-z0-9]+", "_", config.replace("Δ", "d").replace("µ", "u")).strip("_")
 
 
-def settled(seed: int, out: pathlib.Path, settle: float) -> pathlib.Path:
-    """The demo bed of `seed` settled without gas, made once (`simulate.settled_bed`)."""
-    base = with_settings(load_scene(SCENE), {"run.seed": seed})
-    study = Study(f"{NAME}-seed{seed}", "", base, {}, T_END, AVERAGE_FROM, settle=settle)
+def base_scene(bed: Bed, seed: int):
+    return with_settings(load_scene(bed.scene), {**bed.settings, "run.seed": seed})
+
+
+def settled(bed: Bed, seed: int, out: pathlib.Path, settle: float) -> pathlib.Path:
+    """`bed` of `seed` settled without gas, made once (`simulate.settled_bed`)."""
+    study = Study(f"{bed.result}-seed{seed}", "", base_scene(bed, seed), {}, bed.t_end,
+                  bed.average_from, settle=settle)
     return settled_bed(study.settling_scene(), out / f"seed{seed}" / "settled.h5", AT_REST,
                        progress=False)
 
 
-def run_config(config: str, seed: int, bed: pathlib.Path, out: pathlib.Path,
+def run_config(bed: Bed, config: str, seed: int, initial: pathlib.Path, out: pathlib.Path,
                t_end: float) -> tuple[pathlib.Path, bool]:
-    """The record of `config` from the settled `bed`, run (or resumed) if not finished, and
-    whether it ran now."""
+    """The record of `config` from the settled bed `initial`, run (or resumed) if not
+    finished, and whether it ran now."""
     name = _folder_name(config)
-    scene = with_settings(load_scene(SCENE), {**CONFIGS[config], "name": name,
-                                              "initial": str(bed), "run.t_end": t_end})
+    scene = with_settings(base_scene(bed, seed), {**CONFIGS[config], "name": name,
+                                                  "initial": str(initial), "run.t_end": t_end})
     folder = out / f"seed{seed}" / name
     record = scene.record_path(folder)
     if (folder / f"{name}_final.h5").exists():
@@ -102,10 +147,13 @@ def run_config(config: str, seed: int, bed: pathlib.Path, out: pathlib.Path,
     return record, True
 
 
-def bubble_fraction(record: pathlib.Path, average_from: float) -> float:
-    """Mean over the frames from `average_from` of the fraction of gas cells below the bed
-    height with ε above `BUBBLE_THRESHOLD`."""
-    fractions = []
+def frame_statistics(record: pathlib.Path, average_from: float) -> dict:
+    """Means over the frames from `average_from` of the fraction of gas cells below the bed
+    height with ε above `BUBBLE_THRESHOLD`, and of the bubbles in the bed (`bubbles.find`,
+    wall-touching ones too, centroid below the bed height: the freeboard left out): their
+    number per frame and volume (m³; nan if none)."""
+    periodic = (bool(io.read_metadata(record)["config"]["gas"].get("periodic_x")), False, False)
+    fractions, counts, volumes = [], [], []
     for k in np.flatnonzero(io.frame_times(record) >= average_from):
         frame = io.read_frame(record, k)
         eps = np.asarray(frame["grid"]["gas_fraction"])
@@ -113,18 +161,22 @@ def bubble_fraction(record: pathlib.Path, average_from: float) -> float:
         top = bed_height(frame["position"], frame["radius"])
         below = eps[..., : max(1, int(math.ceil(top / h)))]
         fractions.append(float(np.mean(below > BUBBLE_THRESHOLD)))
-    return float(np.mean(fractions))
+        found = bubbles.find(eps, h, BUBBLE_THRESHOLD, periodic)
+        inside = found.centroid[:, 2] < top
+        counts.append(int(inside.sum()))
+        volumes.extend(found.volume[inside])
+    return {"bubble_fraction": float(np.mean(fractions)), "bed_bubble_count": float(np.mean(counts)),
+            "bed_bubble_volume": float(np.mean(volumes)) if volumes else math.nan}
 
 
-def observe(record: pathlib.Path, average_from: float) -> dict:
+def observe(record: pathlib.Path, average_from: float, observables: dict) -> dict:
     m = report.measure(record, average_from, BUBBLE_THRESHOLD)
-    return {"mean_coordination": m["mean_coordination"]["mean"],
-            "pressure_drop": m["pressure_drop"]["mean"], "bed_height": m["bed_height"]["mean"],
-            "bubble_fraction": bubble_fraction(record, average_from),
-            "wall_s_per_simulated_s": m["wall_seconds_per_simulated_second"]}
+    m.update({k: {"mean": v} for k, v in frame_statistics(record, average_from).items()})
+    return {"wall_s_per_simulated_s": m["wall_seconds_per_simulated_second"],
+            **{key: m[key]["mean"] for key in observables}}
 
 
-def errors(values: dict, configs, seeds) -> list[dict]:
+def errors(values: dict, configs, seeds, observables: dict) -> list[dict]:
     """Per configuration: the cost and, per observable, the paired error against the reference
     (mean over seeds, relative to the reference mean), its standard error and whether it is
     significant (> 2 standard errors)."""
@@ -134,7 +186,7 @@ def errors(values: dict, configs, seeds) -> list[dict]:
                "wall_s_per_simulated_s": float(np.mean(
                    [values[config, s]["wall_s_per_simulated_s"] for s in seeds]))}
         worst = 0.0
-        for key in OBSERVABLES:
+        for key in observables:
             ref = np.array([values["reference", s][key] for s in seeds])
             diff = np.array([values[config, s][key] for s in seeds]) - ref
             scale = abs(float(np.mean(ref))) or 1.0
@@ -163,15 +215,15 @@ def pareto(rows: list[dict]) -> None:
             != (r["wall_s_per_simulated_s"], r["worst_error"]) for o in field)
 
 
-def plot(rows: list[dict], path: pathlib.Path) -> None:
+def plot(rows: list[dict], path: pathlib.Path, observables: dict, title: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(OBSERVABLES), figsize=(4.2 * len(OBSERVABLES), 4.4),
+    fig, axes = plt.subplots(1, len(observables), figsize=(4.2 * len(observables), 4.4),
                              sharex=True)
-    for ax, (key, label) in zip(axes, OBSERVABLES.items()):
+    for ax, (key, label) in zip(axes, observables.items()):
         for r in rows:
             if r["config"] == "reference":
                 continue
@@ -187,59 +239,64 @@ def plot(rows: list[dict], path: pathlib.Path) -> None:
         ax.set_xlabel("wall s per simulated s")
         ax.grid(True, which="both", alpha=0.3)
     axes[0].set_ylabel("|relative error| vs reference (grey: 2 s.e. of the noise)")
-    fig.suptitle("Demo column, paired against N_c = 100, Δt_f = 1e-4 s (red: Pareto front of "
+    fig.suptitle(f"{title}, paired against N_c = 100, Δt_f = 1e-4 s (red: Pareto front of "
                  "the worst error)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
 
-COLUMNS = [("config", "configuration", "s"), ("wall_s_per_simulated_s", "wall s/sim s", ".0f")] + [
-    (f"{k}_{part}", f"{k.split('_')[0][:6]} {part}", ".1e") for k in OBSERVABLES
-    for part in ("error", "noise")] + [("pareto", "Pareto", "")]
+def columns(observables: dict) -> list[tuple[str, str, str]]:
+    return [("config", "configuration", "s"), ("wall_s_per_simulated_s", "wall s/sim s", ".0f")] + [
+        (f"{k}_{part}", f"{SHORT[k]} {part}", ".1e")
+        for k in observables for part in ("error", "noise")] + [("pareto", "Pareto", "")]
 
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
-    p.add_argument("--out", type=pathlib.Path, default=OUT, help="run folders (resumable)")
+    p.add_argument("--bed", choices=list(BEDS), default="demo")
+    p.add_argument("--seeds", type=int, nargs="+", help="default: the bed's")
+    p.add_argument("--configs", nargs="+", choices=list(CONFIGS), help="default: the bed's")
+    p.add_argument("--out", type=pathlib.Path, help="run folders (resumable; default "
+                   "out/<result name>)")
     p.add_argument("--quick", action="store_true", help="smoke test: 2 seeds, 3 configurations, "
                    "0.03 s")
     args = p.parse_args(argv)
-    t_end, average_from, settle, name = T_END, AVERAGE_FROM, SETTLE, NAME
+    bed = BEDS[args.bed]
+    seeds, configs = list(args.seeds or bed.seeds), list(args.configs or bed.configs)
+    t_end, average_from, settle, name = bed.t_end, bed.average_from, bed.settle, bed.result
     if args.quick:
-        args.seeds, args.configs = [0, 1], list(QUICK_CONFIGS)
-        t_end, average_from, settle, name = 0.03, 0.01, 0.01, f"{NAME}_quick"
-        args.out = args.out.with_name(f"{args.out.name}_quick")
-    if "reference" not in args.configs:
-        args.configs.insert(0, "reference")
+        seeds, configs = [0, 1], list(QUICK_CONFIGS)
+        t_end, average_from, settle, name = 0.03, 0.01, 0.01, f"{name}_quick"
+    out = args.out or common.REPO / "out" / name
+    if "reference" not in configs:
+        configs.insert(0, "reference")
     load, reused, values = [os.getloadavg()[0]], 0, {}
-    for seed in args.seeds:
-        bed = settled(seed, args.out, settle)
-        for config in args.configs:
-            record, ran = run_config(config, seed, bed, args.out, t_end)
-            values[config, seed] = observe(record, average_from)
+    for seed in seeds:
+        initial = settled(bed, seed, out, settle)
+        for config in configs:
+            record, ran = run_config(bed, config, seed, initial, out, t_end)
+            values[config, seed] = observe(record, average_from, bed.observables)
             if ran:
                 load.append(os.getloadavg()[0])
             reused += not ran
             print(f"seed {seed}, {config}: " + ", ".join(
                 f"{k} {v:.4g}" for k, v in values[config, seed].items()), flush=True)
-    rows = errors(values, args.configs, args.seeds)
-    per_seed = [{"config": c, "seed": s, **values[c, s]} for c in args.configs for s in args.seeds]
-    settings = {"scene": SCENE, "settle_s": settle, "t_end_s": t_end,
-                "average_from_s": average_from, "seeds": args.seeds,
-                "bubble_threshold": BUBBLE_THRESHOLD, "configs": {c: CONFIGS[c]
-                                                                  for c in args.configs}}
+    rows = errors(values, configs, seeds, bed.observables)
+    per_seed = [{"config": c, "seed": s, **values[c, s]} for c in configs for s in seeds]
+    settings = {"bed": args.bed, "scene": bed.scene, "scene_settings": bed.settings,
+                "settle_s": settle, "t_end_s": t_end, "average_from_s": average_from,
+                "seeds": seeds, "bubble_threshold": BUBBLE_THRESHOLD,
+                "configs": {c: CONFIGS[c] for c in configs}}
     json_path, _ = common.write_results(name, rows, settings, {
         "per_seed": per_seed, "runs_reused": reused,  # the load is of the runs made now
         "load_average_1min": {"min": min(load), "max": max(load)} if len(load) > 1 else None})
-    plot(rows, json_path.with_suffix(".png"))
-    print(common.format_table(rows, COLUMNS))
+    plot(rows, json_path.with_suffix(".png"), bed.observables, bed.title)
+    print(common.format_table(rows, columns(bed.observables)))
     if len(load) > 1:
         print(f"load average (1 min) during the runs: {min(load):.2f}–{max(load):.2f}")
     if reused:
-        print(f"{reused} runs reused from {args.out} (their costs were measured when they ran)")
+        print(f"{reused} runs reused from {out} (their costs were measured when they ran)")
     print(f"wrote {json_path}, {json_path.with_suffix('.csv')}, {json_path.with_suffix('.png')}")
 
 
