@@ -73,11 +73,11 @@ def measure(record: str | os.PathLike, average_from: float = 0.0, threshold: flo
     if "pressure_drop" in series:
         out["pressure_drop"] = _average(series["pressure_drop"][late])
         out["weight_per_area"] = _weight_per_area(meta, frames[0]["radius"])
-        found = _central_bubbles(frames, meta, threshold)
-        out.update(_bubbles(found, [f["time"] for f in frames], sample_height))
+        found, frame_times = _central_bubbles(frames, meta, threshold), [f["time"] for f in frames]
+        out.update(_bubbles(found, frame_times, sample_height))
         if np.ptp(series["inlet_velocity"][late]) > 0:
-            out["ramp"] = _ramp(series, late, [f["time"] for f in frames],
-                                [len(b) for b in found], out["weight_per_area"])
+            out["ramp"] = _ramp(series, late, frame_times, [len(b) for b in found],
+                                out["weight_per_area"])
     if "contacts" in frames[-1] and adhesion.get(meta["contact"]["adhesion"]).adhesive:
         out["force_ratio_pdf"] = _force_ratios(frames, meta)
     return out
