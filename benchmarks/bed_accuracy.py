@@ -26,10 +26,10 @@ Runs are checkpointed under `out/<result name>/` and a rerun resumes them; the t
 Pareto plot (error against wall time) and the JSON/CSV go to benchmarks/results/
 (`bed_accuracy.*` for the demo column, `bed_accuracy_bubbling.*`).
 
-    python -m benchmarks.bed_accuracy                 # demo: 3 seeds × 13 configurations (≈ 1.8 h here)
+    python -m benchmarks.bed_accuracy                 # demo: 3 seeds × 13 configurations (≈ 1.8 h)
     python -m benchmarks.bed_accuracy --bed bubbling  # 3 seeds × 7 configurations (≈ 2 h here)
     python -m benchmarks.bed_accuracy --seeds 0 1     # fewer seeds
-    python -m benchmarks.bed_accuracy --quick         # demo, 2 seeds, 3 configurations, 0.03 s (smoke)
+    python -m benchmarks.bed_accuracy --quick         # demo, 2 seeds, 3 configurations, 0.03 s
 """
 
 from __future__ import annotations
@@ -107,7 +107,8 @@ BEDS = {
                     0.03, 0.1, 0.05,
                     ("reference", "default", "N_c = 25", "N_c = 35", "Δt_f = 4e-4 s",
                      "mixed precision", "point law (swept = false)"), (0, 1, 2),
-                    {**OBSERVABLES, **BUBBLES}, "Small bubbling bed (2 900 particles, 6 × 26 cells)"),
+                    {**OBSERVABLES, **BUBBLES},
+                    "Small bubbling bed (2 900 particles, 6 × 26 cells)"),
 }
 
 
@@ -165,7 +166,8 @@ def frame_statistics(record: pathlib.Path, average_from: float) -> dict:
         inside = found.centroid[:, 2] < top
         counts.append(int(inside.sum()))
         volumes.extend(found.volume[inside])
-    return {"bubble_fraction": float(np.mean(fractions)), "bed_bubble_count": float(np.mean(counts)),
+    return {"bubble_fraction": float(np.mean(fractions)),
+            "bed_bubble_count": float(np.mean(counts)),
             "bed_bubble_volume": float(np.mean(volumes)) if volumes else math.nan}
 
 
