@@ -80,7 +80,7 @@ SHORT = {"mean_coordination": "coord", "pressure_drop": "ΔP", "bed_height": "he
 
 class Bed(NamedTuple):
     """A bed the front is measured on: a built-in scene with `settings`, its settling, run and
-    averaging times (s), the configurations and seeds run by default, its observables."""
+    averaging times (s), the configurations run by default, its observables."""
 
     result: str  # the results' name (benchmarks/results/<result>.*) and run folder (out/<result>)
     scene: str
@@ -89,14 +89,13 @@ class Bed(NamedTuple):
     t_end: float
     average_from: float
     configs: tuple
-    seeds: tuple
     observables: dict
     title: str
 
 
 BEDS = {
-    "demo": Bed("bed_accuracy", "demo", {}, 0.02, 0.1, 0.04, tuple(CONFIGS), (0, 1, 2),
-                OBSERVABLES, "Demo column"),
+    "demo": Bed("bed_accuracy", "demo", {}, 0.02, 0.1, 0.04, tuple(CONFIGS), OBSERVABLES,
+                "Demo column"),
     # The reduced bed of the studies cut to 6 x 26 cells: 2 900 particles settle about 8 cells
     # deep, E as the demo's, so Δt is the cheapest. Blown, the bed lifts as a plug that has
     # broken into bubbles by 0.05 s. The skins are left out (they cannot change the physics,
@@ -106,7 +105,7 @@ BEDS = {
                      "material.youngs_modulus": 3.162e6},
                     0.03, 0.1, 0.05,
                     ("reference", "default", "N_c = 25", "N_c = 35", "Δt_f = 4e-4 s",
-                     "mixed precision", "point law (swept = false)"), (0, 1, 2),
+                     "mixed precision", "point law (swept = false)"),
                     {**OBSERVABLES, **BUBBLES},
                     "Small bubbling bed (2 900 particles, 6 × 26 cells)"),
 }
@@ -257,7 +256,7 @@ def columns(observables: dict) -> list[tuple[str, str, str]]:
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--bed", choices=list(BEDS), default="demo")
-    p.add_argument("--seeds", type=int, nargs="+", help="default: the bed's")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--configs", nargs="+", choices=list(CONFIGS), help="default: the bed's")
     p.add_argument("--out", type=pathlib.Path, help="run folders (resumable; default "
                    "out/<result name>)")
@@ -265,7 +264,7 @@ def main(argv=None) -> None:
                    "0.03 s")
     args = p.parse_args(argv)
     bed = BEDS[args.bed]
-    seeds, configs = list(args.seeds or bed.seeds), list(args.configs or bed.configs)
+    seeds, configs = list(args.seeds), list(args.configs or bed.configs)
     t_end, average_from, settle, name = bed.t_end, bed.average_from, bed.settle, bed.result
     if args.quick:
         seeds, configs = [0, 1], list(QUICK_CONFIGS)
