@@ -17,7 +17,7 @@ from jaxbed import io
 from jaxbed.analysis import (bed_height, bed_weight_per_area, bubbles, bubbling_onset,
                              coordination_pdf, minimum_fluidization, records)
 from jaxbed.analysis.forces import contact_force_ratios
-from jaxbed.analysis.statistics import block_average
+from jaxbed.analysis.statistics import block_average, ratio_average
 from jaxbed.contact import adhesion
 from jaxbed.study import read_plan
 
@@ -32,6 +32,16 @@ def _average(values) -> dict:
         return {"mean": float(np.mean(values)) if values.size else math.nan, "error": math.nan,
                 "samples": int(values.size), "block": 0, "independent": False}
     return dataclasses.asdict(block_average(values))
+
+
+def _pooled(totals, counts) -> dict:
+    """The mean of samples pooled over frames from each frame's sum and count
+    (`ratio_average`), as a plain dict (NaN with no or one sample)."""
+    if np.sum(counts) < 2:
+        return {"mean": math.nan if np.sum(counts) == 0 else float(np.sum(totals)),
+                "error": math.nan, "samples": int(np.sum(counts)), "block": 0,
+                "independent": False}
+    return dataclasses.asdict(ratio_average(totals, counts))
 
 
 def _pdf(values, bins=PDF_BINS) -> dict:
@@ -104,10 +114,13 @@ def _bubbles(found: list, times, height: float | None) -> dict:
     h = found[0].cell_size
     tracks = bubbles.track(found, times, gate=BUBBLE_GATE_CELLS * h)
     volumes = np.concatenate([b.volume for b in found])
-    order = np.argsort(tracks.link_frame, kind="stable")
+    links = len(found) - 1  # link k joins frame k to frame k + 1
     out = {"bubble_count": _average([len(b) for b in found]),
-           "bubble_volume": _average(volumes), "bubble_volume_pdf": _pdf(volumes),
-           "bubble_velocity": _average(tracks.rise_velocity[order]),
+           "bubble_volume": _pooled([b.volume.sum() for b in found], [len(b) for b in found]),
+           "bubble_volume_pdf": _pdf(volumes),
+           "bubble_velocity": _pooled(
+               np.bincount(tracks.link_frame, tracks.rise_velocity, minlength=links),
+               np.bincount(tracks.link_frame, minlength=links)),
            "bubble_velocity_pdf": _pdf(tracks.rise_velocity)}
     if height is not None:
         crossing = bubbles.sample_at_height(tracks, height)

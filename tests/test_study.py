@@ -10,7 +10,7 @@ import pytest
 
 from jaxbed import io, report, simulate
 from jaxbed.analysis import minimum_fluidization
-from jaxbed.analysis.statistics import block_average
+from jaxbed.analysis.statistics import block_average, ratio_average
 from jaxbed.model import load_state
 from jaxbed.scenes import SceneError
 from jaxbed.driver import Checkpoints
@@ -276,3 +276,52 @@ def test_block_average_of_a_correlated_process_finds_its_larger_error():
     avg = block_average(x)
     assert avg.error == pytest.approx(exact, rel=0.25)
     assert avg.error > 3 * np.std(x) / np.sqrt(n)  # the naive error is far too small
+
+
+def test_a_pooled_mean_of_one_sample_per_frame_is_the_block_average():
+    x = np.random.default_rng(2).normal(1.0, 0.5, 300)
+    pooled, blocked = ratio_average(x, np.ones_like(x)), block_average(x)
+    assert (pooled.mean, pooled.samples) == pytest.approx((blocked.mean, blocked.samples))
+    assert pooled.error == pytest.approx(blocked.error, rel=1e-12)
+
+
+def test_the_error_of_a_pooled_mean_is_the_spread_of_its_repeats():
+    """Frames of Poisson-many exponential volumes whose scale drifts slowly (an AR(1) in log
+    volume, so the frames are correlated): the estimated error of Σ V / Σ n agrees with the
+    spread of the estimate over independent repeats of the series, where the naive error of
+    the pooled volumes is half as large."""
+    rng = np.random.default_rng(3)
+    frames, phi = 2048, 0.8
+
+    def series():
+        eta, drift = rng.normal(scale=0.3, size=frames), np.empty(frames)
+        drift[0] = eta[0] / np.sqrt(1 - phi**2)
+        for k in range(1, frames):
+            drift[k] = phi * drift[k - 1] + eta[k]
+        counts = rng.poisson(2.5, frames)
+        frame = np.repeat(np.arange(frames), counts)
+        volumes = rng.exponential(np.exp(drift[frame]))
+        return np.bincount(frame, volumes, minlength=frames), counts, volumes
+
+    repeats = [series() for _ in range(200)]
+    pooled = [ratio_average(totals, counts) for totals, counts, _ in repeats]
+    spread = np.std([p.mean for p in pooled], ddof=1)
+    assert np.median([p.error for p in pooled]) == pytest.approx(spread, rel=0.2)
+    naive = [np.std(v, ddof=1) / np.sqrt(v.size) for *_, v in repeats]
+    assert np.median(naive) < 0.6 * spread
+
+
+def test_block_average_is_not_stopped_by_white_noise_over_a_slow_drift():
+    """White noise over a weak AR(1) drift (φ = 0.98): the errors of the finest block levels
+    agree (the noise dominates them) while the drift makes the mean's error ≈ 3× the naive
+    one; the error is read at blocks long enough to see the drift."""
+    rng, n, phi, amplitude = np.random.default_rng(4), 1024, 0.98, 0.3
+    ratios = []
+    for _ in range(20):
+        eta, drift = rng.normal(scale=amplitude * np.sqrt(1 - phi**2), size=n), np.empty(n)
+        drift[0] = rng.normal(scale=amplitude)
+        for k in range(1, n):
+            drift[k] = phi * drift[k - 1] + eta[k]
+        x = rng.normal(size=n) + drift
+        ratios.append(block_average(x).error / (np.std(x, ddof=1) / np.sqrt(n)))
+    assert np.median(ratios) > 1.4

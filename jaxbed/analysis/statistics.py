@@ -1,5 +1,7 @@
-"""Time averages of correlated samples with honest uncertainties (docs/model.md §10): the
-blocking method of Flyvbjerg & Petersen (J. Chem. Phys. 91, 461, 1989)."""
+"""Time averages of correlated samples with honest uncertainties (docs/studies.md, 'Errors of
+time averages'): the blocking method of Flyvbjerg & Petersen (J. Chem. Phys. 91, 461, 1989),
+the block length chosen by the criterion of Lee, Needs & Drummond (Phys. Rev. B 83, 245106,
+2011)."""
 
 from __future__ import annotations
 
@@ -25,26 +27,45 @@ class Average:
 
 
 def block_average(samples) -> Average:
-    """Mean and standard error of a series of correlated samples: the samples are averaged in
-    pairs again and again; at each level the naive standard error of the block means is
-    computed, and the error is read where it stops growing (two successive levels agreeing
-    within their own uncertainty), else at the coarsest level with ≥ MIN_BLOCKS blocks."""
+    """Mean and standard error of a series of n correlated samples: the samples are averaged
+    in pairs again and again; at each level (blocks of B samples) the naive standard error
+    s_B of the block means is computed, and the error is read at the smallest B with
+    B³ > 2 n (s_B / s_1)⁴ (Lee et al.: blocks long against the correlation time the growth
+    s_B / s_1 implies). Where no level with ≥ MIN_BLOCKS blocks meets it, the largest s_B is
+    returned as a lower bound, `independent` False: the run is short for the quantity."""
     x = np.asarray(samples, dtype=float).ravel()
     if x.size < 2 or not np.all(np.isfinite(x)):
         raise ValueError(f"block_average: needs >= 2 finite samples (got {x.size})")
-    levels = []  # (error, its uncertainty, block length)
+    mean, n = float(np.mean(x)), x.size
+    if n < MIN_BLOCKS:  # 2 or 3 samples: the naive error
+        return Average(mean, float(np.std(x, ddof=1) / np.sqrt(n)), n, 1, False)
+    levels = []  # (error, block length)
     block = 1
     while x.size >= MIN_BLOCKS:
-        err = np.std(x, ddof=1) / np.sqrt(x.size)
-        levels.append((err, err / np.sqrt(2.0 * (x.size - 1)), block))
+        levels.append((float(np.std(x, ddof=1) / np.sqrt(x.size)), block))
         x = 0.5 * (x[: x.size // 2 * 2:2] + x[1: x.size // 2 * 2:2])
         block *= 2
-    mean = float(np.mean(np.asarray(samples, dtype=float)))
-    n = int(np.asarray(samples).size)
-    if not levels:  # 2 or 3 samples: the naive error
-        return Average(mean, float(np.std(samples, ddof=1) / np.sqrt(n)), n, 1, False)
-    for (err, sigma, size), (nxt, nsigma, _) in zip(levels, levels[1:]):
-        if err > 0 and abs(nxt - err) <= np.hypot(sigma, nsigma):
-            return Average(mean, float(max(err, nxt)), n, size, True)
-    err, _, size = max(levels, key=lambda level: level[0])
-    return Average(mean, float(err), n, size, False)
+    first = levels[0][0]
+    for err, size in levels:
+        if first == 0.0 or size**3 > 2 * n * (err / first) ** 4:
+            return Average(mean, err, n, size, True)
+    err, size = max(levels)
+    return Average(mean, err, n, size, False)
+
+
+def ratio_average(totals, counts) -> Average:
+    """The mean of samples pooled over a series of groups (the bubbles of each frame), given
+    each group's sum `totals` and size `counts`: Σ totals / Σ counts. Its error is that of a
+    ratio of means (the delta method): the blocked error (`block_average`) of the groups'
+    residuals (total − mean · count) / mean count, blocked over groups in their order, so it
+    does not depend on how the samples are ordered within a group. `samples` is Σ counts,
+    `block` a number of groups."""
+    totals, counts = np.asarray(totals, dtype=float), np.asarray(counts, dtype=float)
+    if totals.shape != counts.shape or totals.ndim != 1 or np.any(counts < 0):
+        raise ValueError("ratio_average: needs one total and one count >= 0 per group")
+    if counts.sum() <= 0:
+        raise ValueError("ratio_average: no samples in any group")
+    mean = totals.sum() / counts.sum()
+    residuals = block_average((totals - mean * counts) / counts.mean())
+    return Average(float(mean), residuals.error, int(counts.sum()), residuals.block,
+                   residuals.independent)
