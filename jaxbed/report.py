@@ -15,7 +15,7 @@ import numpy as np
 
 from jaxbed import io
 from jaxbed.analysis import (bed_height, bed_weight_per_area, bubbles, bubbling_onset,
-                             coordination_pdf, minimum_fluidization, records)
+                             minimum_fluidization)
 from jaxbed.analysis.forces import contact_force_ratios
 from jaxbed.analysis.statistics import block_average, ratio_average
 from jaxbed.contact import adhesion
@@ -62,34 +62,94 @@ def measure(record: str | os.PathLike, average_from: float = 0.0, threshold: flo
     tracked between frames; with `sample_height` (m) also of those crossing it, Fig. 14) and,
     for a record with contacts, of the force ratio; the wall time per simulated second. Under
     a ramped inlet also `ramp` (`_ramp`: ΔP(U), u_mf and the bubbling onsets, Fig. 9)."""
+    out = _measure(_fields(record), average_from, threshold, sample_height, str(record))
+    meta = io.read_metadata(record)["config"]
+    times = io.frame_times(record)
+    last = io.read_frame(record, -1)
+    if "contacts" in last and adhesion.get(meta["contact"]["adhesion"]).adhesive:
+        frames = [io.read_frame(record, k) for k in np.flatnonzero(times >= average_from)]
+        out["force_ratio_pdf"] = _force_ratios(frames, meta)
+    return out
+
+
+def measure_fields(fields: str | os.PathLike, average_from: float = 0.0,
+                   threshold: float = 0.8, sample_height: float | None = None) -> dict:
+    """`measure` of a run whose record was not kept, from its exported fields
+    (`export_fields`): everything but the force ratios (and, from files exported before
+    2026-12-18, the coordination PDF and the wall time)."""
+    with np.load(fields) as data:
+        return _measure(dict(data), average_from, threshold, sample_height, str(fields))
+
+
+def export_fields(record: str | os.PathLike, path: str | os.PathLike) -> Path:
+    """A small `.npz` of a coupled run for notebooks, plots and `measure_fields` without the
+    record: the frames' times, gas fractions (frames, nx, ny, nz; float32), bed heights and
+    coordination histograms (frames, contacts + 1), the cell size, and the series' times,
+    pressure drops (beside the bed's weight per area), inlet velocities, mean coordination and
+    wall times."""
+    fields = _fields(record)
+    if "gas_fraction" not in fields:
+        raise ValueError(f"{record}: the frames hold no gas fields")
+    np.savez_compressed(path, **{**fields,
+                                 "gas_fraction": fields["gas_fraction"].astype(np.float32)})
+    return Path(path)
+
+
+def _fields(record: str | os.PathLike) -> dict:
+    """What the measurements need of a record, as arrays (the keys of `export_fields`)."""
     meta = io.read_metadata(record)["config"]
     series, times = io.read_series(record), io.frame_times(record)
     if "time" not in series:  # a run stopped before its first chunk was recorded
         raise ValueError(f"{record}: no chunk recorded yet")
-    late = series["time"] >= average_from
-    frames = [io.read_frame(record, k) for k in np.flatnonzero(times >= average_from)]
-    if len(frames) < 2 or late.sum() < 2:
-        raise ValueError(f"{record}: fewer than two frames after t = {average_from} s")
-    out = {"t_start": float(average_from), "t_end": float(series["time"][-1]),
-           "frames": len(frames),
-           "mean_coordination": _average(series["mean_coordination"][late]),
-           "bed_height": _average([bed_height(f["position"], f["radius"]) for f in frames]),
-           "wall_seconds_per_simulated_second": float(
-               np.median(series["wall_seconds"][late]
-                         / np.diff(series["time"], prepend=0.0)[late]))}
-    counts = np.concatenate([f["coordination"] for f in frames])
-    k, p = coordination_pdf(counts)
-    out["coordination_pdf"] = {"x": k.tolist(), "density": p.tolist(), "samples": int(counts.size)}
+    frames = [io.read_frame(record, k) for k in range(len(times))]
+    top = max(int(np.max(f["coordination"], initial=0)) for f in frames)
+    out = {"times": times,
+           "bed_height": np.array([bed_height(f["position"], f["radius"]) for f in frames]),
+           "coordination_histogram": np.stack([np.bincount(f["coordination"], minlength=top + 1)
+                                               for f in frames]),
+           "series_time": series["time"], "mean_coordination": series["mean_coordination"],
+           "wall_seconds": series["wall_seconds"]}
     if "pressure_drop" in series:
-        out["pressure_drop"] = _average(series["pressure_drop"][late])
-        out["weight_per_area"] = _weight_per_area(meta, frames[0]["radius"])
-        found, frame_times = _central_bubbles(frames, meta, threshold), [f["time"] for f in frames]
-        out.update(_bubbles(found, frame_times, sample_height))
-        if np.ptp(series["inlet_velocity"][late]) > 0:
-            out["ramp"] = _ramp(series, late, frame_times, [len(b) for b in found],
-                                out["weight_per_area"])
-    if "contacts" in frames[-1] and adhesion.get(meta["contact"]["adhesion"]).adhesive:
-        out["force_ratio_pdf"] = _force_ratios(frames, meta)
+        out.update(pressure_drop=series["pressure_drop"], inlet_velocity=series["inlet_velocity"],
+                   weight_per_area=_weight_per_area(meta, frames[0]["radius"]),
+                   gas_fraction=np.stack([f["grid"]["gas_fraction"] for f in frames]),
+                   cell_size=float(np.atleast_1d(frames[0]["grid"]["spacing"])[0]),
+                   periodic_x=bool(meta["gas"].get("periodic_x")))
+    return out
+
+
+def _measure(fields: dict, average_from: float, threshold: float,
+             sample_height: float | None, source: str) -> dict:
+    """`measure` of the arrays `_fields` gives (or an export of them, which may lack the
+    coordination histograms, wall times and inlet velocities)."""
+    t, times = fields["series_time"], fields["times"]
+    late, kept = t >= average_from, times >= average_from
+    if kept.sum() < 2 or late.sum() < 2:
+        raise ValueError(f"{source}: fewer than two frames after t = {average_from} s")
+    out = {"t_start": float(average_from), "t_end": float(t[-1]), "frames": int(kept.sum()),
+           "mean_coordination": _average(fields["mean_coordination"][late]),
+           "bed_height": _average(fields["bed_height"][kept])}
+    if "wall_seconds" in fields:
+        out["wall_seconds_per_simulated_second"] = float(
+            np.median(fields["wall_seconds"][late] / np.diff(t, prepend=0.0)[late]))
+    if "coordination_histogram" in fields:
+        counts = fields["coordination_histogram"][kept].sum(axis=0)
+        counts = counts[: np.flatnonzero(counts)[-1] + 1]
+        out["coordination_pdf"] = {"x": list(range(counts.size)),
+                                   "density": (counts / counts.sum()).tolist(),
+                                   "samples": int(counts.sum())}
+    if "pressure_drop" in fields:
+        out["pressure_drop"] = _average(fields["pressure_drop"][late])
+        out["weight_per_area"] = float(fields["weight_per_area"])
+        periodic = (bool(fields["periodic_x"]), False, False)
+        found = [bubbles.central(bubbles.find(np.asarray(eps, dtype=float),
+                                              float(fields["cell_size"]), threshold, periodic))
+                 for eps in fields["gas_fraction"][kept]]
+        out.update(_bubbles(found, times[kept], sample_height))
+        if "inlet_velocity" in fields and np.ptp(fields["inlet_velocity"][late]) > 0:
+            out["ramp"] = _ramp(t[late], fields["inlet_velocity"][late],
+                                fields["pressure_drop"][late], times[kept],
+                                [len(b) for b in found], out["weight_per_area"])
     return out
 
 
@@ -98,14 +158,6 @@ def _weight_per_area(config: dict, radius) -> float:
     masses = config["material"]["density"] * 4.0 / 3.0 * np.pi * np.asarray(radius) ** 3
     box = [config["box"][a] for a in ("lx", "ly", "lz")]
     return bed_weight_per_area(masses, box, config["dem"]["gravity"])
-
-
-def _central_bubbles(frames: list[dict], meta: dict, threshold: float) -> list:
-    """The central bubbles (ε > `threshold`) of every frame."""
-    periodic = (bool(meta["gas"].get("periodic_x")), False, False)
-    return [bubbles.central(bubbles.find(f["grid"]["gas_fraction"],
-                                         float(np.atleast_1d(f["grid"]["spacing"])[0]),
-                                         threshold, periodic)) for f in frames]
 
 
 def _bubbles(found: list, times, height: float | None) -> dict:
@@ -129,15 +181,13 @@ def _bubbles(found: list, times, height: float | None) -> dict:
     return out
 
 
-def _ramp(series: dict, late, frame_times, bubble_counts, weight_per_area: float) -> dict:
-    """Fig. 9 off a ramped inlet: the chunks' ΔP (Pa) against U (m/s), the fit of
-    `minimum_fluidization` (u_mf, plateau, the onset of ΔP fluctuations; `fit_error` where the
-    ramp has no fixed-bed branch to fit) and `u_bubbles`, the U from which central bubbles
-    are seen in five frames in a row (`bubbling_onset`)."""
-    u, dp = series["inlet_velocity"][late], series["pressure_drop"][late]
-    frame_u = np.interp(frame_times, series["time"], series["inlet_velocity"])
+def _ramp(t, u, dp, frame_times, bubble_counts, weight_per_area: float) -> dict:
+    """Fig. 9 off a ramped inlet: the chunks' ΔP `dp` (Pa) against U `u` (m/s) at times `t`,
+    the fit of `minimum_fluidization` (u_mf, plateau, the onset of ΔP fluctuations;
+    `fit_error` where the ramp has no fixed-bed branch to fit) and `u_bubbles`, the U from
+    which central bubbles are seen in five frames in a row (`bubbling_onset`)."""
     out = {"u": u.tolist(), "pressure_drop": dp.tolist(),
-           "u_bubbles": bubbling_onset(frame_u, bubble_counts)}
+           "u_bubbles": bubbling_onset(np.interp(frame_times, t, u), bubble_counts)}
     try:
         fit = minimum_fluidization(u, dp, weight_per_area)
     except ValueError as err:
@@ -170,8 +220,10 @@ LABELS = {"mean_coordination": "mean coordination", "pressure_drop": "pressure d
 def study_report(out_dir: str | os.PathLike, threshold: float = 0.8) -> list[Path]:
     """`out_dir/report.json` (every member's settings, state and `measure`), `summary.csv`
     (a row per member: its settings, means and errors) and the study's figures (PDFs and
-    means against the first varied value) for the folder of `jaxbed study run`. Members not
-    run, or run for less than two frames past `average_from`, are listed without measures."""
+    means against the first varied value) for the folder of `jaxbed study run`. A member whose
+    record is gone but whose exported fields `out_dir/<member>_fields.npz` are there is
+    measured from them (`measure_fields`). Members not run, or run for less than two frames
+    past `average_from`, are listed without measures."""
     from jaxbed.plots import plot_study_means, plot_study_pdfs, plot_study_ramps
 
     out_dir = Path(out_dir)
@@ -194,31 +246,18 @@ def study_report(out_dir: str | os.PathLike, threshold: float = 0.8) -> list[Pat
     return written
 
 
-def export_fields(record: str | os.PathLike, path: str | os.PathLike) -> Path:
-    """A small `.npz` of a coupled run for notebooks and plots without the record: the frames'
-    times, gas fractions (frames, nx, ny, nz; float32), cell size and bed heights, and the
-    series' times, pressure drops (beside the bed's weight per area) and mean coordination."""
-    meta = io.read_metadata(record)["config"]
-    times, fields, cell = records.gas_fractions(record)
-    frames = [io.read_frame(record, k) for k in range(len(times))]
-    series = io.read_series(record)
-    np.savez_compressed(
-        path, times=times, gas_fraction=np.stack(fields).astype(np.float32), cell_size=cell,
-        bed_height=[bed_height(f["position"], f["radius"]) for f in frames],
-        series_time=series["time"], pressure_drop=series["pressure_drop"],
-        mean_coordination=series["mean_coordination"],
-        weight_per_area=_weight_per_area(meta, frames[0]["radius"]),
-        periodic_x=bool(meta["gas"].get("periodic_x")))
-    return Path(path)
-
-
 def _member_row(out_dir: Path, member: dict, plan: dict, threshold: float) -> dict:
     folder, name = out_dir / member["name"], member["name"]
     record = folder / f"{name}.h5"
     row = {"name": name, "settings": member["settings"],
            "finished": (folder / f"{name}_final.h5").exists()}
     if not record.exists():
-        return {**row, "status": "not run"}
+        fields = out_dir / f"{name}_fields.npz"
+        if not fields.exists():
+            return {**row, "status": "not run"}
+        return {**row, "status": "measured from its exported fields (record not kept)",
+                "measures": measure_fields(fields, plan["average_from"], threshold,
+                                           plan["sample_height"])}
     try:
         return {**row, "status": "finished" if row["finished"] else "running or interrupted",
                 "measures": measure(record, plan["average_from"], threshold,

@@ -194,6 +194,23 @@ def test_the_report_measures_every_member(ran):
     assert len(lines) == 5 and lines[0].startswith("member,status,t_end,material.youngs_modulus")
 
 
+def test_a_member_whose_record_is_gone_is_measured_from_its_exported_fields(ran, tmp_path):
+    """The exported fields (float32 ε) give the record's measures, force ratios aside; the
+    study report reads a member from them when its record is not kept."""
+    study, out, _ = ran
+    folder = tmp_path / "out"
+    shutil.copytree(out, folder)
+    record = folder / "tiny-02" / "tiny-02.h5"
+    full = report.measure(record, study.average_from)
+    report.export_fields(record, folder / "tiny-02_fields.npz")
+    shutil.rmtree(folder / "tiny-02")
+    report.study_report(folder)
+    row = json.loads((folder / "report.json").read_text())["members"][2]
+    assert row["status"] == "measured from its exported fields (record not kept)"
+    full.pop("force_ratio_pdf", None)
+    np.testing.assert_equal(row["measures"], json.loads(json.dumps(full)))
+
+
 def test_the_report_reads_u_mf_and_the_bubbling_onsets_off_a_ramped_member(ran, tmp_path):
     """A member whose series has a ramped inlet (written into a copy of a record) gets the
     Fig. 9 measures: its ΔP(U) from t >= average_from, the fit of `minimum_fluidization` on
