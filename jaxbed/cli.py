@@ -1,6 +1,6 @@
 """Command line: `jaxbed run [SCENE] [--out DIR] [--t-end T] [--set KEY=VALUE] [--resume |
 --overwrite]`, `jaxbed scenes`, `jaxbed study run STUDY --out DIR`, `jaxbed study report DIR`,
-`jaxbed studies` and `jaxbed --version`.
+`jaxbed study export DIR --to DEST`, `jaxbed studies` and `jaxbed --version`.
 
 Arguments are checked before JAX is imported (a second, not ten); the library's errors — a bad
 scene, an unstable or escaping run, a failing gas solve, a file in the way — reach the user as
@@ -102,6 +102,13 @@ def _study_parser(commands) -> None:
                                 description="Write DIR/report.json, DIR/summary.csv and PNG "
                                             "figures from the members recorded so far.")
     report.add_argument("out", type=Path, metavar="DIR", help="the folder of `jaxbed study run`")
+    export = actions.add_parser("export", help="a study's folder without its records",
+                                description="Copy DIR/study.json and export every recorded "
+                                            "member's fields (a few hundred kB each) into DEST, "
+                                            "which `jaxbed study report DEST` reports.")
+    export.add_argument("out", type=Path, metavar="DIR", help="the folder of `jaxbed study run`")
+    export.add_argument("--to", type=Path, required=True, metavar="DEST",
+                        help="the folder to export into")
     commands.add_parser("studies", help="list the built-in studies and their cost here",
                         description="List the built-in studies, their members and cost.")
 
@@ -225,6 +232,10 @@ def _study(args) -> int:
         from jaxbed.report import study_report
 
         written = study_report(args.out)
+    elif args.action == "export":
+        from jaxbed.report import export_study
+
+        written = export_study(args.out, args.to)
     else:
         _check_out(args.out)
         study = load_study(args.study)

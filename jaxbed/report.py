@@ -9,6 +9,7 @@ import dataclasses
 import json
 import math
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -90,9 +91,29 @@ def export_fields(record: str | os.PathLike, path: str | os.PathLike) -> Path:
     fields = _fields(record)
     if "gas_fraction" not in fields:
         raise ValueError(f"{record}: the frames hold no gas fields")
-    np.savez_compressed(path, **{**fields,
+    final = Path(record).with_name(f"{Path(record).stem}_final.h5")
+    np.savez_compressed(path, **{**fields, "finished": final.exists(),
                                  "gas_fraction": fields["gas_fraction"].astype(np.float32)})
     return Path(path)
+
+
+def export_study(out_dir: str | os.PathLike, to: str | os.PathLike) -> list[Path]:
+    """A study folder without its records: `to/study.json` (the plan) and
+    `to/<member>_fields.npz` (`export_fields`) of every member with a recorded chunk, a few
+    hundred kB each, which `study_report(to)` measures as it would the records. Refuses a
+    `to` that holds another study's plan."""
+    out_dir, to = Path(out_dir), Path(to)
+    plan = read_plan(out_dir)
+    if (to / "study.json").exists() and read_plan(to) != plan:
+        raise ValueError(f"{to}: holds the plan of another study (or other values) than {out_dir}")
+    to.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(out_dir / "study.json", to / "study.json")
+    written = [to / "study.json"]
+    for name in (m["name"] for m in plan["members"]):
+        record = out_dir / name / f"{name}.h5"
+        if record.exists() and "time" in io.read_series(record):
+            written.append(export_fields(record, to / f"{name}_fields.npz"))
+    return written
 
 
 def _fields(record: str | os.PathLike) -> dict:
@@ -255,7 +276,10 @@ def _member_row(out_dir: Path, member: dict, plan: dict, threshold: float) -> di
         fields = out_dir / f"{name}_fields.npz"
         if not fields.exists():
             return {**row, "status": "not run"}
-        return {**row, "status": "measured from its exported fields (record not kept)",
+        with np.load(fields) as data:
+            finished = bool(data["finished"]) if "finished" in data else None
+        state = {True: "finished", False: "running or interrupted", None: "measured"}[finished]
+        return {**row, "finished": bool(finished), "status": f"{state} (from its exported fields)",
                 "measures": measure_fields(fields, plan["average_from"], threshold,
                                            plan["sample_height"])}
     try:

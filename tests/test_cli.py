@@ -146,7 +146,8 @@ def test_cli_lists_the_builtin_studies(capsys):
 
 def test_cli_study_runs_the_study_then_reports(monkeypatch, tmp_path, capsys):
     """`jaxbed study run` hands the loaded study to run_study (and the report with --report);
-    `jaxbed study report DIR` writes the report of a folder."""
+    `jaxbed study report DIR` writes the report of a folder, `jaxbed study export DIR --to
+    DEST` exports it."""
     calls = []
     monkeypatch.setattr("jaxbed.study.run_study",
                         lambda study, out, members, batched: calls.append(
@@ -154,14 +155,18 @@ def test_cli_study_runs_the_study_then_reports(monkeypatch, tmp_path, capsys):
                         or [out / "a.h5"])
     monkeypatch.setattr("jaxbed.report.study_report",
                         lambda out: calls.append(("report", out)) or [out / "report.json"])
+    monkeypatch.setattr("jaxbed.report.export_study",
+                        lambda out, to: calls.append(("export", out, to)) or [to / "study.json"])
     assert cli.main(["study", "run", "restitution", "--out", str(tmp_path), "--report"]) == 0
     assert cli.main(["study", "report", str(tmp_path)]) == 0
+    assert cli.main(["study", "export", str(tmp_path), "--to", str(tmp_path / "kept")]) == 0
     assert cli.main(["study", "run", "restitution", "--out", str(tmp_path),
                      "--members", "1,restitution-03"]) == 0
     assert cli.main(["study", "run", "restitution", "--out", str(tmp_path), "--batched"]) == 0
     assert calls == [("run", "restitution", tmp_path, None, False), ("report", tmp_path),
-                     ("report", tmp_path), ("run", "restitution", tmp_path, [1, "restitution-03"],
-                                            False), ("run", "restitution", tmp_path, None, True)]
+                     ("report", tmp_path), ("export", tmp_path, tmp_path / "kept"),
+                     ("run", "restitution", tmp_path, [1, "restitution-03"], False),
+                     ("run", "restitution", tmp_path, None, True)]
     assert "study restitution: 4 members of scene bubbling" in capsys.readouterr().err
 
 

@@ -194,21 +194,29 @@ def test_the_report_measures_every_member(ran):
     assert len(lines) == 5 and lines[0].startswith("member,status,t_end,material.youngs_modulus")
 
 
-def test_a_member_whose_record_is_gone_is_measured_from_its_exported_fields(ran, tmp_path):
-    """The exported fields (float32 ε) give the record's measures, force ratios aside; the
-    study report reads a member from them when its record is not kept."""
+def test_an_exported_study_reports_as_its_records_do(ran, tmp_path):
+    """`export_study` keeps the plan and each member's fields (float32 ε): the report of the
+    exported folder gives the records' measures, force ratios aside, and their states; a
+    folder of another study is refused."""
     study, out, _ = ran
     folder = tmp_path / "out"
     shutil.copytree(out, folder)
-    record = folder / "tiny-02" / "tiny-02.h5"
-    full = report.measure(record, study.average_from)
-    report.export_fields(record, folder / "tiny-02_fields.npz")
-    shutil.rmtree(folder / "tiny-02")
-    report.study_report(folder)
-    row = json.loads((folder / "report.json").read_text())["members"][2]
-    assert row["status"] == "measured from its exported fields (record not kept)"
+    (folder / "tiny-02" / "tiny-02_final.h5").unlink()  # as if interrupted
+    written = report.export_study(folder, tmp_path / "kept")
+    assert [p.name for p in written] == ["study.json"] + [f"tiny-0{k}_fields.npz" for k in range(4)]
+    report.study_report(tmp_path / "kept")
+    rows = json.loads((tmp_path / "kept" / "report.json").read_text())["members"]
+    assert [r["status"] for r in rows] == ["finished (from its exported fields)"] * 2 + [
+        "running or interrupted (from its exported fields)",
+        "finished (from its exported fields)"]
+    full = report.measure(folder / "tiny-02" / "tiny-02.h5", study.average_from)
     full.pop("force_ratio_pdf", None)
-    np.testing.assert_equal(row["measures"], json.loads(json.dumps(full)))
+    np.testing.assert_equal(rows[2]["measures"], json.loads(json.dumps(full)))
+    plan = json.loads((folder / "study.json").read_text())
+    plan["t_end"] *= 2
+    (folder / "study.json").write_text(json.dumps(plan))
+    with pytest.raises(ValueError, match="another study"):
+        report.export_study(folder, tmp_path / "kept")
 
 
 def test_the_report_reads_u_mf_and_the_bubbling_onsets_off_a_ramped_member(ran, tmp_path):
