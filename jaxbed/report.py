@@ -24,6 +24,7 @@ from jaxbed.study import read_plan
 
 BUBBLE_GATE_CELLS = 3.0  # a bubble's centroid moves less than this many cells between frames
 PDF_BINS = 30
+FORCE_RATIO_BINS = np.linspace(0.0, 1.05, 43)  # |f_t|/(μ F_pull-off): the Coulomb limit is 1
 
 
 def _average(values) -> dict:
@@ -63,31 +64,25 @@ def measure(record: str | os.PathLike, average_from: float = 0.0, threshold: flo
     tracked between frames; with `sample_height` (m) also of those crossing it, Fig. 14) and,
     for a record with contacts, of the force ratio; the wall time per simulated second. Under
     a ramped inlet also `ramp` (`_ramp`: ΔP(U), u_mf and the bubbling onsets, Fig. 9)."""
-    out = _measure(_fields(record), average_from, threshold, sample_height, str(record))
-    meta = io.read_metadata(record)["config"]
-    times = io.frame_times(record)
-    last = io.read_frame(record, -1)
-    if "contacts" in last and adhesion.get(meta["contact"]["adhesion"]).adhesive:
-        frames = [io.read_frame(record, k) for k in np.flatnonzero(times >= average_from)]
-        out["force_ratio_pdf"] = _force_ratios(frames, meta)
-    return out
+    return _measure(_fields(record), average_from, threshold, sample_height, str(record))
 
 
 def measure_fields(fields: str | os.PathLike, average_from: float = 0.0,
                    threshold: float = 0.8, sample_height: float | None = None) -> dict:
     """`measure` of a run whose record was not kept, from its exported fields
-    (`export_fields`): everything but the force ratios (and, from files exported before
-    2026-12-18, the coordination PDF and the wall time)."""
+    (`export_fields`; files exported before 2026-12-18 give no coordination PDF, wall time
+    or force ratios)."""
     with np.load(fields) as data:
         return _measure(dict(data), average_from, threshold, sample_height, str(fields))
 
 
 def export_fields(record: str | os.PathLike, path: str | os.PathLike) -> Path:
     """A small `.npz` of a coupled run for notebooks, plots and `measure_fields` without the
-    record: the frames' times, gas fractions (frames, nx, ny, nz; float32), bed heights and
-    coordination histograms (frames, contacts + 1), the cell size, and the series' times,
-    pressure drops (beside the bed's weight per area), inlet velocities, mean coordination and
-    wall times."""
+    record: the frames' times, gas fractions (frames, nx, ny, nz; float32), bed heights,
+    coordination histograms (frames, contacts + 1) and, for an adhesive run with contacts,
+    force-ratio histograms (frames, FORCE_RATIO_BINS) with their sample counts; the cell size,
+    and the series' times, pressure drops (beside the bed's weight per area), inlet
+    velocities, mean coordination and wall times."""
     fields = _fields(record)
     if "gas_fraction" not in fields:
         raise ValueError(f"{record}: the frames hold no gas fields")
@@ -130,6 +125,12 @@ def _fields(record: str | os.PathLike) -> dict:
                                                for f in frames]),
            "series_time": series["time"], "mean_coordination": series["mean_coordination"],
            "wall_seconds": series["wall_seconds"]}
+    if "contacts" in frames[-1] and adhesion.get(meta["contact"]["adhesion"]).adhesive:
+        ratios = [contact_force_ratios(f["contacts"], meta["material"]["friction"])
+                  for f in frames]
+        out["force_ratio_histogram"] = np.stack([np.histogram(r, FORCE_RATIO_BINS)[0]
+                                                 for r in ratios])
+        out["force_ratio_samples"] = np.array([r.size for r in ratios])
     if "pressure_drop" in series:
         out.update(pressure_drop=series["pressure_drop"], inlet_velocity=series["inlet_velocity"],
                    weight_per_area=_weight_per_area(meta, frames[0]["radius"]),
@@ -159,6 +160,9 @@ def _measure(fields: dict, average_from: float, threshold: float,
         out["coordination_pdf"] = {"x": list(range(counts.size)),
                                    "density": (counts / counts.sum()).tolist(),
                                    "samples": int(counts.sum())}
+    if "force_ratio_histogram" in fields:
+        out["force_ratio_pdf"] = _force_ratio_pdf(fields["force_ratio_histogram"][kept].sum(0),
+                                                  int(fields["force_ratio_samples"][kept].sum()))
     if "pressure_drop" in fields:
         out["pressure_drop"] = _average(fields["pressure_drop"][late])
         out["weight_per_area"] = float(fields["weight_per_area"])
@@ -217,11 +221,15 @@ def _ramp(t, u, dp, frame_times, bubble_counts, weight_per_area: float) -> dict:
                       for k, v in fit._asdict().items()}}
 
 
-def _force_ratios(frames: list[dict], meta: dict) -> dict:
-    """|f_t|/(μ F_pull-off) of every particle–particle contact of the frames (Fig. 13)."""
-    friction = meta["material"]["friction"]
-    ratios = np.concatenate([contact_force_ratios(f["contacts"], friction) for f in frames])
-    return _pdf(ratios, bins=np.linspace(0.0, 1.05, 43))
+def _force_ratio_pdf(counts, samples: int) -> dict:
+    """The PDF of |f_t|/(μ F_pull-off) (Fig. 13) from its counts in FORCE_RATIO_BINS, as `_pdf`
+    writes one (`samples`: every contact, those beyond the last bin too; all of them there:
+    a density of zeros)."""
+    if samples == 0:
+        return {"x": [], "density": [], "samples": 0}
+    density = counts / np.diff(FORCE_RATIO_BINS) / max(counts.sum(), 1)
+    centres = 0.5 * (FORCE_RATIO_BINS[:-1] + FORCE_RATIO_BINS[1:])
+    return {"x": centres.tolist(), "density": density.tolist(), "samples": samples}
 
 
 SCALARS = ("mean_coordination", "pressure_drop", "bed_height", "bubble_count", "bubble_volume",

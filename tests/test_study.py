@@ -25,6 +25,7 @@ average_from = 0.001
 [set]
 "particles.count" = 60
 "run.frame_interval" = 5e-4
+"run.record_contacts" = true
 [vary]
 "material.youngs_modulus" = [3.162e6, 5e6]
 "material.friction" = [0.35, 0.1]
@@ -196,8 +197,8 @@ def test_the_report_measures_every_member(ran):
 
 def test_an_exported_study_reports_as_its_records_do(ran, tmp_path):
     """`export_study` keeps the plan and each member's fields (float32 ε): the report of the
-    exported folder gives the records' measures, force ratios aside, and their states; a
-    folder of another study is refused."""
+    exported folder gives the records' measures and their states; a folder of another study
+    is refused."""
     study, out, _ = ran
     folder = tmp_path / "out"
     shutil.copytree(out, folder)
@@ -209,9 +210,10 @@ def test_an_exported_study_reports_as_its_records_do(ran, tmp_path):
     assert [r["status"] for r in rows] == ["finished (from its exported fields)"] * 2 + [
         "running or interrupted (from its exported fields)",
         "finished (from its exported fields)"]
-    full = report.measure(folder / "tiny-02" / "tiny-02.h5", study.average_from)
-    full.pop("force_ratio_pdf", None)
-    np.testing.assert_equal(rows[2]["measures"], json.loads(json.dumps(full)))
+    for k, row in enumerate(rows):
+        full = report.measure(folder / f"tiny-0{k}" / f"tiny-0{k}.h5", study.average_from)
+        np.testing.assert_equal(row["measures"], json.loads(json.dumps(full)))
+    assert "force_ratio_pdf" in rows[0]["measures"]
     plan = json.loads((folder / "study.json").read_text())
     plan["t_end"] *= 2
     (folder / "study.json").write_text(json.dumps(plan))
