@@ -45,7 +45,7 @@ import numpy as np
 
 from benchmarks import common
 from jaxbed import io, report
-from jaxbed.analysis import bed_height, bubbles
+from jaxbed.analysis import bed_height
 from jaxbed.scenes import load_scene, with_settings
 from jaxbed.simulate import run_scene, settled_bed
 from jaxbed.study import AT_REST, Study
@@ -147,32 +147,23 @@ def run_config(bed: Bed, config: str, seed: int, initial: pathlib.Path, out: pat
     return record, True
 
 
-def frame_statistics(record: pathlib.Path, average_from: float) -> dict:
-    """Means over the frames from `average_from` of the fraction of gas cells below the bed
-    height with ε above `BUBBLE_THRESHOLD`, and of the bubbles in the bed (`bubbles.find`,
-    wall-touching ones too, centroid below the bed height: the freeboard left out): their
-    number per frame and volume (m³; nan if none)."""
-    periodic = (bool(io.read_metadata(record)["config"]["gas"].get("periodic_x")), False, False)
-    fractions, counts, volumes = [], [], []
+def bubble_fraction(record: pathlib.Path, average_from: float) -> float:
+    """The mean over the frames from `average_from` of the fraction of gas cells below the
+    bed height with ε above `BUBBLE_THRESHOLD`."""
+    fractions = []
     for k in np.flatnonzero(io.frame_times(record) >= average_from):
         frame = io.read_frame(record, k)
         eps = np.asarray(frame["grid"]["gas_fraction"])
         h = float(np.atleast_1d(frame["grid"]["spacing"])[-1])
         top = bed_height(frame["position"], frame["radius"])
-        below = eps[..., : max(1, int(math.ceil(top / h)))]
-        fractions.append(float(np.mean(below > BUBBLE_THRESHOLD)))
-        found = bubbles.find(eps, h, BUBBLE_THRESHOLD, periodic)
-        inside = found.centroid[:, 2] < top
-        counts.append(int(inside.sum()))
-        volumes.extend(found.volume[inside])
-    return {"bubble_fraction": float(np.mean(fractions)),
-            "bed_bubble_count": float(np.mean(counts)),
-            "bed_bubble_volume": float(np.mean(volumes)) if volumes else math.nan}
+        fractions.append(float(np.mean(eps[..., : max(1, int(math.ceil(top / h)))]
+                                       > BUBBLE_THRESHOLD)))
+    return float(np.mean(fractions))
 
 
 def observe(record: pathlib.Path, average_from: float, observables: dict) -> dict:
     m = report.measure(record, average_from, BUBBLE_THRESHOLD)
-    m.update({k: {"mean": v} for k, v in frame_statistics(record, average_from).items()})
+    m["bubble_fraction"] = {"mean": bubble_fraction(record, average_from)}
     return {"wall_s_per_simulated_s": m["wall_seconds_per_simulated_second"],
             **{key: m[key]["mean"] for key in observables}}
 

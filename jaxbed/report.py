@@ -38,11 +38,11 @@ def _average(values) -> dict:
 
 def _pooled(totals, counts) -> dict:
     """The mean of samples pooled over frames from each frame's sum and count
-    (`ratio_average`), as a plain dict (NaN with no or one sample)."""
-    if np.sum(counts) < 2:
-        return {"mean": math.nan if np.sum(counts) == 0 else float(np.sum(totals)),
-                "error": math.nan, "samples": int(np.sum(counts)), "block": 0,
-                "independent": False}
+    (`ratio_average`), as a plain dict (its error NaN with fewer than two samples or frames)."""
+    n = int(np.sum(counts))
+    if n < 2 or len(counts) < 2:
+        return {"mean": float(np.sum(totals)) / n if n else math.nan, "error": math.nan,
+                "samples": n, "block": 0, "independent": False}
     return dataclasses.asdict(ratio_average(totals, counts))
 
 
@@ -167,15 +167,27 @@ def _measure(fields: dict, average_from: float, threshold: float,
         out["pressure_drop"] = _average(fields["pressure_drop"][late])
         out["weight_per_area"] = float(fields["weight_per_area"])
         periodic = (bool(fields["periodic_x"]), False, False)
-        found = [bubbles.central(bubbles.find(np.asarray(eps, dtype=float),
-                                              float(fields["cell_size"]), threshold, periodic))
-                 for eps in fields["gas_fraction"][kept]]
+        every = [bubbles.find(np.asarray(eps, dtype=float), float(fields["cell_size"]),
+                              threshold, periodic) for eps in fields["gas_fraction"][kept]]
+        found = [bubbles.central(b) for b in every]
         out.update(_bubbles(found, times[kept], sample_height))
+        out.update(_bed_bubbles(every, fields["bed_height"][kept]))
         if "inlet_velocity" in fields and np.ptp(fields["inlet_velocity"][late]) > 0:
             out["ramp"] = _ramp(t[late], fields["inlet_velocity"][late],
                                 fields["pressure_drop"][late], times[kept],
                                 [len(b) for b in found], out["weight_per_area"])
     return out
+
+
+def _bed_bubbles(every: list, heights) -> dict:
+    """The number per frame and mean volume of all the bubbles in the bed, those touching a
+    wall too (their centroid below the frame's bed height: the freeboard left out), for beds
+    too narrow for central bubbles."""
+    inside = [b.centroid[:, 2] < top for b, top in zip(every, heights)]
+    counts = [int(m.sum()) for m in inside]
+    return {"bed_bubble_count": _average(counts),
+            "bed_bubble_volume": _pooled([b.volume[m].sum() for b, m in zip(every, inside)],
+                                         counts)}
 
 
 def _weight_per_area(config: dict, radius) -> float:
@@ -233,13 +245,15 @@ def _force_ratio_pdf(counts, samples: int) -> dict:
 
 
 SCALARS = ("mean_coordination", "pressure_drop", "bed_height", "bubble_count", "bubble_volume",
-           "bubble_velocity", "velocity_at_height")
+           "bubble_velocity", "velocity_at_height", "bed_bubble_count", "bed_bubble_volume")
 RAMP_VELOCITIES = ("u_mf", "u_bubbling", "u_bubbles")  # m/s, of a ramped inlet (`_ramp`)
 LABELS = {"mean_coordination": "mean coordination", "pressure_drop": "pressure drop (Pa)",
           "bed_height": "bed height (m)", "bubble_count": "central bubbles per frame",
           "bubble_volume": "central bubble volume (m³)",
           "bubble_velocity": "central bubble rise velocity (m/s)",
           "velocity_at_height": "rise velocity at the sampling height (m/s)",
+          "bed_bubble_count": "bubbles in the bed per frame (walls too)",
+          "bed_bubble_volume": "bubble volume in the bed, walls too (m³)",
           "velocity_at_height_pdf": "rise velocity at the sampling height (m/s)",
           "coordination_pdf": "coordination number", "bubble_volume_pdf": "bubble volume (m³)",
           "bubble_velocity_pdf": "bubble rise velocity (m/s)",

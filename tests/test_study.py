@@ -352,3 +352,26 @@ def test_block_average_is_not_stopped_by_white_noise_over_a_slow_drift():
         x = rng.normal(size=n) + drift
         ratios.append(block_average(x).error / (np.std(x, ddof=1) / np.sqrt(n)))
     assert np.median(ratios) > 1.4
+
+
+def test_the_bubbles_in_the_bed_count_wall_bubbles_and_leave_out_the_freeboard(tmp_path):
+    """Exported fields of two synthetic frames (cells 0.5 mm, the bed 20 cells deep): two
+    central voids, one against a y wall and the freeboard above the bed. The central bubbles
+    are the two; the bubbles in the bed those and the wall one, not the freeboard."""
+    h, frames = 0.5e-3, 2
+    eps = np.full((frames, 2, 12, 30), 0.4)
+    eps[:, :, :, 22:] = 1.0  # the freeboard: touches both walls, above the bed
+    eps[:, :, 0:2, 10:12] = 0.95  # 8 cells against the wall y = 0
+    eps[0, :, 5:7, 5:7] = eps[1, :, 5:7, 6:8] = 0.95  # 8 cells, rising one cell a frame
+    eps[:, :, 8, 15] = 0.95  # 2 cells
+    series_time = np.array([1e-3, 2e-3])
+    np.savez(tmp_path / "fields.npz", times=series_time, gas_fraction=eps, cell_size=h,
+             bed_height=np.full(frames, 20 * h), series_time=series_time,
+             mean_coordination=np.ones(frames), pressure_drop=np.ones(frames),
+             weight_per_area=1.0, periodic_x=False)
+    m = report.measure_fields(tmp_path / "fields.npz")
+    assert m["bubble_count"]["mean"] == 2 and m["bed_bubble_count"]["mean"] == 3
+    assert m["bubble_volume"]["mean"] == pytest.approx(5 * h**3)
+    assert m["bed_bubble_volume"]["mean"] == pytest.approx(6 * h**3)
+    assert m["bed_bubble_volume"]["samples"] == 6
+    assert m["bubble_velocity"]["mean"] == pytest.approx(0.5 * h / 1e-3)  # (1 cell + 0) / 2
