@@ -115,8 +115,9 @@ def _fields(record: str | os.PathLike) -> dict:
     """What the measurements need of a record, as arrays (the keys of `export_fields`)."""
     meta = io.read_metadata(record)["config"]
     series, times = io.read_series(record), io.frame_times(record)
-    if "time" not in series:  # a run stopped before its first chunk was recorded
-        raise ValueError(f"{record}: no chunk recorded yet")
+    if "time" not in series or not len(times):  # stopped before its first chunk or frame
+        raise ValueError(f"{record}: no {'chunk' if 'time' not in series else 'frame'} "
+                         "recorded yet")
     frames = [io.read_frame(record, k) for k in range(len(times))]
     top = max(int(np.max(f["coordination"], initial=0)) for f in frames)
     out = {"times": times,
@@ -142,8 +143,8 @@ def _fields(record: str | os.PathLike) -> dict:
 
 def _measure(fields: dict, average_from: float, threshold: float,
              sample_height: float | None, source: str) -> dict:
-    """`measure` of the arrays `_fields` gives (or an export of them, which may lack the
-    coordination histograms, wall times and inlet velocities)."""
+    """`measure` of the arrays `_fields` gives (or an older export of them, which may lack
+    the coordination and force-ratio histograms, wall times and inlet velocities)."""
     t, times = fields["series_time"], fields["times"]
     late, kept = t >= average_from, times >= average_from
     if kept.sum() < 2 or late.sum() < 2:
