@@ -8,9 +8,9 @@ Two beds (`--bed`), each settled without gas for its `settle` s once per seed
   E = 3.16e6 Pa, 2 × 2 × 12 gas cells, U = 20 mm/s): the mean coordination, the pressure drop
   ΔP, the bed height and the fraction of frames' gas cells above the bubble threshold (ε > 0.8
   in the bed: the column is too narrow for central bubbles, so this is its bubble statistic);
-- `bubbling`, a bed that bubbles: the reduced bed of the studies (`bubbling.toml`: the paper's
-  slab and cells, walls at y) cut to 6 × 26 cells and 2 900 particles, at the demo's E: the
-  same four and the number per frame and mean volume of the bubbles in the bed (most touch a
+- `bubbling`, a bed that bubbles: the base scene of the `restitution_narrow` study, the reduced
+  bed of the studies (`bubbling.toml`: the paper's slab and cells, walls at y) cut to 6 × 26
+  cells and 2 900 particles, at the demo's E: the same four and the number per frame and mean volume of the bubbles in the bed (most touch a
   wall in a bed this narrow, so all are counted, the freeboard left out).
 
 Each configuration changes one setting of the default (`CONFIGS`); `reference` refines both
@@ -46,9 +46,9 @@ import numpy as np
 from benchmarks import common
 from jaxbed import io, report
 from jaxbed.analysis import bed_height
-from jaxbed.scenes import load_scene, with_settings
+from jaxbed.scenes import Scene, load_scene, with_settings
 from jaxbed.simulate import run_scene, settled_bed
-from jaxbed.study import AT_REST, Study
+from jaxbed.study import AT_REST, Study, load_study
 
 BUBBLE_THRESHOLD = 0.8
 # name: the settings that differ from the scene's defaults (N_c = 50, skin 2 µm, list skin
@@ -83,8 +83,8 @@ class Bed(NamedTuple):
     averaging times (s), the configurations run by default, its observables."""
 
     result: str  # the results' name (benchmarks/results/<result>.*) and run folder (out/<result>)
-    scene: str
-    settings: dict
+    source: str  # where `scene` comes from
+    scene: Scene
     settle: float
     t_end: float
     average_from: float
@@ -94,16 +94,14 @@ class Bed(NamedTuple):
 
 
 BEDS = {
-    "demo": Bed("bed_accuracy", "demo", {}, 0.02, 0.1, 0.04, tuple(CONFIGS), OBSERVABLES,
-                "Demo column"),
+    "demo": Bed("bed_accuracy", "demo", load_scene("demo"), 0.02, 0.1, 0.04, tuple(CONFIGS),
+                OBSERVABLES, "Demo column"),
     # The reduced bed of the studies cut to 6 x 26 cells: 2 900 particles settle about 8 cells
     # deep, E as the demo's, so Δt is the cheapest. Blown, the bed lifts as a plug that has
     # broken into bubbles by 0.05 s. The skins are left out (they cannot change the physics,
     # only which pairs are visited).
-    "bubbling": Bed("bed_accuracy_bubbling", "bubbling",
-                    {"particles.count": 2900, "box.ly": 1.08e-3, "box.lz": 4.68e-3,
-                     "material.youngs_modulus": 3.162e6},
-                    0.03, 0.1, 0.05,
+    "bubbling": Bed("bed_accuracy_bubbling", "the base scene of the restitution_narrow study",
+                    load_study("restitution_narrow").scene, 0.03, 0.1, 0.05,
                     ("reference", "default", "N_c = 25", "N_c = 35", "Δt_f = 4e-4 s",
                      "mixed precision", "point law (swept = false)"),
                     {**OBSERVABLES, **BUBBLES},
@@ -117,7 +115,7 @@ def _folder_name(config: str) -> str:
 
 
 def base_scene(bed: Bed, seed: int):
-    return with_settings(load_scene(bed.scene), {**bed.settings, "run.seed": seed})
+    return with_settings(bed.scene, {"run.seed": seed})
 
 
 def settled(bed: Bed, seed: int, out: pathlib.Path, settle: float) -> pathlib.Path:
@@ -276,7 +274,7 @@ def main(argv=None) -> None:
                 f"{k} {v:.4g}" for k, v in values[config, seed].items()), flush=True)
     rows = errors(values, configs, seeds, bed.observables)
     per_seed = [{"config": c, "seed": s, **values[c, s]} for c in configs for s in seeds]
-    settings = {"bed": args.bed, "scene": bed.scene, "scene_settings": bed.settings,
+    settings = {"bed": args.bed, "scene": bed.source,
                 "settle_s": settle, "t_end_s": t_end, "average_from_s": average_from,
                 "seeds": seeds, "bubble_threshold": BUBBLE_THRESHOLD,
                 "configs": {c: CONFIGS[c] for c in configs}}
