@@ -10,8 +10,9 @@ Two beds (`--bed`), each settled without gas for its `settle` s once per seed
   in the bed: the column is too narrow for central bubbles, so this is its bubble statistic);
 - `bubbling`, a bed that bubbles: the base scene of the `restitution_narrow` study, the reduced
   bed of the studies (`bubbling.toml`: the paper's slab and cells, walls at y) cut to 6 × 26
-  cells and 2 900 particles, at the demo's E: the same four and the number per frame and mean volume of the bubbles in the bed (most touch a
-  wall in a bed this narrow, so all are counted, the freeboard left out).
+  cells and 2 900 particles, at the demo's E: the same four and the number per frame and mean
+  volume of the bubbles in the bed (most touch a wall in a bed this narrow, so all are
+  counted, the freeboard left out).
 
 Each configuration changes one setting of the default (`CONFIGS`); `reference` refines both
 steps (N_c = 100, Δt_f = 1e-4 s). Every configuration runs from the same settled beds, so the
