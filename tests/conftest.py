@@ -1,20 +1,22 @@
-"""Shared test setup: XLA:CPU's backend at a lower optimisation level; import jaxbed first, so
-float64 is on before any test builds an array; the longest files first, so that the workers
-finish together; one compilation cache for the session's processes."""
+"""Shared test setup: XLA:CPU's backend without LLVM optimisation; import jaxbed first, so
+float64 is on before any test builds an array; the longest files first, each notebook on its
+own, so that the workers finish together; one compilation cache for the session's processes."""
 
 import os
 import shutil
 import tempfile
 
-# The tests compile far more than they run: XLA:CPU's LLVM backend at optimisation level 1
-# instead of its default 2 compiles faster (≈ 8 % less CPU for a coupled chunk's compilation
-# here, docs/facts.md) and every test passes as at level 2. (Level 0: 389 s, but then the rerun after a buffer
-# re-allocation and the run with ample buffers from the start, two programs, round apart by
-# 6e-9 over 1 ms of a falling pile, beyond `test_driver._same`.) Set before JAX starts; the
-# workers, notebook kernels and subprocesses inherit it; a developer's XLA_FLAGS naming it win.
+import pytest
+
+# The tests compile far more than they run: XLA:CPU's LLVM backend at optimisation level 0
+# instead of its default 2 compiles faster (the suite 997 -> 817 s, 1877 -> 1489 core-s here,
+# docs/facts.md 'Kernel speed on XLA:CPU'). The code it makes runs slower,
+# so the notebook that runs more than it compiles gets level 1 (tests/test_notebooks.py). Set
+# before JAX starts; the workers, notebook kernels and subprocesses inherit it; a developer's
+# XLA_FLAGS naming it win.
 OPTIMISATION = "--xla_backend_optimization_level"
 if OPTIMISATION not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {OPTIMISATION}=1".strip()
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {OPTIMISATION}=0".strip()
 
 import jaxbed  # noqa: E402, F401
 
@@ -35,14 +37,24 @@ def pytest_unconfigure(config):
     if getattr(config, "_jaxbed_cache", None):
         shutil.rmtree(config._jaxbed_cache, ignore_errors=True)
 
-# pytest-xdist (--dist loadfile) hands whole files to the workers in collection order: a long
-# file collected last runs alone while the other worker idles. These take longest here
-# (mostly XLA compilation); the others keep their order after them.
-LONGEST_FIRST = ("test_notebooks.py", "test_study.py", "test_coupled.py", "test_ensemble.py",
-                 "test_gradients.py", "test_driver.py", "test_simulate.py", "test_model.py",
-                 "test_collision.py", "test_dem.py")
+# pytest-xdist (--dist loadgroup, --no-loadscope-reorder) hands whole groups to the workers in
+# collection order: a long group collected last runs alone while the other worker idles. A
+# group is a test file (its module fixtures share their compiled engines), or one notebook
+# (each runs in its own kernel). These take longest here (mostly XLA compilation); the others
+# keep their order after them.
+LONGEST_FIRST = ("05_differentiable_beds.ipynb", "test_coupled.py", "test_ensemble.py",
+                 "test_driver.py", "test_calibrate.py", "test_study.py", "test_dem.py",
+                 "01_single_collisions.ipynb", "test_collision.py", "02_fluidized_bed.ipynb",
+                 "test_gas.py", "test_model.py", "test_simulate.py", "test_lammps_parity.py")
+
+
+def _group(item) -> str:
+    notebook = item.callspec.params.get("path") if hasattr(item, "callspec") else None
+    return notebook.name if item.path.name == "test_notebooks.py" else item.path.name
 
 
 def pytest_collection_modifyitems(items):
     rank = {name: k for k, name in enumerate(LONGEST_FIRST)}
-    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable within a file
+    for item in items:
+        item.add_marker(pytest.mark.xdist_group(_group(item)))
+    items.sort(key=lambda item: rank.get(_group(item), len(rank)))  # stable within a group

@@ -40,10 +40,11 @@ def pile():
 
 
 def _same(a, b):
-    """Equal up to rounding: different compiled programs may fuse (and round) differently, and a
-    dropped or duplicated contact would show at the 1e-3 level. On this machine they are equal."""
+    """Equal up to rounding: different compiled programs may fuse (and round) differently, and
+    the pile's collisions amplify it (6e-9 relative after 1 ms, compiled without LLVM
+    optimisation); a dropped or duplicated contact shows at the 1e-3 level."""
     a, b = np.asarray(a), np.asarray(b)
-    np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-11 * np.max(np.abs(b)))
+    np.testing.assert_allclose(a, b, rtol=1e-7, atol=1e-7 * np.max(np.abs(b)))
 
 
 def _springs(state):

@@ -1,6 +1,6 @@
 """Ensembles: B members in one vmapped chunk equal B runs one by one; a failing member is
 named and dropped while the others go on; the member axis sharded over two devices gives the
-same members (a subprocess with two XLA host devices)."""
+same members (a subprocess with two XLA host devices; marked slow)."""
 
 import dataclasses
 import os
@@ -95,7 +95,8 @@ def test_a_failing_member_is_named_and_the_others_go_on(bed):
 
 SHARDED = textwrap.dedent("""
     import os, sys
-    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+    flags = os.environ.get("XLA_FLAGS", "")  # the suite's, and two devices
+    os.environ["XLA_FLAGS"] = flags + " --xla_force_host_platform_device_count=2"
     sys.path.insert(0, {tests!r})
     import jax, numpy as np
     from jaxbed import ensemble
@@ -118,6 +119,7 @@ def _sharded_against(devices):
                                  devices=devices)
 
 
+@pytest.mark.slow  # ≈ 65 s here, mostly a second process compiling; CI shards in notebook 05
 def test_the_member_axis_shards_over_two_devices(tmp_path):
     """A subprocess with two XLA host devices runs the ensemble sharded (three members, padded
     to four); this process, with one device, runs it batched: the members agree."""
