@@ -28,16 +28,16 @@ CELL = 0.18e-3
 U = 0.02  # m/s, ≈ 6 u_mf of these particles (Ergun, ε_mf ≈ 0.45)
 
 
-def _fluidized(count: int, column: int, height: int, t_end: float):
+def _fluidized(count: int, column: int, height: int, t_end: float, steps_per_period: int = 50):
     """`count` soft (E = 1e4 Pa), frictionless, non-adhesive spheres of Table 1 size in
-    2 × `column` × `height` gas cells, blown at U for `t_end` s."""
+    2 × `column` × `height` gas cells, blown at U for `t_end` s, N_c = `steps_per_period`."""
     return scene_from_dict({
         "name": "fluidized",
         "material": {"youngs_modulus": 1e4, "work_of_adhesion": 0.0},
         "particles": {"count": count},
         "box": {"lx": 2 * CELL, "ly": column * CELL, "lz": height * CELL},
         "contact": {"adhesion": "none", "friction": False},
-        "dem": {"steps_per_period": 50},
+        "dem": {"steps_per_period": steps_per_period},
         "run": {"t_end": t_end, "frame_interval": 2.5e-3},
         "gas": {"periodic_x": True, "inlet": {"velocity": U}},
     })
@@ -45,7 +45,9 @@ def _fluidized(count: int, column: int, height: int, t_end: float):
 
 COLUMN = 2  # gas cells across y
 T_END, T_AVERAGE = 0.12, 0.04  # s: ΔP is averaged over [T_AVERAGE, T_END]
-SCENE = _fluidized(300, COLUMN, 12, T_END)
+# N_c = 20: ΔP carries the gas, not the contacts (−4.7 % of the weight against −4.8 % at
+# N_c = 50, 2026-12-18) in 2.5× fewer steps (the module's bed 121 → ≈ 70 s here)
+SCENE = _fluidized(300, COLUMN, 12, T_END, steps_per_period=20)
 
 
 @pytest.fixture(scope="module")
