@@ -46,7 +46,8 @@ def _fluidized(count: int, column: int, height: int, t_end: float, steps_per_per
 COLUMN = 2  # gas cells across y
 T_END, T_AVERAGE = 0.12, 0.04  # s: ΔP is averaged over [T_AVERAGE, T_END]
 # N_c = 20: ΔP carries the gas, not the contacts (−4.7 % of the weight against −4.8 % at
-# N_c = 50, 2026-12-18) in 2.5× fewer steps (the module's bed 121 → ≈ 70 s here)
+# N_c = 50, 2026-12-18) in 2.5× fewer steps (the module's bed 121 → 102 s here, the latter
+# beside a study run)
 SCENE = _fluidized(300, COLUMN, 12, T_END, steps_per_period=20)
 
 
