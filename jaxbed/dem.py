@@ -386,8 +386,10 @@ def make_dem_steps(config: DEMConfig, fns: neighbors.NeighborFns, member_axis: s
     """steps(state, material, wall_material, n, external=None) -> (state, StepInfo over the
     steps): `n` (traced) steps of `make_dem_step`, the same rebuilds at the same steps. The
     rebuild test is the condition of an inner `while_loop` whose body is the bare `advance`, and
-    `refresh` and one step run between inner loops: a `lax.cond` in every step would copy the lists and
-    springs each step (≈ 20 % of the step on XLA:CPU). Forward only (reverse-mode AD needs the
+    each inner loop starts from a `refresh`: a `lax.cond` in every step would copy the lists and
+    springs each step (≈ 20 % of the step on XLA:CPU). The step is in the program once (the
+    demo's chunk: 11.7k → 8.6k StableHLO lines, 4.3 → 3.3 s to compile at LLVM level 0, as
+    the first step after a refresh is the inner loop's own). Forward only (reverse-mode AD needs the
     scan of `make_dem_step`). `member_axis`: for a batch under `vmap` (`make_refresh`).
     `near_only`: the contact law on the near slots only (`make_pair_sums`; the same forces to
     round-off), for fluidized beds, where few slots touch."""
@@ -397,14 +399,14 @@ def make_dem_steps(config: DEMConfig, fns: neighbors.NeighborFns, member_axis: s
     def steps(state: ParticleState, material: Material, wall_material: Material | None, n,
               external: ExternalForce | None = None):
         def inner(carry):
-            state, k, info = carry
+            state, k, info, _ = carry
             state, step_info = advance(state, material, wall_material, external)
-            return state, k + 1, merge_info(info, step_info)
+            return state, k + 1, merge_info(info, step_info), False
 
-        def outer(carry):  # a step right after each refresh: progress even if it rebuilds
-            state, k, info = inner((refresh(carry[0]),) + carry[1:])  # at every step (skin < sweep)
-            return jax.lax.while_loop(lambda c: (c[1] < n) & ~needs(c[0]), inner,
-                                      (state, k, info))
+        def outer(carry):  # the first step after a refresh runs whatever `needs` says: progress
+            state, k, info = carry  # even if it rebuilds at every step (skin < sweep)
+            return jax.lax.while_loop(lambda c: (c[1] < n) & (c[3] | ~needs(c[0])), inner,
+                                      (refresh(state), k, info, True))[:3]
 
         state, _, info = jax.lax.while_loop(lambda c: c[1] < n, outer,
                                             (state, jnp.zeros((), jnp.int32), no_steps_info()))
