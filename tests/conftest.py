@@ -2,6 +2,7 @@
 float64 is on before any test builds an array; the longest files first, each notebook on its
 own, so that the workers finish together; one compilation cache for the session's processes."""
 
+import contextlib
 import os
 import shutil
 import tempfile
@@ -19,6 +20,7 @@ if OPTIMISATION not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {OPTIMISATION}=0".strip()
 
 import jaxbed  # noqa: E402, F401
+from jaxbed import engine  # noqa: E402
 
 # The suite's time is mostly XLA compilation, and its processes (the two workers, the notebooks'
 # kernels, the subprocesses) compile some of the same programs: a persistent cache for this
@@ -36,6 +38,25 @@ def pytest_configure(config):
 def pytest_unconfigure(config):
     if getattr(config, "_jaxbed_cache", None):
         shutil.rmtree(config._jaxbed_cache, ignore_errors=True)
+
+
+
+@contextlib.contextmanager
+def _optimised():
+    """The engines built inside compile at LLVM level 1 (`engine.CPU_COMPILER_OPTIONS`): their
+    code runs about 5× faster than level 0's (the demo's chunk: 1.1 s against 5.9 s for ten gas
+    steps) for 1.4 s more compile (4.8 s against 3.4 s)."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setitem(engine.CPU_COMPILER_OPTIONS, OPTIMISATION.lstrip("-"), 1)
+        yield
+
+
+@pytest.fixture(scope="session")
+def optimised():
+    """`with optimised():` around a run that runs more than it compiles (the tests' beds that
+    run for seconds)."""
+    return _optimised
+
 
 # pytest-xdist (--dist loadgroup, --no-loadscope-reorder) hands whole groups to the workers in
 # collection order: a long group collected last runs alone while the other worker idles. A

@@ -47,14 +47,16 @@ COLUMN = 2  # gas cells across y
 T_END, T_AVERAGE = 0.12, 0.04  # s: ΔP is averaged over [T_AVERAGE, T_END]
 # N_c = 20: ΔP carries the gas, not the contacts (−4.7 % of the weight against −4.8 % at
 # N_c = 50, 2026-12-18) in 2.5× fewer steps (the module's bed 121 → 102 s here, the latter
-# beside a study run)
+# beside a study run); its engine compiled at LLVM level 1, as it runs more than it compiles
+# (48 → 29 s, 2026-12-23)
 SCENE = _fluidized(300, COLUMN, 12, T_END, steps_per_period=20)
 
 
 @pytest.fixture(scope="module")
-def bed(tmp_path_factory):
+def bed(tmp_path_factory, optimised):
     out = tmp_path_factory.mktemp("fluidized")
-    h5, xdmf, checkpoint = simulate.run_scene(SCENE, out, progress=False)
+    with optimised():
+        h5, xdmf, checkpoint = simulate.run_scene(SCENE, out, progress=False)
     return dict(h5=h5, xdmf=xdmf, checkpoint=checkpoint, series=io.read_series(h5))
 
 
