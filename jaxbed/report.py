@@ -295,22 +295,24 @@ def _member_row(out_dir: Path, member: dict, plan: dict, threshold: float) -> di
     record = folder / f"{name}.h5"
     row = {"name": name, "settings": member["settings"],
            "finished": (folder / f"{name}_final.h5").exists()}
-    if not record.exists():
-        fields = out_dir / f"{name}_fields.npz"
-        if not fields.exists():
+    source, measured = record, measure
+    if record.exists():
+        state = "finished" if row["finished"] else "running or interrupted"
+    else:
+        source, measured = out_dir / f"{name}_fields.npz", measure_fields
+        if not source.exists():
             return {**row, "status": "not run"}
-        with np.load(fields) as data:
+        with np.load(source) as data:
             finished = bool(data["finished"]) if "finished" in data else None
+        row["finished"] = bool(finished)
         state = {True: "finished", False: "running or interrupted", None: "measured"}[finished]
-        return {**row, "finished": bool(finished), "status": f"{state} (from its exported fields)",
-                "measures": measure_fields(fields, plan["average_from"], threshold,
-                                           plan["sample_height"])}
+        state += " (from its exported fields)"
     try:
-        return {**row, "status": "finished" if row["finished"] else "running or interrupted",
-                "measures": measure(record, plan["average_from"], threshold,
-                                    plan["sample_height"])}
+        return {**row, "status": state,
+                "measures": measured(source, plan["average_from"], threshold,
+                                     plan["sample_height"])}
     except ValueError as err:
-        return {**row, "status": f"not measurable yet: {err}"}
+        return {**row, "status": f"{state}, not measurable yet: {err}"}
 
 
 def _write_summary(rows: list[dict], varied: list[str], path: Path) -> Path:

@@ -268,8 +268,35 @@ def test_the_report_lists_a_member_stopped_before_its_first_chunk(ran, tmp_path)
     report.study_report(folder)
     rows = json.loads((folder / "report.json").read_text())["members"]
     record = member.scene.record_path(folder / member.name)
-    assert rows[1]["status"] == f"not measurable yet: {record}: no chunk recorded yet"
+    assert rows[1]["status"] == ("running or interrupted, not measurable yet: "
+                                 f"{record}: no chunk recorded yet")
     assert "measures" not in rows[1] and "measures" in rows[0]
+
+
+def test_the_report_lists_an_exported_member_that_has_not_reached_its_average(ran, tmp_path):
+    """The export of a running study: a member's fields end before `average_from` (its frames
+    and chunks cut there); the report lists it without measures, as for a record."""
+    study, out, _ = ran
+    folder = tmp_path / "kept"
+    report.export_study(out, folder)
+    path = folder / "tiny-01_fields.npz"
+    with np.load(path) as data:
+        fields = dict(data)
+    frames = fields["times"] < study.average_from
+    chunks = fields["series_time"] < study.average_from
+    for key in ("times", "bed_height", "coordination_histogram", "gas_fraction",
+                "force_ratio_histogram", "force_ratio_samples"):
+        fields[key] = fields[key][frames]
+    for key in ("series_time", "mean_coordination", "wall_seconds", "pressure_drop",
+                "inlet_velocity"):
+        fields[key] = fields[key][chunks]
+    np.savez(path, **{**fields, "finished": np.array(False)})
+    report.study_report(folder)
+    rows = json.loads((folder / "report.json").read_text())["members"]
+    assert rows[1]["status"] == ("running or interrupted (from its exported fields), not "
+                                 f"measurable yet: {path}: fewer than two frames after t = "
+                                 f"{study.average_from} s")
+    assert "measures" not in rows[1] and all("measures" in rows[k] for k in (0, 2, 3))
 
 
 @pytest.mark.parametrize("change, replacement", [
