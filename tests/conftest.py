@@ -40,7 +40,6 @@ def pytest_unconfigure(config):
         shutil.rmtree(config._jaxbed_cache, ignore_errors=True)
 
 
-
 @contextlib.contextmanager
 def _optimised():
     """The engines built inside compile at LLVM level 1 (`engine.CPU_COMPILER_OPTIONS`): their
