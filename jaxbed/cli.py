@@ -239,8 +239,7 @@ def _study(args) -> int:
     else:
         _check_out(args.out)
         study = load_study(args.study)
-        print(f"study {study.name}: {len(study.members())} members of scene "
-              f"{study.scene.name}; each: {summary(study.members()[0].scene)}", file=sys.stderr)
+        _print_study_plan(study, args.members)
         from jaxbed.study import run_study
 
         written = run_study(study, args.out, members=args.members, batched=args.batched)
@@ -251,6 +250,20 @@ def _study(args) -> int:
     for path in written:
         print(path)
     return 0
+
+
+def _print_study_plan(study, members) -> None:
+    """What `jaxbed study run` will run: each chosen member's values and `summary` (members
+    differ in Δt, and so in cost, where they vary the modulus)."""
+    from jaxbed.study import member_names
+
+    names = member_names(study, members)
+    print(f"study {study.name}: {len(study.members())} members of scene {study.scene.name}, "
+          f"{len(names)} to run", file=sys.stderr)
+    for member in study.members():
+        if member.name in names:
+            values = ", ".join(f"{key} = {value}" for key, value in member.settings.items())
+            print(f"  {member.name} ({values}): {summary(member.scene)}", file=sys.stderr)
 
 
 def _studies(_args) -> int:

@@ -150,7 +150,7 @@ def run_study(study: Study, out_dir: str | Path, progress: bool = True,
     run."""
     from jaxbed.simulate import run_scene, settled_bed
 
-    chosen = _chosen(study, members)
+    chosen = set(member_names(study, members))
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     _write_plan(study, out_dir)
@@ -247,11 +247,12 @@ def _run_batch(group: list[Member], out_dir: Path, progress: bool) -> None:
         raise error
 
 
-def _chosen(study: Study, members: Sequence[int | str] | None) -> set[str]:
-    """The names of the `members` (indices or names) of `study`; all of them for None."""
+def member_names(study: Study, members: Sequence[int | str] | None) -> list[str]:
+    """The names of the `members` (indices or names) of `study`, in the study's order; all of
+    them for None."""
     names = [m.name for m in study.members()]
     if members is None:
-        return set(names)
+        return names
     chosen = set()
     for member in members:
         name = names[member] if isinstance(member, int) and 0 <= member < len(names) else member
@@ -259,7 +260,7 @@ def _chosen(study: Study, members: Sequence[int | str] | None) -> set[str]:
             raise SceneError(f"study {study.name} has no member {member!r}: its members are "
                              f"0 … {len(names) - 1}, {names[0]} … {names[-1]}")
         chosen.add(name)
-    return chosen
+    return [name for name in names if name in chosen]
 
 
 def _has_checkpoint(folder: Path, name: str) -> bool:

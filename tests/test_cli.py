@@ -167,7 +167,22 @@ def test_cli_study_runs_the_study_then_reports(monkeypatch, tmp_path, capsys):
                      ("report", tmp_path), ("export", tmp_path, tmp_path / "kept"),
                      ("run", "restitution", tmp_path, [1, "restitution-03"], False),
                      ("run", "restitution", tmp_path, None, True)]
-    assert "study restitution: 4 members of scene bubbling" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "study restitution: 4 members of scene bubbling, 4 to run" in err
+    assert "study restitution: 4 members of scene bubbling, 2 to run" in err
+    assert "  restitution-01 (material.restitution = 0.7): 7600 particles" in err
+    assert err.count("restitution-00 (") == 2  # in the two runs of all members only
+
+
+def test_cli_study_run_prints_each_members_timestep(tmp_path, monkeypatch, capsys):
+    """Members that vary the modulus differ in Δt (∝ E^-2/5), and `study run` says so."""
+    monkeypatch.setattr("jaxbed.study.run_study", lambda *args, **kwargs: [])
+    assert cli.main(["study", "run", "elastic_modulus", "--out", str(tmp_path),
+                     "--members", "0,1,elastic_modulus-04"]) == 0
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 4 and lines[0].endswith("3 to run")
+    dts = [float(line.split("Δt ≈ ")[1].split(" s")[0]) for line in lines[1:]]
+    assert dts[0] == dts[1] and dts[2] < 0.5 * dts[0]  # 3.16e7, 3.16e7 and 3.16e8 Pa
 
 
 def test_cli_bad_study_is_one_line_and_nonzero(tmp_path, capsys):
