@@ -233,7 +233,8 @@ def plot_study_pdfs(rows: list[dict], key: str, xlabel: str, path: Path, title: 
 def plot_study_ramps(rows: list[dict], path: Path, title: str = "") -> Path:
     """Fig. 9 of a study: ΔP over the weight per area against U, one line per member with a
     ramped inlet (`measures["ramp"]` of `jaxbed.report.measure`), and its u_mf (dashed), the
-    onset of ΔP fluctuations (dotted) and of steady central bubbles (dash-dot) where found."""
+    onset of ΔP fluctuations (dotted), of steady central bubbles (dash-dot) and of steady
+    bubbles in the bed, wall-touching ones too (dash-dot-dot), where found."""
     fig = Figure(figsize=(6, 4))
     ax = fig.subplots()
     for k, row in enumerate(r for r in rows if "ramp" in r["measures"]):
@@ -241,14 +242,15 @@ def plot_study_ramps(rows: list[dict], path: Path, title: str = "") -> Path:
         u = np.asarray(ramp["u"]) * 1e3
         ax.plot(u, np.asarray(ramp["pressure_drop"]) / row["measures"]["weight_per_area"],
                 lw=0.7, color=colour, label=_member_label(row))
-        for key, style in (("u_mf", "--"), ("u_bubbling", ":"), ("u_bubbles", "-.")):
+        for key, style in (("u_mf", "--"), ("u_bubbling", ":"), ("u_bubbles", "-."),
+                           ("u_bed_bubbles", (0, (6, 2, 1, 2, 1, 2)))):
             if np.isfinite(ramp.get(key, np.nan)):
                 ax.axvline(ramp[key] * 1e3, color=colour, ls=style, lw=1.0)
     ax.axhline(1.0, color="0.5", lw=0.6)
     ax.set_xlabel("superficial inlet velocity U (mm/s)")
     ax.set_ylabel("ΔP / (weight per area)")
-    ax.set_title(f"{title}\nu_mf dashed, ΔP fluctuations dotted, steady bubbles dash-dot",
-                 fontsize=9)
+    ax.set_title(f"{title}\nu_mf dashed, ΔP fluctuations dotted, steady central bubbles "
+                 "dash-dot, steady bubbles in the bed dash-dot-dot", fontsize=8)
     ax.grid(alpha=0.3)
     if ax.lines:
         ax.legend(fontsize=7)

@@ -171,20 +171,21 @@ def _measure(fields: dict, average_from: float, threshold: float,
         every = [bubbles.find(np.asarray(eps, dtype=float), float(fields["cell_size"]),
                               threshold, periodic) for eps in fields["gas_fraction"][kept]]
         found = [bubbles.central(b) for b in every]
+        inside = [b.centroid[:, 2] < top for b, top in zip(every, fields["bed_height"][kept])]
         out.update(_bubbles(found, times[kept], sample_height))
-        out.update(_bed_bubbles(every, fields["bed_height"][kept]))
+        out.update(_bed_bubbles(every, inside))
         if "inlet_velocity" in fields and np.ptp(fields["inlet_velocity"][late]) > 0:
             out["ramp"] = _ramp(t[late], fields["inlet_velocity"][late],
                                 fields["pressure_drop"][late], times[kept],
-                                [len(b) for b in found], out["weight_per_area"])
+                                [len(b) for b in found], [int(m.sum()) for m in inside],
+                                out["weight_per_area"])
     return out
 
 
-def _bed_bubbles(every: list, heights) -> dict:
+def _bed_bubbles(every: list, inside: list) -> dict:
     """The number per frame and mean volume of all the bubbles in the bed, those touching a
-    wall too (their centroid below the frame's bed height: the freeboard left out), for beds
-    too narrow for central bubbles."""
-    inside = [b.centroid[:, 2] < top for b, top in zip(every, heights)]
+    wall too (`inside`: their centroid below the frame's bed height, the freeboard left out),
+    for beds too narrow for central bubbles."""
     counts = [int(m.sum()) for m in inside]
     return {"bed_bubble_count": _average(counts),
             "bed_bubble_volume": _pooled([b.volume[m].sum() for b, m in zip(every, inside)],
@@ -219,13 +220,18 @@ def _bubbles(found: list, times, height: float | None) -> dict:
     return out
 
 
-def _ramp(t, u, dp, frame_times, bubble_counts, weight_per_area: float) -> dict:
+def _ramp(t, u, dp, frame_times, bubble_counts, bed_bubble_counts,
+          weight_per_area: float) -> dict:
     """Fig. 9 off a ramped inlet: the chunks' ΔP `dp` (Pa) against U `u` (m/s) at times `t`,
     the fit of `minimum_fluidization` (u_mf, plateau, the onset of ΔP fluctuations;
-    `fit_error` where the ramp has no fixed-bed branch to fit) and `u_bubbles`, the U from
-    which central bubbles are seen in five frames in a row (`bubbling_onset`)."""
+    `fit_error` where the ramp has no fixed-bed branch to fit), `u_bubbles`, the U from
+    which central bubbles are seen in five frames in a row (`bubbling_onset`), and
+    `u_bed_bubbles`, the same of the bubbles in the bed, wall-touching ones too (for beds too
+    narrow for central bubbles)."""
+    u_frames = np.interp(frame_times, t, u)
     out = {"u": u.tolist(), "pressure_drop": dp.tolist(),
-           "u_bubbles": bubbling_onset(np.interp(frame_times, t, u), bubble_counts)}
+           "u_bubbles": bubbling_onset(u_frames, bubble_counts),
+           "u_bed_bubbles": bubbling_onset(u_frames, bed_bubble_counts)}
     try:
         fit = minimum_fluidization(u, dp, weight_per_area)
     except ValueError as err:
@@ -247,7 +253,7 @@ def _force_ratio_pdf(counts, samples: int) -> dict:
 
 SCALARS = ("mean_coordination", "pressure_drop", "bed_height", "bubble_count", "bubble_volume",
            "bubble_velocity", "velocity_at_height", "bed_bubble_count", "bed_bubble_volume")
-RAMP_VELOCITIES = ("u_mf", "u_bubbling", "u_bubbles")  # m/s, of a ramped inlet (`_ramp`)
+RAMP_VELOCITIES = ("u_mf", "u_bubbling", "u_bubbles", "u_bed_bubbles")  # m/s, `_ramp`
 LABELS = {"mean_coordination": "mean coordination", "pressure_drop": "pressure drop (Pa)",
           "bed_height": "bed height (m)", "bubble_count": "central bubbles per frame",
           "bubble_volume": "central bubble volume (m³)",

@@ -254,8 +254,10 @@ def test_the_report_reads_u_mf_and_the_bubbling_onsets_off_a_ramped_member(ran, 
     counts = report.measure(out / "tiny-01" / "tiny-01.h5", study.average_from)["bubble_count"]
     assert counts["samples"] == late_frames.sum()
     assert ramp["u_bubbles"] in u_frames[late_frames] or np.isnan(ramp["u_bubbles"])
+    assert ramp["u_bed_bubbles"] in u_frames[late_frames] or np.isnan(ramp["u_bed_bubbles"])
     lines = (folder / "summary.csv").read_text().splitlines()
-    assert lines[0].endswith("u_mf,u_bubbling,u_bubbles") and lines[1].endswith(",,,")
+    assert lines[0].endswith("u_mf,u_bubbling,u_bubbles,u_bed_bubbles")
+    assert lines[1].endswith(",,,,")
 
 
 def test_the_report_lists_a_member_stopped_before_its_first_chunk(ran, tmp_path):
