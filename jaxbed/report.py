@@ -224,12 +224,13 @@ def _ramp(t, u, dp, frame_times, bubble_counts, bed_bubble_counts,
           weight_per_area: float) -> dict:
     """Fig. 9 off a ramped inlet: the chunks' ΔP `dp` (Pa) against U `u` (m/s) at times `t`,
     the fit of `minimum_fluidization` (u_mf, plateau, the onset of ΔP fluctuations;
-    `fit_error` where the ramp has no fixed-bed branch to fit), `u_bubbles`, the U from
-    which central bubbles are seen in five frames in a row (`bubbling_onset`), and
-    `u_bed_bubbles`, the same of the bubbles in the bed, wall-touching ones too (for beds too
-    narrow for central bubbles)."""
+    `fit_error` where the ramp has no fixed-bed branch to fit), the frames' U and bubble
+    counts, `u_bubbles`, the U from which central bubbles are seen in five frames in a row
+    (`bubbling_onset`), and `u_bed_bubbles`, the same of the bubbles in the bed,
+    wall-touching ones too (for beds too narrow for central bubbles)."""
     u_frames = np.interp(frame_times, t, u)
-    out = {"u": u.tolist(), "pressure_drop": dp.tolist(),
+    out = {"u": u.tolist(), "pressure_drop": dp.tolist(), "frame_u": u_frames.tolist(),
+           "bubble_counts": list(bubble_counts), "bed_bubble_counts": list(bed_bubble_counts),
            "u_bubbles": bubbling_onset(u_frames, bubble_counts),
            "u_bed_bubbles": bubbling_onset(u_frames, bed_bubble_counts)}
     try:
