@@ -178,7 +178,7 @@ def _measure(fields: dict, average_from: float, threshold: float,
             out["ramp"] = _ramp(t[late], fields["inlet_velocity"][late],
                                 fields["pressure_drop"][late], times[kept],
                                 [len(b) for b in found], [int(m.sum()) for m in inside],
-                                out["weight_per_area"])
+                                fields["bed_height"][kept], out["weight_per_area"])
     return out
 
 
@@ -220,17 +220,19 @@ def _bubbles(found: list, times, height: float | None) -> dict:
     return out
 
 
-def _ramp(t, u, dp, frame_times, bubble_counts, bed_bubble_counts,
+def _ramp(t, u, dp, frame_times, bubble_counts, bed_bubble_counts, bed_heights,
           weight_per_area: float) -> dict:
     """Fig. 9 off a ramped inlet: the chunks' ΔP `dp` (Pa) against U `u` (m/s) at times `t`,
     the fit of `minimum_fluidization` (u_mf, plateau, the onset of ΔP fluctuations;
-    `fit_error` where the ramp has no fixed-bed branch to fit), the frames' U and bubble
-    counts, `u_bubbles`, the U from which central bubbles are seen in five frames in a row
-    (`bubbling_onset`), and `u_bed_bubbles`, the same of the bubbles in the bed,
-    wall-touching ones too (for beds too narrow for central bubbles)."""
+    `fit_error` where the ramp has no fixed-bed branch to fit), the frames' U, bubble counts
+    and bed heights (the bed's expansion), `u_bubbles`, the U from which central bubbles are
+    seen in five frames in a row (`bubbling_onset`), and `u_bed_bubbles`, the same of the
+    bubbles in the bed, wall-touching ones too (for beds too narrow for central bubbles)."""
     u_frames = np.interp(frame_times, t, u)
     out = {"u": u.tolist(), "pressure_drop": dp.tolist(), "frame_u": u_frames.tolist(),
-           "bubble_counts": list(bubble_counts), "bed_bubble_counts": list(bed_bubble_counts),
+           "frame_bubble_counts": list(bubble_counts),
+           "frame_bed_bubble_counts": list(bed_bubble_counts),
+           "frame_bed_height": np.asarray(bed_heights, dtype=float).tolist(),
            "u_bubbles": bubbling_onset(u_frames, bubble_counts),
            "u_bed_bubbles": bubbling_onset(u_frames, bed_bubble_counts)}
     try:

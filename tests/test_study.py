@@ -251,13 +251,15 @@ def test_the_report_reads_u_mf_and_the_bubbling_onsets_off_a_ramped_member(ran, 
         assert ramp["u_mf"] == fit.u_mf or np.isnan(fit.u_mf) and np.isnan(ramp["u_mf"])
     u_frames = np.interp(io.frame_times(record), series["time"], series["inlet_velocity"])
     late_frames = io.frame_times(record) >= study.average_from
-    counts = report.measure(out / "tiny-01" / "tiny-01.h5", study.average_from)["bubble_count"]
+    measured = report.measure(out / "tiny-01" / "tiny-01.h5", study.average_from)
+    counts = measured["bubble_count"]
     assert counts["samples"] == late_frames.sum()
     assert ramp["u_bubbles"] in u_frames[late_frames] or np.isnan(ramp["u_bubbles"])
     assert ramp["u_bed_bubbles"] in u_frames[late_frames] or np.isnan(ramp["u_bed_bubbles"])
     np.testing.assert_allclose(ramp["frame_u"], u_frames[late_frames])
-    assert np.mean(ramp["bubble_counts"]) == pytest.approx(counts["mean"])
-    assert len(ramp["bed_bubble_counts"]) == late_frames.sum()
+    assert np.mean(ramp["frame_bubble_counts"]) == pytest.approx(counts["mean"])
+    assert len(ramp["frame_bed_bubble_counts"]) == late_frames.sum()
+    assert np.mean(ramp["frame_bed_height"]) == pytest.approx(measured["bed_height"]["mean"])
     lines = (folder / "summary.csv").read_text().splitlines()
     assert lines[0].endswith("u_mf,u_bubbling,u_bubbles,u_bed_bubbles")
     assert lines[1].endswith(",,,,")
