@@ -155,6 +155,21 @@ def test_minimum_fluidization_keeps_a_measured_plateau_and_sees_no_bubbles_in_pl
     assert np.isnan(fit.u_bubbling) and fit.noise == pytest.approx(0.003 * weight, rel=0.3)
 
 
+def test_a_ramp_started_from_gas_at_rest_keeps_its_fixed_bed_noise():
+    """A coarse ramp (nine fixed-bed points, as a study's 2 ms chunks give) whose first chunk
+    lies 0.1 W off the line (the gas starting from rest): the fixed-bed scatter stays the
+    measurement noise, so fluctuations of 0.04 W from 5 u_mf on are found (an RMS scatter
+    would be 0.035 W and set the threshold above them)."""
+    weight, height, u_mf = _ergun_bed()
+    u = np.linspace(0.0, 8 * u_mf, 125)
+    dp = _ramp(u, weight, height, 5 * u_mf, noise=0.002, bubbling=0.04)
+    dp[1] += 0.1 * weight
+    fit = minimum_fluidization(u, dp, weight)
+    assert np.count_nonzero(dp < 0.6 * weight) <= 10
+    assert fit.noise == pytest.approx(0.002 * weight, rel=0.5)
+    assert abs(fit.u_bubbling - 5 * u_mf) <= 9 * (u[1] - u[0])
+
+
 def test_an_overshoot_past_u_mf_is_not_taken_for_bubbling():
     """A cohesive bed holds the fixed-bed line to 1.2 W before it breaks loose and relaxes to the
     plateau (notebook 02): no bubbling onset on that hump, and a later one still found."""

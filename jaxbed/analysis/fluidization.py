@@ -68,7 +68,7 @@ class FluidizationFit(NamedTuple):
     u_bubbling: float  # first U beyond u_mf where ΔP fluctuations exceed `threshold` (m/s)
     slope: float  # fixed-bed ΔP/U, fitted through the origin (Pa s/m)
     weight_per_area: float  # the expected plateau (Pa) the fit was given
-    noise: float  # ΔP scatter about the fixed-bed line (Pa)
+    noise: float  # ΔP scatter about the fixed-bed line (Pa; robust, `minimum_fluidization`)
     threshold: float  # fluctuation level taken as bubbling (Pa)
     fluidized: bool
 
@@ -101,7 +101,9 @@ def minimum_fluidization(u, dp, weight_per_area: float, *, fixed_bed_fraction: f
     Bubbling: the centre U of the first `window`-point window wholly beyond u_mf, and beyond an
     overshoot above the plateau, whose ΔP scatter about its own straight line exceeds
     max(`noise_factor` × the fixed-bed scatter, `threshold_fraction` × plateau); its resolution is
-    about half a window of U samples.
+    about half a window of U samples. The fixed-bed scatter is robust (1.4826 × the median
+    absolute deviation of the residuals, the standard deviation of Gaussian noise): the first
+    chunks of a ramp started from gas at rest lie off the line by up to 0.1 of the weight.
     Raises ValueError for bad input or fewer than 2 fixed-bed points with U > 0.
     """
     u, dp = _finite("u", u, ndim=1), _finite("dp", dp, ndim=1)
@@ -124,7 +126,8 @@ def minimum_fluidization(u, dp, weight_per_area: float, *, fixed_bed_fraction: f
                          f"({weight_per_area:.4g} Pa): no fixed-bed branch to fit (does the ramp "
                          f"start at U = 0, and is the weight right?)")
     slope = float(np.dot(uf, pf) / np.dot(uf, uf))
-    noise = float(np.sqrt(np.sum((pf - slope * uf) ** 2) / (uf.size - 1)))
+    residual = pf - slope * uf
+    noise = float(1.4826 * np.median(np.abs(residual - np.median(residual))))
     on_plateau = u >= plateau_start * weight_per_area / slope
     plateau = float(np.median(dp[on_plateau])) if np.count_nonzero(on_plateau) >= window else np.nan
     if not plateau < plateau_start * weight_per_area:  # also catches nan
