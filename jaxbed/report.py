@@ -61,7 +61,8 @@ def measure(record: str | os.PathLike, average_from: float = 0.0, threshold: flo
     t >= `average_from` (s): means with errors of the coordination, the pressure drop (beside
     the bed's weight per area), the bed height and the central-bubble count; PDFs of the
     coordination, the central-bubble volumes and rise velocities (bubbles: ε > `threshold`,
-    tracked between frames; with `sample_height` (m) also of those crossing it, Fig. 14) and,
+    tracked between frames; with `sample_height` (m) also of those crossing it, Fig. 14), the
+    same (`bed_…`) of all the bubbles in the bed, wall-touching ones too, and,
     for a record with contacts, of the force ratio; the wall time per simulated second. Under
     a ramped inlet also `ramp` (`_ramp`: ΔP(U), u_mf and the bubbling onsets, Fig. 9)."""
     return _measure(_fields(record), average_from, threshold, sample_height, str(record))
@@ -171,25 +172,18 @@ def _measure(fields: dict, average_from: float, threshold: float,
         every = [bubbles.find(np.asarray(eps, dtype=float), float(fields["cell_size"]),
                               threshold, periodic) for eps in fields["gas_fraction"][kept]]
         found = [bubbles.central(b) for b in every]
-        inside = [b.centroid[:, 2] < top for b, top in zip(every, fields["bed_height"][kept])]
+        # the bubbles in the bed, wall-touching ones too (for beds too narrow for central
+        # ones): their centroid below the frame's bed height, the freeboard left out
+        bed = [bubbles.select(b, b.centroid[:, 2] < top)
+               for b, top in zip(every, fields["bed_height"][kept])]
         out.update(_bubbles(found, times[kept], sample_height))
-        out.update(_bed_bubbles(every, inside))
+        out.update({f"bed_{key}": value for key, value in _bubbles(bed, times[kept]).items()})
         if "inlet_velocity" in fields and np.ptp(fields["inlet_velocity"][late]) > 0:
             out["ramp"] = _ramp(t[late], fields["inlet_velocity"][late],
                                 fields["pressure_drop"][late], times[kept],
-                                [len(b) for b in found], [int(m.sum()) for m in inside],
+                                [len(b) for b in found], [len(b) for b in bed],
                                 fields["bed_height"][kept], out["weight_per_area"])
     return out
-
-
-def _bed_bubbles(every: list, inside: list) -> dict:
-    """The number per frame and mean volume of all the bubbles in the bed, those touching a
-    wall too (`inside`: their centroid below the frame's bed height, the freeboard left out),
-    for beds too narrow for central bubbles."""
-    counts = [int(m.sum()) for m in inside]
-    return {"bed_bubble_count": _average(counts),
-            "bed_bubble_volume": _pooled([b.volume[m].sum() for b, m in zip(every, inside)],
-                                         counts)}
 
 
 def _weight_per_area(config: dict, radius) -> float:
@@ -199,9 +193,9 @@ def _weight_per_area(config: dict, radius) -> float:
     return bed_weight_per_area(masses, box, config["dem"]["gravity"])
 
 
-def _bubbles(found: list, times, height: float | None) -> dict:
-    """The central bubbles `found` in frames at `times`: their number per frame, volumes, and
-    rise velocities tracked (and sampled where they cross `height`)."""
+def _bubbles(found: list, times, height: float | None = None) -> dict:
+    """The bubbles `found` in frames at `times`: their number per frame, volumes, and rise
+    velocities tracked (and sampled where they cross `height`)."""
     h = found[0].cell_size
     tracks = bubbles.track(found, times, gate=BUBBLE_GATE_CELLS * h)
     volumes = np.concatenate([b.volume for b in found])
@@ -255,7 +249,8 @@ def _force_ratio_pdf(counts, samples: int) -> dict:
 
 
 SCALARS = ("mean_coordination", "pressure_drop", "bed_height", "bubble_count", "bubble_volume",
-           "bubble_velocity", "velocity_at_height", "bed_bubble_count", "bed_bubble_volume")
+           "bubble_velocity", "velocity_at_height", "bed_bubble_count", "bed_bubble_volume",
+           "bed_bubble_velocity")
 RAMP_VELOCITIES = ("u_mf", "u_bubbling", "u_bubbles", "u_bed_bubbles")  # m/s, `_ramp`
 LABELS = {"mean_coordination": "mean coordination", "pressure_drop": "pressure drop (Pa)",
           "bed_height": "bed height (m)", "bubble_count": "central bubbles per frame",
@@ -264,6 +259,9 @@ LABELS = {"mean_coordination": "mean coordination", "pressure_drop": "pressure d
           "velocity_at_height": "rise velocity at the sampling height (m/s)",
           "bed_bubble_count": "bubbles in the bed per frame (walls too)",
           "bed_bubble_volume": "bubble volume in the bed, walls too (m³)",
+          "bed_bubble_velocity": "bubble rise velocity in the bed, walls too (m/s)",
+          "bed_bubble_volume_pdf": "bubble volume in the bed, walls too (m³)",
+          "bed_bubble_velocity_pdf": "bubble rise velocity in the bed, walls too (m/s)",
           "velocity_at_height_pdf": "rise velocity at the sampling height (m/s)",
           "coordination_pdf": "coordination number", "bubble_volume_pdf": "bubble volume (m³)",
           "bubble_velocity_pdf": "bubble rise velocity (m/s)",
@@ -287,7 +285,8 @@ def study_report(out_dir: str | os.PathLike, threshold: float = 0.8) -> list[Pat
     written = [report, _write_summary(rows, list(plan["vary"]), out_dir / "summary.csv")]
     measured = [r for r in rows if "measures" in r]
     for key in ("coordination_pdf", "bubble_volume_pdf", "bubble_velocity_pdf",
-                "velocity_at_height_pdf", "force_ratio_pdf"):
+                "bed_bubble_volume_pdf", "bed_bubble_velocity_pdf", "velocity_at_height_pdf",
+                "force_ratio_pdf"):
         if any(key in r["measures"] for r in measured):
             written.append(plot_study_pdfs(measured, key, LABELS[key], out_dir / f"{key}.png",
                                            plan["name"]))

@@ -390,8 +390,9 @@ def test_block_average_is_not_stopped_by_white_noise_over_a_slow_drift():
 
 def test_the_bubbles_in_the_bed_count_wall_bubbles_and_leave_out_the_freeboard(tmp_path):
     """Exported fields of two synthetic frames (cells 0.5 mm, the bed 20 cells deep): two
-    central voids, one against a y wall and the freeboard above the bed. The central bubbles
-    are the two; the bubbles in the bed those and the wall one, not the freeboard."""
+    central voids, one of them rising, one against a y wall and the freeboard above the bed.
+    The central bubbles are the two; the bubbles in the bed those and the wall one, not the
+    freeboard, and their rise velocities are tracked like those of the central ones."""
     h, frames = 0.5e-3, 2
     eps = np.full((frames, 2, 12, 30), 0.4)
     eps[:, :, :, 22:] = 1.0  # the freeboard: touches both walls, above the bed
@@ -409,3 +410,5 @@ def test_the_bubbles_in_the_bed_count_wall_bubbles_and_leave_out_the_freeboard(t
     assert m["bed_bubble_volume"]["mean"] == pytest.approx(6 * h**3)
     assert m["bed_bubble_volume"]["samples"] == 6
     assert m["bubble_velocity"]["mean"] == pytest.approx(0.5 * h / 1e-3)  # (1 cell + 0) / 2
+    assert m["bed_bubble_velocity"]["mean"] == pytest.approx(h / 1e-3 / 3)  # the wall one stays
+    assert m["bed_bubble_velocity_pdf"]["samples"] == 3

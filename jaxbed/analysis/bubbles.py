@@ -33,7 +33,7 @@ import cc3d
 import numpy as np
 
 __all__ = ["Bubbles", "Event", "HeightSample", "TrackPoint", "Tracks", "central", "find",
-           "sample_at_height", "track"]
+           "sample_at_height", "select", "track"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -217,10 +217,10 @@ def find(eps, cell_size: float, threshold: float = 0.8, periodic=(True, False, F
     return central(result) if central_only else result
 
 
-def central(bubbles: Bubbles) -> Bubbles:
-    """The bubbles not touching a y wall (the paper's "central" bubbles). Labels keep their values;
-    the label field is zeroed on the dropped bubbles."""
-    keep = ~bubbles.touches_wall
+def select(bubbles: Bubbles, keep) -> Bubbles:
+    """The bubbles where the (n,) mask `keep` is True. Labels keep their values; the label field
+    is zeroed on the dropped bubbles."""
+    keep = np.asarray(keep, dtype=bool)
     lut = np.zeros(int(bubbles.labels.max(initial=0)) + 1, dtype=np.int64)
     lut[bubbles.label[keep]] = bubbles.label[keep]
     return Bubbles(label=bubbles.label[keep], cells=bubbles.cells[keep],
@@ -228,6 +228,11 @@ def central(bubbles: Bubbles) -> Bubbles:
                    extent=bubbles.extent[keep], touches_wall=bubbles.touches_wall[keep],
                    labels=lut[bubbles.labels], cell_size=bubbles.cell_size, box=bubbles.box,
                    periodic=bubbles.periodic)
+
+
+def central(bubbles: Bubbles) -> Bubbles:
+    """The bubbles not touching a y wall (the paper's "central" bubbles), as `select` keeps them."""
+    return select(bubbles, ~bubbles.touches_wall)
 
 
 def _displacement(a: np.ndarray, b: np.ndarray, box: np.ndarray, periodic) -> np.ndarray:
