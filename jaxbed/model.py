@@ -183,7 +183,7 @@ def _check_overlaps(eng: engine.Engine, state: ParticleState, m: Materials):
 
 def build(scene: Scene) -> tuple[Model, State]:
     """The model of `scene` and its initial state: diameters from the scene's truncated
-    Gaussian, loosely packed from the floor (`particles.lattice_packing`), at rest; or, with
+    Gaussian, loosely packed from the floor (`particles.initial_packing`), at rest; or, with
     `scene.initial`, the bed of that checkpoint (`_branch`)."""
     if scene.initial is not None:
         return _branch(scene, load_state(scene.initial).particles)
@@ -192,7 +192,7 @@ def build(scene: Scene) -> tuple[Model, State]:
     diameter = particles.truncated_gaussian_diameters(
         size_key, p.count, p.mean_diameter, p.sd_diameter, (p.min_diameter, p.max_diameter))
     radius = 0.5 * diameter
-    position = particles.lattice_packing(pack_key, radius, scene.dem.box)
+    position = particles.initial_packing(pack_key, radius, scene.dem.box)
     return make_state(scene.dem, scene.material, position, radius, dt=scene.run.dt,
                       gas=scene.gas)
 

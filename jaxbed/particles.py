@@ -1,7 +1,7 @@
 """Particle sizes, loose packings and the arrays of a particle state (docs/model.md §1).
 
     radius = 0.5 * truncated_gaussian_diameters(key, n)
-    position = lattice_packing(key, radius, config.box)
+    position = initial_packing(key, radius, config.box)
     model, state = jaxbed.model.make_state(config, material, position, radius)
     arrays = state_to_arrays(state.particles)                     # numpy, by name
 """
@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import math
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -23,6 +24,9 @@ from jaxbed.integrate import Bodies
 DIAMETER_MEAN = 60e-6  # m, §1
 DIAMETER_SD = 6e-6
 DIAMETER_RANGE = (47.6e-6, 72.4e-6)
+# the random start of a bed too deep for the loose lattice fills this fraction of its height:
+# far from jamming (≈ 0.62), so the packing converges in seconds and few spheres touch
+RANDOM_START_FILL = 0.5
 
 
 def truncated_gaussian_diameters(key, n: int, mean: float = DIAMETER_MEAN,
@@ -52,33 +56,63 @@ def spatial_order(position, cell: float):
     return np.lexsort((index[:, 0], index[:, 1], index[:, 2]))
 
 
+class _Lattice(NamedTuple):
+    """`lattice_packing`'s sites: nx × ny × layers at spacing a (ax along x), the first row at
+    y0, z0, each jittered by up to `jitter`; `top` is the highest sphere top it can reach (m)."""
+    nx: int
+    ny: int
+    layers: int
+    a: float
+    ax: float
+    y0: float
+    z0: float
+    jitter: float
+    top: float
+
+
+def _lattice(n: int, d_max: float, box, gap: float, bottom: float) -> _Lattice:
+    lx, ly, lz = (float(v) for v in box)
+    if gap <= 0:
+        raise ValueError(f"gap = {gap}: must be > 0 (a fraction of the largest diameter)")
+    a = (1.0 + gap) * d_max
+    nx = int(lx // a)
+    if nx < 1:
+        raise ValueError(f"box x length {lx} m is below the lattice spacing {a:.3g} m")
+    jitter = 0.5 * (a - d_max)
+    span = ly - d_max - 2 * jitter  # room for the site rows between the walls
+    ny = int(span // a) + 1 if span >= 0 else 0
+    layers = int(math.ceil(n / (nx * max(ny, 1))))
+    inner = 0.5 * d_max + jitter  # nearest site to a wall or the floor
+    return _Lattice(nx, ny, layers, a, lx / nx, inner + 0.5 * (span - (ny - 1) * a),
+                    bottom + inner, jitter, bottom + d_max + 2 * jitter + (layers - 1) * a)
+
+
 def lattice_packing(key, radius, box, *, gap: float = 0.1, bottom: float = 0.0):
     """A loose random packing without overlaps: sites of a cubic lattice of spacing
     a = (1 + gap)·d_max, each jittered uniformly by up to (a − d_max)/2 per axis, filled layer by
     layer from z = `bottom` (random sites in the top layer). Along x the spacing is stretched to
     divide Lx (periodic, §1); in y and z every sphere stays inside the walls (m)."""
     n = np.shape(radius)[0]
-    lx, ly, lz = (float(v) for v in box)
-    if gap <= 0:
-        raise ValueError(f"gap = {gap}: must be > 0 (a fraction of the largest diameter)")
-    d_max = 2.0 * float(np.max(radius))
-    a = (1.0 + gap) * d_max
-    nx = int(lx // a)
-    if nx < 1:
-        raise ValueError(f"box x length {lx} m is below the lattice spacing {a:.3g} m")
-    ax = lx / nx
-    jitter = 0.5 * (a - d_max)
-    span = ly - d_max - 2 * jitter  # room for the site rows between the walls
-    ny = int(span // a) + 1 if span >= 0 else 0
-    layers = int(math.ceil(n / (nx * max(ny, 1))))
-    top = bottom + d_max + 2 * jitter + (layers - 1) * a
-    if ny < 1 or top > lz:
+    g = _lattice(n, 2.0 * float(np.max(radius)), box, gap, bottom)
+    if g.ny < 1 or g.top > float(box[2]):
         raise ValueError(
-            f"{n} particles need {layers} lattice layers of {nx}×{ny} sites, spacing {a:.3g} m: "
-            f"up to z = {top:.4g} m, but Lz = {lz} m (reduce n or gap, or enlarge the box)")
-    inner = 0.5 * d_max + jitter  # nearest site to a wall or the floor
-    y0 = inner + 0.5 * (span - (ny - 1) * a)  # rows centred between the walls
-    return _jittered_sites(key, (n, nx, ny, layers), ax, a, y0, bottom + inner, jitter)
+            f"{n} particles need {g.layers} lattice layers of {g.nx}×{g.ny} sites, spacing "
+            f"{g.a:.3g} m: up to z = {g.top:.4g} m, but Lz = {box[2]} m (reduce n or gap, or "
+            "enlarge the box)")
+    return _jittered_sites(key, (n, g.nx, g.ny, g.layers), g.ax, g.a, g.y0, g.z0, g.jitter)
+
+
+def initial_packing(key, radius, box):
+    """A scene's bed before it settles (§1): `lattice_packing` where its layers fit in the box,
+    else, for a deep bed (the paper's 34 952 particles need 15.5 mm of lattice in its 9 mm box:
+    the lattice fills ≈ 0.23 of its volume), a `random_packing` filling RANDOM_START_FILL of
+    its height, seeded from `key`; both without overlaps (the random one to 10 nm) and at rest."""
+    n = np.shape(radius)[0]
+    g = _lattice(n, 2.0 * float(np.max(radius)), box, 0.1, 0.0)
+    if g.ny >= 1 and g.top <= float(box[2]):
+        return lattice_packing(key, radius, box)
+    seed = int(jax.random.randint(key, (), 0, np.iinfo(np.int32).max))
+    return jnp.asarray(random_packing(np.asarray(radius), box, RANDOM_START_FILL, seed=seed))
 
 
 @functools.partial(jax.jit, static_argnums=1)

@@ -61,6 +61,25 @@ def test_random_packing_is_dense_without_overlaps_and_inside_the_walls():
         particles.random_packing(r, (0.36e-3, 0.72e-3, 0.2e-3), 0.6)
 
 
+def test_a_bed_too_deep_for_the_lattice_starts_from_a_loose_random_packing():
+    """1000 particles in the demo column need 63 lattice layers (5 mm) in its 2.16 mm: the start
+    is a random packing filling half its height, without overlaps and inside the walls,
+    reproducible from its key. Where the lattice fits, the start is the lattice."""
+    r, box = _radii(1000, 7), (0.36e-3, 0.36e-3, 2.16e-3)
+    with pytest.raises(ValueError, match="lattice layers"):
+        particles.lattice_packing(jax.random.PRNGKey(1), r, box)
+    p = np.asarray(particles.initial_packing(jax.random.PRNGKey(1), r, box))
+    assert _gaps(p, r, box[0]).min() > -1e-8
+    assert np.all(p[:, 1] >= r) and np.all(p[:, 1] <= box[1] - r) and np.all(p[:, 2] >= r)
+    height = np.sum(4 / 3 * np.pi * r**3) / (box[0] * box[1] * particles.RANDOM_START_FILL)
+    assert p[:, 2].max() <= height < box[2]
+    assert np.array_equal(p, particles.initial_packing(jax.random.PRNGKey(1), r, box))
+    assert not np.array_equal(p, particles.initial_packing(jax.random.PRNGKey(2), r, box))
+    shallow = _radii(300, 7)
+    assert np.array_equal(particles.initial_packing(jax.random.PRNGKey(1), shallow, box),
+                          particles.lattice_packing(jax.random.PRNGKey(1), shallow, box))
+
+
 def test_spatial_order_numbers_particles_cell_by_cell():
     rng = np.random.default_rng(2)
     position = rng.uniform(0, [0.36e-3, 0.72e-3, 2e-3], (500, 3))

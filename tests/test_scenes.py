@@ -7,11 +7,13 @@ import tomllib
 from importlib import resources
 from pathlib import Path
 
+import jax
+import numpy as np
 import pytest
 from scipy.stats import truncnorm
 
 import jaxbed
-from jaxbed import materials, neighbors
+from jaxbed import materials, neighbors, particles
 from jaxbed.contact import ContactModel
 from jaxbed.dem import DEMConfig
 from jaxbed.gas import GasConfig, Inlet
@@ -90,6 +92,20 @@ def test_wilson2016_is_table_1():
     assert g.inlet.jet_velocity is None and g.inlet.ramp_times == ()
     assert g.cell_size == 0.18e-3 and g.shape == (2, 20, 50) and g.gravity == (0.0, 0.0, -9.81)
     assert g.lengths == pytest.approx(s.dem.box, rel=1e-12)  # the cells tile the box
+
+
+def test_the_paper_sized_bed_can_start():
+    """The paper's 34 952 particles do not fit the loose lattice in its 9 mm box; they start
+    from the random packing, inside the box and below half of it filled."""
+    s = load_scene("wilson2016")
+    p = s.particles
+    radius = 0.5 * particles.truncated_gaussian_diameters(
+        jax.random.PRNGKey(0), p.count, p.mean_diameter, p.sd_diameter,
+        (p.min_diameter, p.max_diameter))
+    position = np.asarray(particles.initial_packing(jax.random.PRNGKey(1), radius, s.dem.box))
+    assert position.shape == (34952, 3)
+    assert np.all((position >= 0) & (position <= np.asarray(s.dem.box)))
+    assert position[:, 2].max() < 0.75 * s.dem.box[2]
 
 
 def test_gas_scenes_of_the_paper():
@@ -323,7 +339,7 @@ def test_particles_are_required_without_initial():
     ({"dem": {"box": [1, 1, 1]}}, r"unknown key dem.box; \[dem\] allows: walls, gravity, skin, list_skin"),
     ({"dem": {"model": "x"}}, r"unknown key dem.model; \[dem\] allows: walls"),
     ({"particles": {"min_diameter": 70e-6, "max_diameter": 50e-6}}, r"max_diameter = 5e-05: must be >= min"),
-    ({"particles": {"count": 20000}}, r"particles.count = 20000: the particles would fill .* random close"),
+    ({"particles": {"count": 20000}}, r"particles.count = 20000: the particles would fill .* a new bed starts from"),
     ({"box": {"lx": 0.1e-3}}, r"box.lx = 0.0001: must be >= 2 × \(max_diameter \+ list skin\)"),
     ({"dem": {"list_skin": 200e-6}}, r"box.lx = 0.00036: must be >= 2 × \(max_diameter \+ list skin\)"),
     ({"gas": {}, "box": {"ly": 1.7e-3}},

@@ -159,9 +159,12 @@ class Scene:
                    f"must be >= 2 × max_diameter = {2 * d_max:.4g} m")
         if self.particles is not None:
             fill = self.particles.count * self.particles.mean_volume() / (lx * ly * lz)
-            _check("particles.count", self.particles.count, fill <= RANDOM_CLOSE_PACKING,
-                   f"the particles would fill {fill:.2f} of the box, more than random close "
-                   f"packing ({RANDOM_CLOSE_PACKING}): enlarge the box or lower the count")
+            limit, what = ((RANDOM_CLOSE_PACKING, "random close packing") if self.initial else
+                           (particles.RANDOM_START_FILL, "a new bed starts from "
+                            "(`particles.initial_packing`)"))
+            _check("particles.count", self.particles.count, fill <= limit,
+                   f"the particles would fill {fill:.2f} of the box, more than {what} "
+                   f"({limit}): enlarge the box or lower the count")
         if min(lx, ly, lz) < MIN_CELLS * cutoff:
             warnings.warn(f"scene {self.name!r}: the box has fewer than {MIN_CELLS} neighbour cells "
                           f"of max_diameter + list skin = {cutoff:.4g} m along an axis, so jax-md "
