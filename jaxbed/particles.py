@@ -69,6 +69,10 @@ class _Lattice(NamedTuple):
     jitter: float
     top: float
 
+    def fits(self, lz: float) -> bool:
+        """Whether the sites hold a row between the walls and stay below the lid at `lz`."""
+        return self.ny >= 1 and self.top <= lz
+
 
 def _lattice(n: int, d_max: float, box, gap: float, bottom: float) -> _Lattice:
     lx, ly, lz = (float(v) for v in box)
@@ -94,7 +98,7 @@ def lattice_packing(key, radius, box, *, gap: float = 0.1, bottom: float = 0.0):
     divide Lx (periodic, §1); in y and z every sphere stays inside the walls (m)."""
     n = np.shape(radius)[0]
     g = _lattice(n, 2.0 * float(np.max(radius)), box, gap, bottom)
-    if g.ny < 1 or g.top > float(box[2]):
+    if not g.fits(float(box[2])):
         raise ValueError(
             f"{n} particles need {g.layers} lattice layers of {g.nx}×{g.ny} sites, spacing "
             f"{g.a:.3g} m: up to z = {g.top:.4g} m, but Lz = {box[2]} m (reduce n or gap, or "
@@ -108,8 +112,7 @@ def initial_packing(key, radius, box):
     the lattice fills ≈ 0.23 of its volume), a `random_packing` filling RANDOM_START_FILL of
     its height, seeded from `key`; both without overlaps (the random one to 10 nm) and at rest."""
     n = np.shape(radius)[0]
-    g = _lattice(n, 2.0 * float(np.max(radius)), box, 0.1, 0.0)
-    if g.ny >= 1 and g.top <= float(box[2]):
+    if _lattice(n, 2.0 * float(np.max(radius)), box, 0.1, 0.0).fits(float(box[2])):
         return lattice_packing(key, radius, box)
     seed = int(jax.random.randint(key, (), 0, np.iinfo(np.int32).max))
     return jnp.asarray(random_packing(np.asarray(radius), box, RANDOM_START_FILL, seed=seed))
