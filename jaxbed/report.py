@@ -18,7 +18,7 @@ from jaxbed import io
 from jaxbed.analysis import (bed_height, bed_weight_per_area, bubbles, bubbling_onset,
                              minimum_fluidization)
 from jaxbed.analysis.forces import contact_force_ratios
-from jaxbed.analysis.statistics import block_average, ratio_average
+from jaxbed.analysis.statistics import block_average, linear_drift, ratio_average
 from jaxbed.contact import adhesion
 from jaxbed.study import read_plan
 
@@ -34,6 +34,11 @@ def _average(values) -> dict:
         return {"mean": float(np.mean(values)) if values.size else math.nan, "error": math.nan,
                 "samples": int(values.size), "block": 0, "independent": False}
     return dataclasses.asdict(block_average(values))
+
+
+def _drift(times, values) -> dict:
+    """`linear_drift` as a plain dict (None with fewer than three samples)."""
+    return dataclasses.asdict(linear_drift(times, values)) if np.size(values) >= 3 else None
 
 
 def _pooled(totals, counts) -> dict:
@@ -64,8 +69,16 @@ def measure(record: str | os.PathLike, average_from: float = 0.0, threshold: flo
     tracked between frames; with `sample_height` (m) also of those crossing it, Fig. 14), the
     same (`bed_…`) of all the bubbles in the bed, wall-touching ones too, and,
     for a record with contacts, of the force ratio; the wall time per simulated second. Under
-    a ramped inlet also `ramp` (`_ramp`: ΔP(U), u_mf and the bubbling onsets, Fig. 9)."""
+    a ramped inlet also `ramp` (`_ramp`: ΔP(U), u_mf and the bubbling onsets, Fig. 9).
+    `drift`: the least-squares trend of the bed height and the coordination over the window
+    (`statistics.linear_drift`); `drifting` names those still moving."""
     return _measure(_fields(record), average_from, threshold, sample_height, str(record))
+
+
+def drifting(measures: dict) -> list[str]:
+    """The series of `measures` (bed height, coordination) whose trend over the averaging window
+    explains most of their variance: their averages describe no steady state."""
+    return [name for name, d in measures.get("drift", {}).items() if d and d["drifting"]]
 
 
 def measure_fields(fields: str | os.PathLike, average_from: float = 0.0,
@@ -152,7 +165,9 @@ def _measure(fields: dict, average_from: float, threshold: float,
         raise ValueError(f"{source}: fewer than two frames after t = {average_from} s")
     out = {"t_start": float(average_from), "t_end": float(t[-1]), "frames": int(kept.sum()),
            "mean_coordination": _average(fields["mean_coordination"][late]),
-           "bed_height": _average(fields["bed_height"][kept])}
+           "bed_height": _average(fields["bed_height"][kept]),
+           "drift": {"bed_height": _drift(times[kept], fields["bed_height"][kept]),
+                     "mean_coordination": _drift(t[late], fields["mean_coordination"][late])}}
     if "wall_seconds" in fields:
         out["wall_seconds_per_simulated_second"] = float(
             np.median(fields["wall_seconds"][late] / np.diff(t, prepend=0.0)[late]))
@@ -328,7 +343,8 @@ def _write_summary(rows: list[dict], varied: list[str], path: Path) -> Path:
         out = csv.writer(f)
         out.writerow(["member", "status", "t_end", *varied,
                       *[f"{k}_{s}" for k in SCALARS for s in ("mean", "error")],
-                      "weight_per_area", "wall_seconds_per_simulated_second", *RAMP_VELOCITIES])
+                      "weight_per_area", "wall_seconds_per_simulated_second", *RAMP_VELOCITIES,
+                      "drifting"])
         for r in rows:
             m = r.get("measures", {})
             out.writerow([r["name"], r["status"], m.get("t_end", ""),
@@ -336,5 +352,6 @@ def _write_summary(rows: list[dict], varied: list[str], path: Path) -> Path:
                           *[m.get(k, {}).get(s, "") for k in SCALARS for s in ("mean", "error")],
                           m.get("weight_per_area", ""),
                           m.get("wall_seconds_per_simulated_second", ""),
-                          *[m.get("ramp", {}).get(k, "") for k in RAMP_VELOCITIES]])
+                          *[m.get("ramp", {}).get(k, "") for k in RAMP_VELOCITIES],
+                          " ".join(drifting(m))])
     return path

@@ -10,7 +10,7 @@ import pytest
 
 from jaxbed import io, report, simulate
 from jaxbed.analysis import minimum_fluidization
-from jaxbed.analysis.statistics import block_average, ratio_average
+from jaxbed.analysis.statistics import block_average, linear_drift, ratio_average
 from jaxbed.model import load_state
 from jaxbed.scenes import SceneError
 from jaxbed.driver import Checkpoints
@@ -193,6 +193,11 @@ def test_the_report_measures_every_member(ran):
     np.testing.assert_array_equal(fields["mean_coordination"], series["mean_coordination"])
     lines = (out / "summary.csv").read_text().splitlines()
     assert len(lines) == 5 and lines[0].startswith("member,status,t_end,material.youngs_modulus")
+    assert lines[0].endswith(",drifting")
+    whole = report.measure(out / "tiny-00" / "tiny-00.h5")  # every chunk: enough for a line
+    assert set(whole["drift"]) == {"bed_height", "mean_coordination"}
+    assert whole["drift"]["mean_coordination"]["rate"] == pytest.approx(
+        np.polyfit(series["time"], series["mean_coordination"], 1)[0])
 
 
 def test_an_exported_study_reports_as_its_records_do(ran, tmp_path):
@@ -386,6 +391,25 @@ def test_block_average_is_not_stopped_by_white_noise_over_a_slow_drift():
         x = rng.normal(size=n) + drift
         ratios.append(block_average(x).error / (np.std(x, ddof=1) / np.sqrt(n)))
     assert np.median(ratios) > 1.4
+
+
+def test_a_lifted_plug_drifts_and_a_fluctuating_bed_does_not():
+    """A bed top rising at 16.6 mm/s with 2 µm of noise (the deep narrow bed's lifted plug) is
+    drifting, its rate and change recovered; the same noise about a constant height, and an
+    oscillation of many periods over the window, are not; a weak trend under strong noise
+    is not either (the line explains little of the variance)."""
+    rng = np.random.default_rng(5)
+    t = np.linspace(0.05, 0.15, 50)
+    plug = linear_drift(t, 5.3e-3 + 16.6e-3 * t + rng.normal(scale=2e-6, size=t.size))
+    assert plug.drifting and plug.r_squared > 0.999
+    assert plug.rate == pytest.approx(16.6e-3, rel=1e-3)
+    assert plug.change == pytest.approx(16.6e-3 * 0.1, rel=1e-3)
+    for steady in (2.4e-3 + rng.normal(scale=1e-4, size=t.size),
+                   2.4e-3 + 2e-4 * np.sin(2 * np.pi * t / 0.013),
+                   2.4e-3 + 1e-4 * t + rng.normal(scale=1e-4, size=t.size)):
+        assert not linear_drift(t, steady).drifting
+    with pytest.raises(ValueError):
+        linear_drift(t[:2], t[:2])
 
 
 def test_the_bubbles_in_the_bed_count_wall_bubbles_and_leave_out_the_freeboard(tmp_path):

@@ -10,6 +10,10 @@ import dataclasses
 import numpy as np
 
 MIN_BLOCKS = 4  # the coarsest blocking level kept: fewer blocks give no error estimate
+# A series whose least-squares line explains more than this share of its variance is still
+# moving over its window (a lifted plug, a bed still settling): its time average describes no
+# steady state (docs/studies.md, 'Is the window steady?').
+DRIFTING_R_SQUARED = 0.5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,3 +73,31 @@ def ratio_average(totals, counts) -> Average:
     residuals = block_average((totals - mean * counts) / counts.mean())
     return Average(float(mean), residuals.error, int(counts.sum()), residuals.block,
                    residuals.independent)
+
+
+@dataclasses.dataclass(frozen=True)
+class Drift:
+    """The least-squares line through a series over its window: `rate` (units per second),
+    `change` (rate × the window's length: how far the series moved along the line),
+    `r_squared` (the share of the series' variance the line explains: near 1 for a series
+    still moving, near 0 for one fluctuating about its mean) and `drifting`
+    (r_squared > DRIFTING_R_SQUARED)."""
+
+    rate: float
+    change: float
+    r_squared: float
+    drifting: bool
+
+
+def linear_drift(times, samples) -> Drift:
+    """The `Drift` of `samples` taken at `times` (s): whether their time average is that of a
+    steady state or of a series still on its way somewhere."""
+    t, x = (np.asarray(a, dtype=float).ravel() for a in (times, samples))
+    if t.shape != x.shape or t.size < 3 or np.ptp(t) <= 0 or not np.all(np.isfinite(x)):
+        raise ValueError(f"linear_drift: needs >= 3 finite samples at distinct times "
+                         f"(got {x.size})")
+    rate, offset = np.polyfit(t, x, 1)
+    spread = float(np.var(x))
+    r_squared = 1.0 - float(np.var(x - (rate * t + offset))) / spread if spread > 0 else 0.0
+    return Drift(float(rate), float(rate * np.ptp(t)), r_squared,
+                 r_squared > DRIFTING_R_SQUARED)
