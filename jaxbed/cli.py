@@ -10,7 +10,6 @@ one line saying what to change, with a non-zero exit code and no traceback (unle
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -230,14 +229,9 @@ def _study(args) -> int:
     from jaxbed.study import load_study
 
     if args.action == "report":
-        from jaxbed.report import drifting, study_report
+        from jaxbed.report import study_report
 
         written = study_report(args.out)
-        report = json.loads((Path(args.out) / "report.json").read_text())
-        for member in report["members"]:
-            if drifting(member.get("measures", {})):
-                print(f"{member['name']}: {' and '.join(drifting(member['measures']))} still "
-                      "moving over the averaging window: its averages are not a steady state")
     elif args.action == "export":
         from jaxbed.report import export_study
 

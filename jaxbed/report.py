@@ -10,6 +10,7 @@ import json
 import math
 import os
 import shutil
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -73,6 +74,10 @@ def measure(record: str | os.PathLike, average_from: float = 0.0, threshold: flo
     `drift`: the least-squares trend of the bed height and the coordination over the window
     (`statistics.linear_drift`); `drifting` names those still moving."""
     return _measure(_fields(record), average_from, threshold, sample_height, str(record))
+
+
+class DriftWarning(UserWarning):
+    """A member's averaging window is not steady (`drifting`)."""
 
 
 def drifting(measures: dict) -> list[str]:
@@ -289,12 +294,18 @@ def study_report(out_dir: str | os.PathLike, threshold: float = 0.8) -> list[Pat
     means against the first varied value) for the folder of `jaxbed study run`. A member whose
     record is gone but whose exported fields `out_dir/<member>_fields.npz` are there is
     measured from them (`measure_fields`). Members not run, or run for less than two frames
-    past `average_from`, are listed without measures."""
+    past `average_from`, are listed without measures. A `DriftWarning` names each member whose
+    window is not steady (`drifting`)."""
     from jaxbed.plots import plot_study_means, plot_study_pdfs, plot_study_ramps
 
     out_dir = Path(out_dir)
     plan = read_plan(out_dir)
     rows = [_member_row(out_dir, member, plan, threshold) for member in plan["members"]]
+    for row in rows:
+        if drifting(row.get("measures", {})):
+            warnings.warn(f"{row['name']}: {' and '.join(drifting(row['measures']))} still moving "
+                          "over the averaging window: its averages are not those of a steady state "
+                          "(docs/studies.md, 'Is the window steady?')", DriftWarning, stacklevel=2)
     report = out_dir / "report.json"
     report.write_text(json.dumps({"study": plan, "members": rows}, indent=1))
     written = [report, _write_summary(rows, list(plan["vary"]), out_dir / "summary.csv")]

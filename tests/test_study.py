@@ -1,6 +1,7 @@
 """Parameter studies: the study file, the members' runs (resumed after an interruption) and
 the report, on a tiny coupled bed; block averaging against processes of known error."""
 
+import csv
 import json
 import shutil
 
@@ -266,7 +267,7 @@ def test_the_report_reads_u_mf_and_the_bubbling_onsets_off_a_ramped_member(ran, 
     assert len(ramp["frame_bed_bubble_counts"]) == late_frames.sum()
     assert np.mean(ramp["frame_bed_height"]) == pytest.approx(measured["bed_height"]["mean"])
     lines = (folder / "summary.csv").read_text().splitlines()
-    assert lines[0].endswith("u_mf,u_bubbling,u_bubbles,u_bed_bubbles")
+    assert lines[0].endswith("u_mf,u_bubbling,u_bubbles,u_bed_bubbles,drifting")
     assert lines[1].endswith(",,,,")
 
 
@@ -410,6 +411,34 @@ def test_a_lifted_plug_drifts_and_a_fluctuating_bed_does_not():
         assert not linear_drift(t, steady).drifting
     with pytest.raises(ValueError):
         linear_drift(t[:2], t[:2])
+
+
+def test_the_report_warns_of_the_member_whose_window_drifts(ran, tmp_path):
+    """An exported study whose members' bed heights and coordinations fluctuate about constant
+    values, except one member's bed top, which rises on a line (a lifted plug): the report
+    warns of that member alone and its summary row names the drifting series."""
+    _, out, _ = ran
+    kept = tmp_path / "kept"
+    report.export_study(out, kept)
+    plan = json.loads((kept / "study.json").read_text())
+    (kept / "study.json").write_text(json.dumps({**plan, "average_from": 0.0}))
+    def wiggle(n):  # a fluctuation about 1 with no trend
+        return 1.0 + 0.01 * (-1.0) ** np.arange(n)
+
+    for k in range(4):
+        path = kept / f"tiny-0{k}_fields.npz"
+        fields = dict(np.load(path))
+        fields["bed_height"] = 1e-3 * wiggle(fields["times"].size)
+        fields["mean_coordination"] = wiggle(fields["series_time"].size)
+        if k == 1:
+            fields["bed_height"] = 1e-3 + 0.017 * fields["times"]
+        np.savez(path, **fields)
+    with pytest.warns(report.DriftWarning) as caught:
+        report.study_report(kept)
+    assert [str(w.message).split(":")[0] for w in caught
+            if issubclass(w.category, report.DriftWarning)] == ["tiny-01"]
+    with (kept / "summary.csv").open() as f:
+        assert [row["drifting"] for row in csv.DictReader(f)] == ["", "bed_height", "", ""]
 
 
 def test_the_bubbles_in_the_bed_count_wall_bubbles_and_leave_out_the_freeboard(tmp_path):
