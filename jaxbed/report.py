@@ -302,10 +302,10 @@ def study_report(out_dir: str | os.PathLike, threshold: float = 0.8) -> list[Pat
     plan = read_plan(out_dir)
     rows = [_member_row(out_dir, member, plan, threshold) for member in plan["members"]]
     for row in rows:
-        if drifting(row.get("measures", {})):
-            warnings.warn(f"{row['name']}: {' and '.join(drifting(row['measures']))} still moving "
-                          "over the averaging window: its averages are not those of a steady state "
-                          "(docs/studies.md, 'Is the window steady?')", DriftWarning, stacklevel=2)
+        if moving := drifting(row.get("measures", {})):
+            warnings.warn(f"{row['name']}: {' and '.join(moving)} still moving over the averaging "
+                          "window: its averages are not those of a steady state (docs/studies.md, "
+                          "'Is the window steady?')", DriftWarning, stacklevel=2)
     report = out_dir / "report.json"
     report.write_text(json.dumps({"study": plan, "members": rows}, indent=1))
     written = [report, _write_summary(rows, list(plan["vary"]), out_dir / "summary.csv")]

@@ -422,6 +422,7 @@ def test_the_report_warns_of_the_member_whose_window_drifts(ran, tmp_path):
     report.export_study(out, kept)
     plan = json.loads((kept / "study.json").read_text())
     (kept / "study.json").write_text(json.dumps({**plan, "average_from": 0.0}))
+
     def wiggle(n):  # a fluctuation about 1 with no trend
         return 1.0 + 0.01 * (-1.0) ** np.arange(n)
 
