@@ -229,9 +229,7 @@ def _study(args) -> int:
     from jaxbed.study import load_study
 
     if args.action == "report":
-        from jaxbed.report import study_report
-
-        written = study_report(args.out)
+        written = _study_report(args.out)
     elif args.action == "export":
         from jaxbed.report import export_study
 
@@ -244,12 +242,27 @@ def _study(args) -> int:
 
         written = run_study(study, args.out, members=args.members, batched=args.batched)
         if args.report:
-            from jaxbed.report import study_report
-
-            written += study_report(args.out)
+            written += _study_report(args.out)
     for path in written:
         print(path)
     return 0
+
+
+def _study_report(out: Path) -> list[Path]:
+    """`report.study_report`, its `DriftWarning`s printed as one line each on stderr."""
+    import warnings
+
+    from jaxbed.report import DriftWarning, study_report
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", DriftWarning)
+        written = study_report(out)
+    for w in caught:
+        if issubclass(w.category, DriftWarning):
+            print(f"jaxbed: warning: {w.message}", file=sys.stderr)
+        else:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+    return written
 
 
 def _print_study_plan(study, members) -> None:

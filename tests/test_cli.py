@@ -144,6 +144,22 @@ def test_cli_lists_the_builtin_studies(capsys):
     assert "members of bubbling" in out and "here" in out
 
 
+def test_cli_study_report_prints_each_drifting_member_on_one_line(monkeypatch, tmp_path,
+                                                                  capsys):
+    """`jaxbed study report` prints the report's `DriftWarning`s as one line each on stderr."""
+    import warnings
+
+    from jaxbed.report import DriftWarning
+
+    def study_report(out):
+        warnings.warn("x-01: bed_height still moving", DriftWarning, stacklevel=2)
+        return [out / "report.json"]
+
+    monkeypatch.setattr("jaxbed.report.study_report", study_report)
+    assert cli.main(["study", "report", str(tmp_path)]) == 0
+    assert "jaxbed: warning: x-01: bed_height still moving\n" in capsys.readouterr().err
+
+
 def test_cli_study_runs_the_study_then_reports(monkeypatch, tmp_path, capsys):
     """`jaxbed study run` hands the loaded study to run_study (and the report with --report);
     `jaxbed study report DIR` writes the report of a folder, `jaxbed study export DIR --to
