@@ -88,8 +88,8 @@ class ParticleState(NamedTuple):
 
     bodies: Bodies  # position float64 (N, 3), x in [0, Lx)
     neighbors: neighbors.Neighbors
-    pair_history: ContactHistory  # tangential springs on the pair slots, (P, 3)
-    wall_history: ContactHistory  # ... on the wall slots, (W, 3)
+    pair_history: ContactHistory  # springs and last net normal forces of the pair slots, (P, ...)
+    wall_history: ContactHistory  # ... of the wall slots, (W, ...)
     time: Any  # s
     dt: Any  # s, the step the driver uses next
     step: Any  # int64
@@ -214,13 +214,13 @@ def make_pair_sums(config: DEMConfig, near_only: bool = False):
         dtype = config.model.law_dtype or b.force.dtype
 
         def one_pass(k, carry):
-            force, arm, spring, normal, ratio, stiffness = carry
+            force, arm, memory, ratio, stiffness = carry
             wanted = k * block + jnp.arange(1, block + 1, dtype=jnp.int32)
             live = wanted <= count
             slot = jnp.minimum(jnp.searchsorted(rank, wanted), p - 1).astype(jnp.int32)
             i, j = jnp.where(live, nb.i[slot], n), jnp.where(live, nb.j[slot], n)
-            s = pair_forces(b, i, j, live, ContactHistory(history.spring[slot],
-                                                         history.normal[slot]), material, dt)
+            s = pair_forces(b, i, j, live, jax.tree.map(lambda m: m[slot], history), material,
+                            dt)
             f = s.forces.force
             force = (force.at[i].add(f, indices_are_sorted=True, mode="drop")
                      .at[j].add(-f, mode="drop"))
@@ -229,18 +229,20 @@ def make_pair_sums(config: DEMConfig, near_only: bool = False):
                 arm = (arm.at[i].add(a, indices_are_sorted=True, mode="drop")
                        .at[j].add(a, mode="drop"))
             at = jnp.where(live, slot, p)
-            spring = spring.at[at].set(s.forces.history.spring, mode="drop")
-            normal = normal.at[at].set(s.forces.history.normal, mode="drop")
+            memory = jax.tree.map(lambda m, new: m.at[at].set(new, mode="drop"), memory,
+                                  s.forces.history)
             r, w2 = limits(s)
-            return (force, arm, spring, normal, jnp.maximum(ratio, r.astype(ratio.dtype)),
+            return (force, arm, memory, jnp.maximum(ratio, r.astype(ratio.dtype)),
                     jnp.maximum(stiffness, w2.astype(stiffness.dtype)))
 
         zero = jnp.zeros((n, 3), dtype)
-        carry = (zero, zero if friction else None, jnp.zeros_like(history.spring), history.normal,
-                 jnp.zeros((), dtype), jnp.zeros((), dtype))
-        force, arm, spring, normal, ratio, stiffness = jax.lax.fori_loop(
+        empty = history._replace(spring=jnp.zeros_like(history.spring),
+                                 net_normal=jnp.zeros_like(history.net_normal))
+        carry = (zero, zero if friction else None, empty, jnp.zeros((), dtype),
+                 jnp.zeros((), dtype))
+        force, arm, memory, ratio, stiffness = jax.lax.fori_loop(
             0, (count + block - 1) // block, one_pass, carry)
-        return force, arm, ContactHistory(spring, normal), ratio, stiffness
+        return force, arm, memory, ratio, stiffness
 
     return near_slots if near_only else all_slots
 

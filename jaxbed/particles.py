@@ -194,8 +194,8 @@ def state_like(n: int, capacities: neighbors.Capacities) -> ParticleState:
                                  i32(c), i32(c), v,
                                  jnp.zeros((), jnp.uint8), i32(), i32(), i32())
         return ParticleState(Bodies(v, v, v, f64(n), f64(n), v, v), nb,
-                             ContactHistory(f64(p, 3), f64(p, 3)),
-                             ContactHistory(f64(w, 3), f64(w, 3)), f64(), f64(),
+                             ContactHistory(f64(p, 3), f64(p, 3), f64(p)),
+                             ContactHistory(f64(w, 3), f64(w, 3), f64(w)), f64(), f64(),
                              jnp.zeros((), jnp.int64))
 
     return jax.eval_shape(zeros)
@@ -230,5 +230,5 @@ _FIELD_TYPES = {
     ParticleState: (Bodies, neighbors.Neighbors, ContactHistory, ContactHistory, None, None, None),
     Bodies: (None,) * len(Bodies._fields),
     neighbors.Neighbors: (None,) * len(neighbors.Neighbors._fields),
-    ContactHistory: (None, None),
+    ContactHistory: (None,) * len(ContactHistory._fields),
 }

@@ -92,7 +92,8 @@ def test_no_spring_and_no_friction_outside_contact(model):
     """A stored ξ is dropped once δ <= 0; DMT still attracts along n̂ there, the others give 0
     (sliding without approach: the kick window sweeps no overlap, §6)."""
     contact_force = make_contact_force(ContactModel(adhesion=model))
-    history = ContactHistory(jnp.array([[1e-9, 2e-9, 0.0]] * 3), jnp.array([[0.0, 0.0, 1.0]] * 3))
+    history = ContactHistory(jnp.array([[1e-9, 2e-9, 0.0]] * 3), jnp.array([[0.0, 0.0, 1.0]] * 3),
+                             jnp.zeros(3))
     n = jnp.array([[0.0, 0.0, 1.0]] * 3)
     g = ContactGeometry(n, jnp.array([0.0, -1e-9, -1e-6]), jnp.array([[0.1, 0.1, 0.0]] * 3),
                         jnp.ones((3, 3)))
@@ -157,8 +158,9 @@ def test_newtons_third_law(model):
     contact_force = make_contact_force(model)
     g_ij = pair_geometry(p["sep"], p["v_i"], p["v_j"], p["w_i"], p["w_j"], p["r_i"], p["r_j"])
     g_ji = pair_geometry(-p["sep"], p["v_j"], p["v_i"], p["w_j"], p["w_i"], p["r_j"], p["r_i"])
-    f_ij = contact_force(c, g_ij, ContactHistory(p["spring"], p["old"]), DT)
-    f_ji = contact_force(c, g_ji, ContactHistory(-p["spring"], -p["old"]), DT)
+    last_net = jnp.asarray(1e-7 * np.random.default_rng(6).normal(size=400))  # the same for both
+    f_ij = contact_force(c, g_ij, ContactHistory(p["spring"], p["old"], last_net), DT)
+    f_ji = contact_force(c, g_ji, ContactHistory(-p["spring"], -p["old"], last_net), DT)
     touching, slipping = np.asarray(f_ij.touching), np.asarray(f_ij.slipping)
     assert touching.any() and (~touching).any() and slipping.any() and (touching & ~slipping).any()
     scale = np.max(np.abs(np.asarray(f_ij.force)))
@@ -301,7 +303,8 @@ def _everything(model, params, edge, pair, wall):
     g = jax.tree_util.tree_map(cat, *geometries)
     c = jax.tree_util.tree_map(cat, *constants)
     history = ContactHistory(jnp.concatenate([edge[:, 7:10], jnp.zeros((len(pair) + 1, 3))]),
-                             jnp.concatenate([n, g.normal[len(edge):]]))
+                             jnp.concatenate([n, g.normal[len(edge):]]),
+                             jnp.zeros(len(edge) + len(pair) + 1))
     f = make_contact_force(model)(c, g, history, DT)
     radius = jnp.concatenate([r_edge, r_pair, r])
     t_i, t_j = torques(f, g, radius, radius)
@@ -384,3 +387,23 @@ def test_point_law_is_the_swept_law_without_a_step():
     point = make_contact_force(ContactModel(swept=False))(PAIR, g, ContactHistory.zeros(), 0.0)
     for a, b in zip(jax.tree_util.tree_leaves(swept), jax.tree_util.tree_leaves(point)):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-14)
+
+
+def test_the_dashpot_solve_is_the_implicit_half_kick_of_a_lone_pair():
+    """A lone pair's prediction holds its own last net normal force F_old (the slot's memory):
+    v̂ = v_drift − ½Δt F_old/m*. The force returned, F = f_n − F_adh, is the one whose
+    dashpot sees v_drift − ½Δt F/m*, the velocity the second half kick will give (§6), deep in
+    contact, where the window straddles its start, and for any F_old."""
+    dt = 1e-7
+    overlap = jnp.array([2e-8, 5e-9, 1e-10, -1e-10, 2e-8, 5e-9])
+    drift = jnp.array([0.05, -0.03, 0.01, 0.02, -0.2, 0.1])
+    last_net = jnp.array([3e-7, -1e-7, 0.0, 5e-8, 1e-6, 2e-7])
+    h = 0.5 * dt / PAIR.m_eff
+    predicted = drift - h * last_net
+    f_n, f_adh = normal.at_force_time(overlap, predicted, last_net, PAIR, dt, adhesion.constant)
+    net = f_n - f_adh
+    powers = window.swept_powers(overlap, window.half_width(predicted, dt))
+    static = PAIR.k_n * powers.three_halves - f_adh
+    eta = PAIR.alpha * math.sqrt(PAIR.m_eff * PAIR.k_n) * powers.quarter
+    np.testing.assert_allclose(net - static, eta * (drift - h * net), rtol=1e-12, atol=1e-22)
+    assert np.all(np.asarray(eta)[:3] > 0)  # the dashpot acts: the check is not 0 = 0

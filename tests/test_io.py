@@ -199,7 +199,8 @@ def odd_floats(n):
 def make_state():
     return {
         "bodies": (jnp.asarray(odd_floats(30).reshape(-1, 1)), jnp.arange(5, dtype=jnp.int32)),
-        "history": ContactHistory(jnp.asarray(RNG.normal(size=(4, 6, 3))), jnp.zeros((4, 6, 3))),
+        "history": ContactHistory(jnp.asarray(RNG.normal(size=(4, 6, 3))), jnp.zeros((4, 6, 3)),
+                                  jnp.asarray(RNG.normal(size=(4, 6)))),
         "material": jaxbed.Material(youngs_modulus=jnp.asarray(3.162e7)),
         "flags": jnp.array([True, False]),
         "key": jax.random.key(42),

@@ -1,12 +1,14 @@
 """Models and states (docs/model.md §1, §7): a scene built, checkpointed, and branched into
 another scene from its checkpoint (`initial`)."""
 
+from typing import Any, NamedTuple
+
 import jax
 import numpy as np
 import pytest
 
 import jaxbed  # noqa: F401  (float64)
-from jaxbed import materials, neighbors
+from jaxbed import io, materials, neighbors
 from jaxbed.driver import run
 from jaxbed.model import build, load_state, make_state, model_for, save_state
 from jaxbed.scenes import scene_from_dict
@@ -107,3 +109,27 @@ def test_a_branch_with_another_particle_count_is_refused(settled):
     data["particles"]["count"] = 47
     with pytest.raises(ValueError, match="holds 48 particles"):
         build(scene_from_dict(data, name="branch", folder=checkpoint.parent))
+
+
+class _OlderHistory(NamedTuple):  # contact memory before it kept the net normal force
+    spring: Any
+    normal: Any
+
+
+def test_an_older_checkpoint_loads_with_a_warning(settled):
+    """A checkpoint written before contacts kept their net normal force (§6) loads: springs as
+    stored, those forces at zero, and a warning that says what that does to the first step."""
+    _, checkpoint = settled
+    state = load_state(checkpoint)
+    p = state.particles
+    assert np.any(np.asarray(p.pair_history.net_normal) != 0)
+    older = p._replace(pair_history=_OlderHistory(*p.pair_history[:2]),
+                       wall_history=_OlderHistory(*p.wall_history[:2]))
+    path = io.save_checkpoint(checkpoint.with_name("older.h5"), state._replace(particles=older),
+                              io.read_metadata(checkpoint))
+    with pytest.warns(UserWarning, match="net normal forces"):
+        loaded = load_state(path).particles
+    np.testing.assert_array_equal(np.asarray(loaded.pair_history.spring),
+                                  np.asarray(p.pair_history.spring))
+    assert not np.any(np.asarray(loaded.pair_history.net_normal))
+    assert loaded.wall_history.net_normal.shape == p.wall_history.net_normal.shape

@@ -73,15 +73,18 @@ class ContactGeometry(NamedTuple):
 
 
 class ContactHistory(NamedTuple):
-    """Per-contact memory: the tangential spring ξ and the normal it was last rotated to (§5)."""
+    """Per-contact memory: the tangential spring ξ and the normal it was last rotated to (§5),
+    and the net normal force of the last evaluation, which the dashpot's solve takes out of the
+    velocity predicted from it (§6)."""
 
     spring: Any  # (..., 3)
     normal: Any  # (..., 3)
+    net_normal: Any  # f_n − F_adh at the slot's last force evaluation (N), (...)
 
     @classmethod
     def zeros(cls, shape=()):
         z = jnp.zeros(tuple(shape) + (3,))
-        return cls(z, z)
+        return cls(z, z, jnp.zeros(tuple(shape)))
 
 
 class ContactForces(NamedTuple):
@@ -144,26 +147,28 @@ def make_contact_force(model: ContactModel):
     adhesion_force = model.adhesion_model.force
 
     def contact_force(c: PairConstants, g: ContactGeometry, history: ContactHistory, dt):
-        drift_approach = dot(g.velocity, g.normal)
         if model.swept:
             kick = g.kick_velocity
-            f_n, f_adh = normal.at_force_time(g.overlap, drift_approach, dot(kick, g.normal), c,
-                                              dt, adhesion_force)
+            f_n, f_adh = normal.at_force_time(g.overlap, dot(kick, g.normal), history.net_normal,
+                                              c, dt, adhesion_force)
         else:
             kick = g.velocity
-            f_n = normal.hertz_tsuji(g.overlap, drift_approach, c)
+            f_n = normal.hertz_tsuji(g.overlap, dot(g.velocity, g.normal), c)
             f_adh = adhesion_force(g.overlap, c, 0.0)
-        force = -(f_n - f_adh)[..., None] * g.normal
+        net = f_n - f_adh
+        force = -net[..., None] * g.normal
         touching = g.overlap > 0
         if not model.friction:
             zero = jnp.zeros_like(force)
-            return ContactForces(force, zero, f_n, f_adh, touching, jnp.zeros_like(touching), history)
+            return ContactForces(force, zero, f_n, f_adh, touching, jnp.zeros_like(touching),
+                                 history._replace(net_normal=net))
         tangent = lambda v: v - dot(v, g.normal)[..., None] * g.normal
         spring = tangential.rotate_spring(history.spring, history.normal, g.normal, g.spin_sum, dt)
         limit = tangential.coulomb_normal(model.coulomb, f_n, f_adh)
         f_t, spring, slipping = tangential.spring_force(spring, tangent(g.velocity), tangent(kick),
                                                         g.overlap, limit, c, dt)
-        history = ContactHistory(spring, jnp.where(touching[..., None], g.normal, history.normal))
+        history = ContactHistory(spring, jnp.where(touching[..., None], g.normal, history.normal),
+                                 net)
         return ContactForces(force + f_t, f_t, f_n, f_adh, touching, slipping, history)
 
     return contact_force

@@ -23,34 +23,25 @@ def hertz_tsuji(overlap, approach_speed, c: PairConstants):
     return jnp.where(touching, f, 0.0)
 
 
-def at_force_time(overlap, drift_approach, predicted_approach, c: PairConstants, dt,
-                  adhesion_force):
+def at_force_time(overlap, predicted_approach, last_net, c: PairConstants, dt, adhesion_force):
     """(f_n, F_adh) of a slot at the force time of a Verlet step of `dt` (§6).
 
     Hertz, dashpot and adhesion are swept over the kick window (w = ½|v̂|Δt, v̂ the
     `predicted_approach`, from the last forces). The dashpot's velocity is the slot's own
-    trapezoidal solve: the prediction v̂ = v_drift + ½Δt a_old carries the slot's force at the
-    previous force time, which is recomputed there (overlap δ − v_drift Δt, Verlet velocity
-    v_old = 2 v_drift − v̂) and replaced by the new one, the dashpot implicitly:
+    trapezoidal solve: the prediction v̂ = v_drift + ½Δt a_old carries the slot's net normal
+    force of its last evaluation, `last_net` (f_n − F_adh, the slot's memory), which is replaced
+    by the new one, the dashpot implicitly:
     v (1 + ½Δt η/m*) = v̂ + ½Δt (F_old − F_elastic+adhesive)/m*. Other slots' changes stay
     predicted. For a lone pair this is the implicit trapezoidal rule; Δt = 0 gives the point
     forces at the drift velocity.
     """
     dashpot = c.alpha * jnp.sqrt(c.m_eff * c.k_n)
     width = half_width(predicted_approach, dt)
-    old_approach = 2.0 * drift_approach - predicted_approach
-    old_overlap = overlap - drift_approach * dt
-    old_width = half_width(old_approach, dt)
-
-    def parts(d, w):  # elastic − adhesive, dashpot coefficient, adhesion
-        powers, f_adh = swept_powers(d, w), adhesion_force(d, c, w)
-        return c.k_n * powers.three_halves - f_adh, dashpot * powers.quarter, f_adh
-
-    static, eta, f_adh = parts(overlap, width)
-    old_static, old_eta, _ = parts(old_overlap, old_width)
+    powers, f_adh = swept_powers(overlap, width), adhesion_force(overlap, c, width)
+    static = c.k_n * powers.three_halves - f_adh  # elastic − adhesive
+    eta = dashpot * powers.quarter
     h = 0.5 * dt / c.m_eff
-    approach = ((predicted_approach + h * (old_static + old_eta * old_approach - static))
-                / (1.0 + h * eta))
+    approach = (predicted_approach + h * (last_net - static)) / (1.0 + h * eta)
     return static + f_adh + eta * approach, f_adh
 
 
