@@ -46,10 +46,10 @@ window, CPU use, and the 1-minute load average before and after (the machine is 
 At the first size (4400 by default) it also times each physics switch (adhesion, friction —
 which also drops torques and spring history —, walls) off, in jaxbed and where LAMMPS can in
 LAMMPS, and the full model with the point law in place of the swept one (LAMMPS' own scheme,
-so its LAMMPS columns are LAMMPS' full model), a breakdown of the jaxbed step into separately compiled parts (force evaluation, its
-gathers, contact law and per-particle sums, pairs without walls, the Verlet step, the rebuild test, a
-slot rebuild from the candidates, a cell-list rebuild), and the top XLA:CPU operations of a
-traced 100-step chunk (jax.profiler).
+so its LAMMPS columns are LAMMPS' full model), a breakdown of the jaxbed step into separately
+compiled parts (force evaluation, its gathers, contact law and per-particle sums, pairs without
+walls, the Verlet step, the rebuild test, a slot rebuild from the candidates, a cell-list
+rebuild), and the top XLA:CPU operations of a traced 100-step chunk (jax.profiler).
 
     python -m benchmarks.dem_throughput                  # 4400, 34 952, 139 808 (≈ 10 min;
                                                          # building the beds once: ≈ 10 min more)
