@@ -106,22 +106,27 @@ def model_for(config: DEMConfig, state: ParticleState, material: Material,
 
 def make_state(config: DEMConfig, material: Material, position, radius, velocity=None,
                spin=None, *, dt: float | None = None, wall_material: Material | None = None,
-               expect_packed: bool = True, gas: GasConfig | None = None) -> tuple[Model, State]:
+               expect_packed: bool = True, gas: GasConfig | None = None,
+               capacities: neighbors.Capacities | None = None) -> tuple[Model, State]:
     """A bed at rest (or with the given velocities and spins, m/s and rad/s) with lists
     allocated, forces primed, Δt fixed or, when `dt` is None, from the §7 rule, and with `gas`
     its gas at rest (`coupled.initial_gas_state`). `expect_packed` reserves list buffers for a
     packed bed of these particles (`neighbors.packed_capacities` × capacity_factor), so a loose
-    packing settles without re-allocating. Raises ValueError for spheres outside the box or
+    packing settles without re-allocating; `capacities` gives the buffers exactly instead (a
+    restart's, `jaxbed.restart`). Raises ValueError for spheres outside the box or
     interpenetrating (δ/r* > config.max_overlap_ratio)."""
     position, radius, velocity, spin = _checked_arrays(config, position, radius, velocity, spin)
     if dt is not None and not (dt > 0 and math.isfinite(dt)):
         raise ValueError(f"dt = {dt!r}: must be a finite time step > 0 s")
     spec = dem.neighbor_spec(config, radius, material)
-    minimum = None
-    if expect_packed:
-        minimum = neighbors.headroom(neighbors.packed_capacities(spec, radius),
-                                     config.capacity_factor)
-    fns, nb = neighbors.allocate(spec, position, radius, config.capacity_factor, minimum)
+    if capacities is not None:
+        fns, nb = neighbors.allocate_as(spec, position, radius, capacities)
+    else:
+        minimum = None
+        if expect_packed:
+            minimum = neighbors.headroom(neighbors.packed_capacities(spec, radius),
+                                         config.capacity_factor)
+        fns, nb = neighbors.allocate(spec, position, radius, config.capacity_factor, minimum)
     p = _fresh_particles(nb, position, radius, velocity, spin, material, 1.0 if dt is None else dt)
     model = Model(config, fns, gas, Materials(material, wall_material))
     eng = model.engine

@@ -555,8 +555,15 @@ def allocate(spec: NeighborSpec, position, radius, factor: float,
     need, template = _measure(spec, position, radius)
     minimum = minimum or Capacities()
     caps = Capacities(*(bucket(max(1, a, b)) for a, b in zip(headroom(need, factor), minimum)))
-    if not spec.walls:
-        caps = caps._replace(walls=0)
+    return allocate_as(spec, position, radius, caps, template)
+
+
+def allocate_as(spec: NeighborSpec, position, radius, capacities: Capacities,
+                template=None) -> tuple[NeighborFns, Neighbors]:
+    """Lists at `position` with exactly `capacities` (those of lists saved before: a restart
+    goes on with the buffers, hence the compiled step, of the run it continues);
+    `spec.capacities` is replaced. Returns the functions and the lists."""
+    caps = capacities if spec.walls else capacities._replace(walls=0)
     spec = dataclasses.replace(spec, capacities=caps)
     n = int(position.shape[0])
     fns = neighbor_functions(spec, position, template)
@@ -575,11 +582,35 @@ def allocate(spec: NeighborSpec, position, radius, factor: float,
     return fns, nb._replace(rebuilds=jnp.asarray(zero), cell_list_builds=jnp.asarray(zero))
 
 
+def restored_lists(fns: NeighborFns, nb: Neighbors, radius, pairs, walls, reference,
+                   candidate_reference) -> Neighbors:
+    """`nb` (lists of `fns`' capacities) made the lists saved by a restart (`jaxbed.restart`):
+    the candidates built again where they were built (`candidate_reference`), the pair slots
+    `pairs` = (i, j) and wall slots `walls` = (particle, wall) (their filled entries, in slot
+    order) with their partner table, and `reference`, the positions of the slots' build. The
+    run then rebuilds at the steps, and sums in the order, it would have."""
+    caps, n = fns.spec.capacities, radius.shape[0]
+    built = jax.jit(fns.rebuild)(nb, jnp.asarray(candidate_reference), jnp.asarray(radius))
+
+    def padded(ids, size, fill):
+        return jnp.full((size,), fill, jnp.int32).at[:len(ids)].set(jnp.asarray(ids, jnp.int32))
+
+    i, j = padded(pairs[0], caps.pairs, n), padded(pairs[1], caps.pairs, n)
+    table, _ = partner_table(i, j, n, caps.partners)
+    return built._replace(i=i, j=j, wall_particle=padded(walls[0], caps.walls, n),
+                          wall=padded(walls[1], caps.walls, 0), partner_slots=table,
+                          reference_position=jnp.asarray(reference), error=nb.error)
+
+
 def spec_of(spec: NeighborSpec, nb: Neighbors) -> NeighborSpec:
     """`spec` with the capacities that the arrays of `nb` were built with (for restarts)."""
-    caps = Capacities(int(nb.i.shape[0]), int(nb.candidate_i.shape[0]), int(nb.cell_capacity),
+    return dataclasses.replace(spec, capacities=capacities_of(nb))
+
+
+def capacities_of(nb: Neighbors) -> Capacities:
+    """The capacities that the arrays of `nb` were built with."""
+    return Capacities(int(nb.i.shape[0]), int(nb.candidate_i.shape[0]), int(nb.cell_capacity),
                       int(nb.wall_particle.shape[0]), int(nb.partner_slots.shape[1]))
-    return dataclasses.replace(spec, capacities=caps)
 
 
 def overflow_message(error: int) -> str:
