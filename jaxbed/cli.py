@@ -1,6 +1,7 @@
 """Command line: `jaxbed run [SCENE] [--out DIR] [--t-end T] [--set KEY=VALUE] [--resume |
 --overwrite]`, `jaxbed scenes`, `jaxbed study run STUDY --out DIR`, `jaxbed study report DIR`,
-`jaxbed study export DIR --to DEST`, `jaxbed studies` and `jaxbed --version`.
+`jaxbed study export DIR --to DEST`, `jaxbed studies`, `jaxbed pack DIR [--to FOLDER]` and
+`jaxbed --version`.
 
 Arguments are checked before JAX is imported (a second, not ten); the library's errors — a bad
 scene, an unstable or escaping run, a failing gas solve, a file in the way — reach the user as
@@ -12,6 +13,8 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+
+from jaxbed.restart import FOLDER as RESTARTS  # numpy only: no JAX import
 
 # The cost of a step on this kind of machine (2-core CPU, float64, full model): 350 ns per
 # particle (benchmarks/dem_throughput.py: 280-410 ns in packed beds of 4400-140 000) above a
@@ -74,12 +77,29 @@ def _parser() -> argparse.ArgumentParser:
                        help="replace the record of an earlier run in DIR")
     run.add_argument("--checkpoint-every", type=_positive_time, default=300.0, metavar="S",
                      help="seconds of wall time between checkpoints (default: 300)")
+    _restarts_argument(run, "with --resume, go on from FOLDER/<scene>.restart.npz where it is "
+                            "later than DIR's newest checkpoint")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     commands.add_parser("scenes", help="list the built-in scenes, their size and cost here",
                         description="List the built-in scenes with their size, an estimate of "
                                     "their cost on this machine and their descriptions.")
     _study_parser(commands)
+    pack = commands.add_parser(
+        "pack", help="write the compact restarts of the runs in a folder (to commit them)",
+        description="Write the compact restart (docs/outputs.md) of each run in DIR from its "
+                    "newest checkpoint: for a study's folder, its settled bed and unfinished "
+                    "members into FOLDER/<study>/ (the finished members' restarts removed); "
+                    "else FOLDER/<run>.restart.npz of each run with a checkpoint.")
+    pack.add_argument("out", type=Path, metavar="DIR",
+                      help="a folder of `jaxbed run` or `jaxbed study run`")
+    _restarts_argument(pack, "where to write them", flag="--to")
     return parser
+
+
+def _restarts_argument(parser, what: str, flag: str = "--restarts") -> None:
+    parser.add_argument(flag, type=Path, default=RESTARTS, metavar="FOLDER", dest="restarts",
+                        help=f"the compact restarts' folder (default: {RESTARTS}, the "
+                             f"repository's, from its root): {what}")
 
 
 def _study_parser(commands) -> None:
@@ -98,6 +118,7 @@ def _study_parser(commands) -> None:
                      help="run the members that differ only in the particle material together, "
                           "as one ensemble (one Δt: the smallest of theirs)")
     run.add_argument("--report", action="store_true", help="write the report when all have run")
+    _restarts_argument(run, "go on from FOLDER/<study>/ where its restarts are later than DIR's")
     report = actions.add_parser("report", help="tables and figures of a study's folder",
                                 description="Write DIR/report.json, DIR/summary.csv and PNG "
                                             "figures from the members recorded so far.")
@@ -201,7 +222,8 @@ def _run_scene_and_plots(scene, args) -> int:
     print(f"scene {scene.name}: {summary(scene)}", file=sys.stderr)
     written = [Path(p) for p in run_scene(scene, args.out, t_end=args.t_end, resume=args.resume,
                                           overwrite=args.overwrite,
-                                          checkpoint_seconds=args.checkpoint_every)]
+                                          checkpoint_seconds=args.checkpoint_every,
+                                          restarts=args.restarts)]
     if not args.no_plots:
         from jaxbed.plots import plot_run
 
@@ -240,11 +262,36 @@ def _study(args) -> int:
         _print_study_plan(study, args.members)
         from jaxbed.study import run_study
 
-        written = run_study(study, args.out, members=args.members, batched=args.batched)
+        written = run_study(study, args.out, members=args.members, batched=args.batched,
+                            restarts=args.restarts)
         if args.report:
             written += _study_report(args.out)
     for path in written:
         print(path)
+    return 0
+
+
+def _pack(args) -> int:
+    """`jaxbed pack DIR`: each restart written, with its simulated time and size."""
+    if not args.out.is_dir():
+        raise FileNotFoundError(f"{args.out}: no such directory")
+    if (args.out / "study.json").exists():
+        from jaxbed.study import write_restarts
+
+        written = write_restarts(args.out, args.restarts)
+    else:
+        from jaxbed.simulate import write_restart
+
+        names = sorted({p.name.partition(".checkpoint-")[0]
+                        for p in args.out.glob("*.checkpoint-*.h5")})
+        written = [write_restart(args.out, name, args.restarts) for name in names]
+    if not written:
+        raise FileNotFoundError(f"{args.out}: no checkpoint to pack")
+    from jaxbed import restart
+
+    for path in written:
+        meta = restart.read(path).meta
+        print(f"{path}  (t = {float(meta['time']):.6g} s, {path.stat().st_size / 1e6:.3g} MB)")
     return 0
 
 
@@ -311,8 +358,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
     try:
-        return {"run": _run, "scenes": _scenes, "study": _study,
-                "studies": _studies}[args.command](args)
+        return {"run": _run, "scenes": _scenes, "study": _study, "studies": _studies,
+                "pack": _pack}[args.command](args)
     except KeyboardInterrupt:
         parser.exit(EXIT_INTERRUPTED, "jaxbed: interrupted (rerun with --resume to continue)\n")
     except (ValueError, OSError, RuntimeError) as err:  # SceneError, SimulationError, files

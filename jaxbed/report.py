@@ -73,7 +73,7 @@ def measure(record: str | os.PathLike, average_from: float = 0.0, threshold: flo
     a ramped inlet also `ramp` (`_ramp`: ΔP(U), u_mf and the bubbling onsets, Fig. 9).
     `drift`: the least-squares trend of the bed height and the coordination over the window
     (`statistics.linear_drift`); `drifting` names those still moving."""
-    return _measure(_fields(record), average_from, threshold, sample_height, str(record))
+    return _measure(record_fields(record), average_from, threshold, sample_height, str(record))
 
 
 class DriftWarning(UserWarning):
@@ -102,7 +102,7 @@ def export_fields(record: str | os.PathLike, path: str | os.PathLike) -> Path:
     force-ratio histograms (frames, FORCE_RATIO_BINS) with their sample counts; the cell size,
     and the series' times, pressure drops (beside the bed's weight per area), inlet
     velocities, mean coordination and wall times."""
-    fields = _fields(record)
+    fields = record_fields(record)
     if "gas_fraction" not in fields:
         raise ValueError(f"{record}: the frames hold no gas fields")
     final = Path(record).with_name(f"{Path(record).stem}_final.h5")
@@ -130,13 +130,51 @@ def export_study(out_dir: str | os.PathLike, to: str | os.PathLike) -> list[Path
     return written
 
 
-def _fields(record: str | os.PathLike) -> dict:
-    """What the measurements need of a record, as arrays (the keys of `export_fields`)."""
+EARLIER = "_earlier.npz"  # beside a record `<run>.h5` resumed from a restart: what came before
+_PER_FRAME = ("times", "bed_height", "coordination_histogram", "force_ratio_histogram",
+              "force_ratio_samples", "gas_fraction")
+_PER_CHUNK = ("series_time", "mean_coordination", "wall_seconds", "pressure_drop",
+              "inlet_velocity")
+
+
+def record_fields(record: str | os.PathLike, frames: int | None = None,
+                  samples: int | None = None) -> dict:
+    """What the measurements need of a record, as arrays (the keys of `export_fields`): of its
+    first `frames` frames and `samples` chunks (default all), after the fields of the run before
+    it when the record was resumed from a restart (`<run>_earlier.npz` beside it,
+    `jaxbed.restart`)."""
+    fields = _fields(record, frames, samples)
+    earlier = Path(record).with_name(Path(record).stem + EARLIER)
+    if earlier.exists():
+        with np.load(earlier) as data:
+            first = dict(data)
+        fields = first if fields is None else _joined(first, fields)
+    if fields is None:
+        missing = "chunk" if "time" not in io.read_series(record) else "frame"
+        raise ValueError(f"{record}: no {missing} recorded yet")
+    return fields
+
+
+def _joined(first: dict, then: dict) -> dict:
+    """The fields of two consecutive parts of a run as one."""
+    out = dict(then)
+    for key in set(first) & set(then):
+        if key in _PER_FRAME or key in _PER_CHUNK:
+            a, b = np.asarray(first[key]), np.asarray(then[key])
+            if a.ndim == 2 and key.endswith("_histogram"):  # as wide as the wider part
+                width = max(a.shape[1], b.shape[1])
+                a, b = (np.pad(x, ((0, 0), (0, width - x.shape[1]))) for x in (a, b))
+            out[key] = np.concatenate([a, b.astype(a.dtype)])
+    return out
+
+
+def _fields(record: str | os.PathLike, n_frames: int | None, n_samples: int | None):
+    """`record_fields` of the record alone; None before its first chunk and frame."""
     meta = io.read_metadata(record)["config"]
-    series, times = io.read_series(record), io.frame_times(record)
+    series, times = io.read_series(record), io.frame_times(record)[:n_frames]
+    series = {k: v[:n_samples] for k, v in series.items()}
     if "time" not in series or not len(times):  # stopped before its first chunk or frame
-        raise ValueError(f"{record}: no {'chunk' if 'time' not in series else 'frame'} "
-                         "recorded yet")
+        return None
     frames = [io.read_frame(record, k) for k in range(len(times))]
     top = max(int(np.max(f["coordination"], initial=0)) for f in frames)
     out = {"times": times,
@@ -162,7 +200,7 @@ def _fields(record: str | os.PathLike) -> dict:
 
 def _measure(fields: dict, average_from: float, threshold: float,
              sample_height: float | None, source: str) -> dict:
-    """`measure` of the arrays `_fields` gives (or an older export of them, which may lack
+    """`measure` of the arrays `record_fields` gives (or an older export of them, which may lack
     the coordination and force-ratio histograms, wall times and inlet velocities)."""
     t, times = fields["series_time"], fields["times"]
     late, kept = t >= average_from, times >= average_from

@@ -1,6 +1,7 @@
 """Runs prepared from scenes, above the driver: settling a bed, and a scene run end to end —
 built, run (coupled to its gas when the scene has one), recorded (HDF5 + XDMF), checkpointed as
-it goes and at its end, and resumable after a crash (docs/model.md §1, §7, §9, §10)."""
+it goes and at its end, and resumable after a crash, or on another machine from a compact
+restart (`jaxbed.restart`; docs/model.md §1, §7, §9, §10)."""
 
 from __future__ import annotations
 
@@ -9,8 +10,10 @@ import json
 import math
 from pathlib import Path
 
-from jaxbed import io
-from jaxbed.driver import Checkpoints, run
+import numpy as np
+
+from jaxbed import io, report, restart
+from jaxbed.driver import Checkpoints, Counters, run
 from jaxbed.model import Model, build, model_for, save_state
 from jaxbed.scenes import Scene
 
@@ -67,20 +70,33 @@ def settled_bed(scene: Scene, path, kinetic_energy_per_particle: float, progress
 def run_scene(scene: Scene, out_dir, t_end: float | None = None, progress: bool = True, *,
               resume: bool = False, overwrite: bool = False,
               checkpoint_seconds: float | None = 300.0, checkpoint_chunks: int | None = None,
-              observers: tuple = ()) -> list[Path]:
+              observers: tuple = (), restarts=None) -> list[Path]:
     """Run `scene` for `t_end` (default: the scene's) and write `out_dir/<name>.h5` (frames about
     every `run.frame_interval` and the `series` group), `<name>.xdmf` (kept valid as frames are
     added) and `<name>_final.h5`, a checkpoint of the final state (`jaxbed.model.load_state`).
     Returns those paths. On the way, `<name>.checkpoint-*.h5` every `checkpoint_seconds` of wall
     time or `checkpoint_chunks` chunks (the last two kept); `resume` continues the run from the
     newest one, appending to its record, as if it had never stopped (a crash loses at most the
-    chunks since). An existing record is refused unless `resume` or `overwrite`."""
+    chunks since). With `restarts` (a folder), `resume` goes on from
+    `restarts/<name>.restart.npz` (`jaxbed.restart`) where that is later than the newest
+    checkpoint or there is none: a new record from its time on, the measurement fields before
+    it beside the record (`report.EARLIER`), so `report.record_fields` reads the whole run. An
+    existing record is refused unless `resume` or `overwrite`."""
     out_dir, h5_path = Path(out_dir), scene.record_path(out_dir)
     if resume and overwrite:
         raise ValueError("run_scene: resume or overwrite, not both")
     if resume:
-        model, state, counters, record, plan = _resumed(scene, out_dir)
-        recorder = io.Recorder(h5_path, scene.name, resume=record)
+        latest = _latest_checkpoint(scene, out_dir, scene.name)
+        packed = _restart_after(scene, restarts, latest)
+        if packed is not None:
+            recorder = new_record(scene, out_dir)
+            model, state, counters, plan = _from_restart(scene, packed, out_dir)
+        elif latest is None:
+            raise FileNotFoundError(f"{out_dir}: no checkpoint of scene {scene.name!r} to resume "
+                                    "(run it without resume first)")
+        else:
+            model, state, counters, record, plan = latest
+            recorder = io.Recorder(h5_path, scene.name, resume=record)
     else:
         if h5_path.exists() and not overwrite:
             raise FileExistsError(f"{h5_path} exists: resume it or overwrite it")
@@ -100,11 +116,12 @@ def run_scene(scene: Scene, out_dir, t_end: float | None = None, progress: bool 
 
 
 def new_record(scene: Scene, out_dir: Path) -> io.Recorder:
-    """A fresh record of `scene` in `out_dir` (replacing one there, and the checkpoints of the
-    run it held)."""
+    """A fresh record of `scene` in `out_dir` (replacing one there, and the checkpoints and
+    earlier fields of the run it held)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     for stale in Checkpoints.paths(out_dir, scene.name):
         stale.unlink()
+    _earlier_path(scene.record_path(out_dir)).unlink(missing_ok=True)
     return io.Recorder(scene.record_path(out_dir), scene.name, {"config": scene.as_dict()},
                        overwrite=True)
 
@@ -115,6 +132,55 @@ def _plan(scene: Scene, model: Model, state, t_end: float | None) -> dict:
     interval = model.gas.dt if model.gas is not None else float(state.particles.dt)
     return {"scene": _plain(scene.as_dict()), "t_end": t_end or scene.run.t_end,
             "chunk_steps": max(1, math.ceil(scene.run.frame_interval / interval - 1e-9))}
+
+
+def _earlier_path(record: Path) -> Path:
+    return record.with_name(record.stem + report.EARLIER)
+
+
+def _restart_after(scene: Scene, folder, latest) -> restart.Restart | None:
+    """The restart of `scene`'s run in `folder`, if it is later than the checkpoint `latest`
+    (`_latest_checkpoint`, or None)."""
+    if folder is None or not restart.path_of(folder, scene.name).exists():
+        return None
+    packed = restart.read(restart.path_of(folder, scene.name))
+    if latest is not None and float(packed.meta["time"]) <= latest[1].time:
+        return None
+    return packed
+
+
+def _from_restart(scene: Scene, packed: restart.Restart, out_dir: Path):
+    """The model, state, counters and plan of `packed`, a restart of `scene`'s run (its bed
+    may have come from another folder: `initial` is not compared), and its earlier fields
+    written beside the record."""
+    plan = packed.meta["plan"]
+    here = _plain(scene.as_dict())
+    if {**plan["scene"], "initial": None} != {**here, "initial": None}:
+        raise ValueError(f"the restart of {scene.name!r} is of another set-up than scene "
+                         f"{scene.name!r} (other values, or other --set): resume with the same, "
+                         "or remove it")
+    model, state = restart.restore(packed, scene)
+    if packed.fields:
+        np.savez_compressed(_earlier_path(scene.record_path(out_dir)), **packed.fields)
+    return model, state, Counters(**packed.meta["counters"]), plan
+
+
+def write_restart(out_dir, name: str, folder) -> Path | None:
+    """The compact restart of run `name` (`jaxbed.restart`) from its newest checkpoint in
+    `out_dir`, with the measurement fields of its record up to that checkpoint, written to
+    `folder/<name>.restart.npz`; None without a checkpoint."""
+    out_dir = Path(out_dir)
+    latest = Checkpoints.latest(out_dir, name)
+    if latest is None:
+        return None
+    state, counters, record, plan = latest
+    h5_path = out_dir / f"{name}.h5"
+    fields = {}
+    if record is not None and min(record) > 0 and h5_path.exists():
+        fields = report.record_fields(h5_path, *record)
+    meta = {"name": name, "time": state.time, "plan": plan,
+            "counters": dataclasses.asdict(counters)}
+    return restart.write(restart.path_of(folder, name), state, meta, fields)
 
 
 def _plain(data: dict) -> dict:
@@ -137,10 +203,3 @@ def _latest_checkpoint(scene: Scene, folder: Path, name: str):
     return model, state, counters, record, plan
 
 
-def _resumed(scene: Scene, out_dir: Path):
-    """The model, state, counters, record length and plan of the newest checkpoint."""
-    latest = _latest_checkpoint(scene, out_dir, scene.name)
-    if latest is None:
-        raise FileNotFoundError(f"{out_dir}: no checkpoint of scene {scene.name!r} to resume "
-                                "(run it without resume first)")
-    return latest

@@ -140,45 +140,101 @@ def _optional(data: dict, key: str) -> float | None:
 
 
 def run_study(study: Study, out_dir: str | Path, progress: bool = True,
-              members: Sequence[int | str] | None = None, batched: bool = False) -> list[Path]:
+              members: Sequence[int | str] | None = None, batched: bool = False,
+              restarts: str | Path | None = None) -> list[Path]:
     """Run every member of `study` into `out_dir/<member>/` (`simulate.run_scene`, a checkpoint
     after every chunk); members already finished are kept, an interrupted one resumes from
     its newest checkpoint, so a rerun loses at most one chunk. `members` (indices or names)
     runs only those, in the study's order — the cheap ones first, or a share of a study per
     machine. `batched`: members not yet started whose scenes differ only in the particle
-    material run together as one ensemble (`_run_batch`). Returns the records of the members
-    run."""
+    material run together as one ensemble (`_run_batch`). `restarts`: a folder of compact
+    restarts (`write_restarts`; `jaxbed.restart`): the settled bed and each member go on from
+    `restarts/<study>/` where their restart there is later than what `out_dir` holds (a
+    fresh clone's empty folder, say). Returns the records of the members run."""
     from jaxbed.simulate import run_scene, settled_bed
 
     chosen = set(member_names(study, members))
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     _write_plan(study, out_dir)
+    packed = None if restarts is None else Path(restarts) / study.name
     settled = None
     if study.settle is not None:
+        if packed is not None:
+            _unpack_settled(study, packed, out_dir / SETTLED)
         settled = settled_bed(study.settling_scene(), out_dir / SETTLED, AT_REST, progress)
     todo = [m for m in study.members(settled) if m.name in chosen]
     waiting = [m for m in todo if not _finished(out_dir, m)]
     if batched:
-        for group in _batches([m for m in waiting if not _started(out_dir, m)]):
+        for group in _batches([m for m in waiting if not _started(out_dir, m, packed)]):
             if len(group) > 1:
                 _run_batch(group, out_dir, progress)
     for member in waiting:
         if not _finished(out_dir, member):  # a batch above may have run it
-            resume = _started(out_dir, member)
+            resume = _started(out_dir, member, packed)
             run_scene(member.scene, out_dir / member.name, progress=progress, resume=resume,
-                      overwrite=not resume, checkpoint_seconds=None, checkpoint_chunks=1)
+                      overwrite=not resume, checkpoint_seconds=None, checkpoint_chunks=1,
+                      restarts=packed)
     return [m.scene.record_path(out_dir / m.name) for m in todo]
+
+
+def write_restarts(out_dir: str | Path, folder: str | Path) -> list[Path]:
+    """The compact restarts of the study in `out_dir` (`jaxbed.restart`), written to
+    `folder/<study>/`: its settled bed while members remain to run, and each unfinished
+    member's newest checkpoint with its fields so far; the restarts of finished members (and
+    of the settled bed once all are) are removed from there. Returns the restarts written."""
+    from jaxbed import io, restart
+    from jaxbed.model import load_state
+    from jaxbed.simulate import write_restart
+
+    out_dir = Path(out_dir)
+    plan = read_plan(out_dir)
+    to = Path(folder) / plan["name"]
+    names = [m["name"] for m in plan["members"]]
+    unfinished = [n for n in names if not (out_dir / n / f"{n}_final.h5").exists()]
+    for name in set(names) - set(unfinished):
+        restart.path_of(to, name).unlink(missing_ok=True)
+    written = []
+    settled = out_dir / SETTLED
+    if unfinished and settled.exists():
+        meta = io.read_metadata(settled)
+        written.append(restart.write(restart.path_of(to, Path(SETTLED).stem),
+                                     load_state(settled), {"scene": meta["scene"],
+                                                           "time": meta["time"]}))
+    elif not unfinished:
+        restart.path_of(to, Path(SETTLED).stem).unlink(missing_ok=True)
+    for name in unfinished:
+        path = write_restart(out_dir / name, name, to)
+        if path is not None:
+            written.append(path)
+    return written
+
+
+def _unpack_settled(study: Study, packed: Path, path: Path) -> None:
+    """`path`, the settled bed, from its restart in `packed` when it is not there yet."""
+    from jaxbed import restart
+    from jaxbed.model import save_state
+
+    source = restart.path_of(packed, path.stem)
+    if path.exists() or not source.exists():
+        return
+    bed = restart.read(source)
+    model, state = restart.restore(bed, study.settling_scene())
+    save_state(path, model, state, bed.meta)
 
 
 def _finished(out_dir: Path, member: Member) -> bool:
     return (out_dir / member.name / f"{member.name}_final.h5").exists()
 
 
-def _started(out_dir: Path, member: Member) -> bool:
-    """A record and a checkpoint of `member` are there: it resumes (alone)."""
+def _started(out_dir: Path, member: Member, packed: Path | None = None) -> bool:
+    """A record and a checkpoint of `member` are there, or a restart in `packed`: it resumes
+    (alone)."""
+    from jaxbed import restart
+
     folder = out_dir / member.name
-    return member.scene.record_path(folder).exists() and _has_checkpoint(folder, member.name)
+    return ((member.scene.record_path(folder).exists() and _has_checkpoint(folder, member.name))
+            or (packed is not None and restart.path_of(packed, member.name).exists()))
 
 
 def _batches(members: list[Member]) -> list[list[Member]]:

@@ -9,13 +9,13 @@ import h5py
 import numpy as np
 import pytest
 
-from jaxbed import io, report, simulate
+from jaxbed import io, report, restart, simulate
 from jaxbed.analysis import minimum_fluidization
 from jaxbed.analysis.statistics import block_average, linear_drift, ratio_average
 from jaxbed.model import load_state
 from jaxbed.scenes import SceneError
 from jaxbed.driver import Checkpoints
-from jaxbed.study import AT_REST, _write_plan, load_study, run_study
+from jaxbed.study import AT_REST, _write_plan, load_study, run_study, write_restarts
 
 STUDY = """
 name = "tiny"
@@ -129,6 +129,40 @@ def test_an_interrupted_settling_resumes_from_its_checkpoint(ran, tmp_path, monk
     resumed, uninterrupted = load_state(path).particles, load_state(out / "settled.h5").particles
     np.testing.assert_array_equal(np.asarray(resumed.bodies.position),
                                   np.asarray(uninterrupted.bodies.position))
+
+
+def test_a_study_goes_on_in_a_fresh_folder_from_its_restarts(ran, tmp_path):
+    """Stopped a chunk before its last member's end, the study packs into restarts of its
+    settled bed and that member only (a finished member's restart is removed); a fresh folder
+    with nothing but those restarts unpacks the bed and resumes the member, which ends as the
+    uninterrupted one, its fields over the whole run included. Once it has finished, packing
+    removes its restart."""
+    study, out, _ = ran
+    stopped = tmp_path / "stopped"
+    shutil.copytree(out, stopped)
+    (stopped / "tiny-03" / "tiny-03_final.h5").unlink()
+    Checkpoints.paths(stopped / "tiny-03", "tiny-03")[-1].unlink()
+    folder = tmp_path / "restarts"
+    stale = restart.path_of(folder / "tiny", "tiny-00")
+    stale.parent.mkdir(parents=True)
+    stale.write_bytes(b"an older restart of a member that has finished since")
+    written = write_restarts(stopped, folder)
+    assert sorted(p.name for p in written) == ["settled.restart.npz", "tiny-03.restart.npz"]
+    assert not stale.exists()
+    fresh = tmp_path / "fresh"
+    record, = run_study(study, fresh, progress=False, members=[3], restarts=folder)
+    final = {k: restart.compact_arrays(load_state(f / "tiny-03" / "tiny-03_final.h5"))
+             for k, f in (("straight", out), ("resumed", fresh))}
+    for name, value in final["straight"].items():
+        np.testing.assert_allclose(final["resumed"][name], value, rtol=1e-12, atol=1e-300,
+                                   err_msg=name)
+    a, b = report.record_fields(out / "tiny-03" / "tiny-03.h5"), report.record_fields(record)
+    assert a.keys() == b.keys()
+    for name in set(a) - {"wall_seconds"}:
+        np.testing.assert_allclose(b[name], a[name], rtol=1e-12, atol=0, err_msg=name)
+    write_restarts(fresh, folder)
+    assert not restart.path_of(folder / "tiny", "tiny-03").exists()
+    assert restart.path_of(folder / "tiny", "settled").exists()  # members 0-2 are still to run
 
 
 def test_a_folder_of_another_study_is_refused(ran, tmp_path):
