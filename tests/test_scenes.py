@@ -14,6 +14,7 @@ from scipy.stats import truncnorm
 
 import jaxbed
 from jaxbed import materials, neighbors, particles
+from jaxbed.gas import grid
 from jaxbed.contact import ContactModel
 from jaxbed.dem import DEMConfig
 from jaxbed.gas import GasConfig, Inlet
@@ -92,6 +93,24 @@ def test_wilson2016_is_table_1():
     assert g.inlet.jet_velocity is None and g.inlet.ramp_times == ()
     assert g.cell_size == 0.18e-3 and g.shape == (2, 20, 50) and g.gravity == (0.0, 0.0, -9.81)
     assert g.lengths == pytest.approx(s.dem.box, rel=1e-12)  # the cells tile the box
+    # 'Fluid phase': free-slip x faces (u_x = 0, du_y/dx = du_z/dx = 0), no-slip y walls,
+    # inlet U/ε with no tangential flow, zero-gradient outlet at P = 0
+    assert not g.periodic_x
+    assert [grid.velocity_ghosts(g, c, 0) for c in range(3)] == [("even", "even")] * 3
+    assert [grid.velocity_ghosts(g, c, 1) for c in (0, 2)] == [("odd", "odd")] * 2
+    assert [grid.velocity_ghosts(g, c, 2) for c in (0, 1)] == [("odd", "even")] * 2
+    assert grid.pressure_ghosts(g, 2) == ("even", "odd")
+    assert all(bool(np.all(m[(slice(None),) * k + (0,)])) for k, m in enumerate(grid.fixed_faces(g)))
+    # particles: walls at the y and z faces, periodic along x
+    _, normals = neighbors.wall_planes(s.dem.box)
+    assert np.all(normals[:, 0] == 0)
+
+
+@pytest.mark.parametrize("name", ["pressure_ramp", "jet"])
+def test_the_papers_other_beds_have_its_gas_faces(name):
+    s = load_scene(name)
+    assert not s.gas.periodic_x and s.gas.cell_size == 0.18e-3 and s.gas.dt == 2e-4
+    assert s.gas.lengths == pytest.approx(s.dem.box, rel=1e-12)
 
 
 def test_the_paper_sized_bed_can_start():
