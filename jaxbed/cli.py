@@ -173,7 +173,8 @@ def cost_seconds(scene) -> tuple[float, float]:
     n = scene.particles.count if scene.particles else None
     d_min = scene.particles.min_diameter if scene.particles else particles.DIAMETER_RANGE[0]
     dt = scene.run.dt or float(dem.impact_timestep(scene.dem, scene.material, 0.5 * d_min,
-                                                   scene.dem.impact_speed))  # a bed at rest
+                                                   scene.dem.impact_speed,  # a bed at rest
+                                                   scene.wall_material))
     steps = scene.run.t_end / dt
     cells = 1 if scene.gas is None else scene.gas.shape[0] * scene.gas.shape[1] * scene.gas.shape[2]
     gas_steps = 0 if scene.gas is None else scene.run.t_end / scene.gas.dt

@@ -136,9 +136,11 @@ def pair_constants(material: Material, r_i, r_j, other: Material | None = None) 
 
 
 def wall_constants(material: Material, r_i, wall: Material | None = None) -> PairConstants:
-    """Sphere–wall constants (§2): r* = r_i, m* = m_i, the wall's E and ν (default: the particle's)."""
+    """Sphere–wall constants (§2): r* = r_i, m* = m_i, E* and G* of the sphere's and the wall's
+    E and ν; the contact's damping, friction and adhesion (e, μ_f, Δγ, ε₀) are the wall's, the
+    properties of the sphere–wall contact (default: the particle's)."""
     wall = material if wall is None else wall
-    return _constants(material, wall, r_i, sphere_mass(material, r_i))
+    return _constants(wall, material, r_i, sphere_mass(material, r_i))
 
 
 def pull_off_force(c: PairConstants):

@@ -201,7 +201,7 @@ def build(scene: Scene) -> tuple[Model, State]:
     radius = 0.5 * diameter
     position = particles.initial_packing(pack_key, radius, scene.dem.box)
     return make_state(scene.dem, scene.material, position, radius, dt=scene.run.dt,
-                      gas=scene.gas)
+                      gas=scene.gas, wall_material=scene.wall_material)
 
 
 def _branch(scene: Scene, saved: ParticleState) -> tuple[Model, State]:
@@ -218,7 +218,7 @@ def _branch(scene: Scene, saved: ParticleState) -> tuple[Model, State]:
         raise ValueError(f"scene {scene.name!r}: particles.count = {scene.particles.count}, but "
                          f"its initial bed {scene.initial} holds {b.radius.shape[0]} particles")
     model, state = make_state(scene.dem, scene.material, b.position, b.radius, b.velocity, b.spin,
-                              dt=scene.run.dt, gas=scene.gas)
+                              dt=scene.run.dt, gas=scene.gas, wall_material=scene.wall_material)
     pair_history, wall_history = _remap_memories(
         saved.neighbors, state.particles.neighbors, saved.pair_history, saved.wall_history,
         b.radius.shape[0])

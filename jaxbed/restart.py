@@ -172,6 +172,7 @@ def restore(restart: Restart, scene):
     a = restart.arrays
     model, state = make_state(scene.dem, scene.material, a["position"], a["radius"],
                               a["velocity"], a["spin"], dt=float(a["dt"]), gas=scene.gas,
+                              wall_material=scene.wall_material,
                               capacities=neighbors.Capacities(*map(int, a["capacities"])))
     p = state.particles
     n = a["radius"].shape[0]

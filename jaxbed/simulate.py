@@ -199,7 +199,8 @@ def _latest_checkpoint(scene: Scene, folder: Path, name: str):
         raise ValueError(f"{folder}: the checkpoint of {name!r} is of another set-up than scene "
                          f"{scene.name!r} (other values, or other --set): resume with the same, "
                          "or remove it")
-    model = model_for(scene.dem, state.particles, scene.material, scene.gas)
+    model = model_for(scene.dem, state.particles, scene.material, scene.gas,
+                      scene.wall_material)
     return model, state, counters, record, plan
 
 

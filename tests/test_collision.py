@@ -431,3 +431,21 @@ def test_rebound_is_smooth_in_the_phase_of_contact_start():
     np.testing.assert_allclose(ad, fd, rtol=0, atol=1e-3 * np.abs(fd).max())
     point, _ = rebound(False)(leads)
     assert np.ptp(np.asarray(point)) > 3e-2 * np.mean(point)
+
+
+# --- walls of their own material (§2) ------------------------------------------------------------
+
+def test_a_wall_material_sets_the_sphere_wall_contact():
+    """The wall's e, μ and Δγ are those of the sphere–wall contact: a Table 1 sphere against a
+    wall of softer damping, lower friction and no adhesion collides exactly as a sphere of that
+    wall's material against a wall of its own; with Δγ = 0 on the wall only, a sphere below the
+    critical velocity bounces off (and sticks to a wall of Table 1)."""
+    wall = dataclasses.replace(TABLE1, work_of_adhesion=0.0, restitution=0.6, friction=0.1)
+    speed, angle = jnp.array([0.05, 1e-4]), jnp.array([0.5, 0.0])
+    mixed = collision.oblique(TABLE1, 60e-6, None, speed, angle, wall_material=wall)
+    alone = collision.oblique(wall, 60e-6, None, speed, angle)
+    for name in ("rebound", "tangential", "tangential_contact", "contact_time", "max_overlap"):
+        np.testing.assert_array_equal(getattr(mixed, name), getattr(alone, name), err_msg=name)
+    slow = collision.head_on(TABLE1, 60e-6, None, 1e-4)  # v_c ≈ 0.2 mm/s at E = 3.16e7 Pa
+    assert bool(slow.stuck) and not bool(mixed.stuck[1])
+    assert float(mixed.rebound[1]) / 1e-4 == pytest.approx(0.6, rel=1e-3)  # the wall's e

@@ -18,7 +18,8 @@ from jaxbed.gas import grid
 from jaxbed.contact import ContactModel
 from jaxbed.dem import DEMConfig
 from jaxbed.gas import GasConfig, Inlet
-from jaxbed.scenes import Particles, Scene, SceneError, list_scenes, load_scene, scene_from_dict
+from jaxbed.scenes import (Particles, Scene, SceneError, list_scenes, load_scene, scene_from_dict,
+                           with_settings)
 
 BUILTINS = ("bubbling", "demo", "jet", "jet_small", "pressure_ramp", "pressure_ramp_small",
             "settle", "settle_4400", "wilson2016")
@@ -208,6 +209,19 @@ def test_the_tables_fill_the_library_configuration():
     assert scene_from_dict(s.as_dict()) == s
 
 
+def test_a_wall_material_takes_the_particles_values_it_does_not_give():
+    s = scene_from_dict(scene_toml(material={"youngs_modulus": 1e7},
+                                   wall_material={"work_of_adhesion": 0.0}), name="t")
+    assert s.wall_material == dataclasses.replace(s.material, work_of_adhesion=0.0)
+    assert scene_from_dict(scene_toml(), name="t").wall_material is None
+    assert scene_from_dict(s.as_dict()) == s
+    dry_walls = with_settings(scene_from_dict(scene_toml(), name="t"),
+                              {"wall_material.work_of_adhesion": 0.0, "material.friction": 0.1})
+    assert dry_walls.wall_material == dataclasses.replace(dry_walls.material, work_of_adhesion=0.0)
+    model, _ = jaxbed.build(dataclasses.replace(dry_walls, particles=Particles(count=20)))
+    assert model.materials.wall == dry_walls.wall_material
+
+
 # --- the gas phase: [gas] and [gas.inlet] -----------------------------------------------------
 
 def test_a_gas_table_switches_the_gas_on():
@@ -328,7 +342,13 @@ def test_particles_are_required_without_initial():
 @pytest.mark.parametrize("tables, message", [
     ({"particles": {"cout": 5}}, r"unknown key particles.cout; \[particles\] allows: count, mean_diameter"),
     ({"boxes": {}}, (r"unknown key 'boxes'; a scene allows: name, description, initial, material, "
-                     r"particles, box, contact, dem, run, gas$")),
+                     r"wall_material, particles, box, contact, dem, run, gas$")),
+    ({"wall_material": {"friction": -1.0}},
+     r"\[wall_material\] Material.friction = -1.0: must be >= 0"),
+    ({"wall_material": {"stiffness": 1.0}}, r"unknown key wall_material.stiffness"),
+    ({"wall_material": 0.0}, r"\[wall_material\] must be a table, got 0.0"),
+    ({"wall_material": {}, "dem": {"walls": False}},
+     r"^\[wall_material\] is given, but dem.walls = false"),
     ({"particles": {"count": 1.5}}, r"particles.count = 1.5: must be an integer"),
     ({"contact": {"friction": "yes"}}, r"contact.friction = 'yes': must be true or false"),
     ({"run": {"t_end": "1"}}, r"run.t_end = '1': must be a number"),

@@ -5,6 +5,8 @@ A scene file has the top-level keys `name`, `description` and, to start from a s
 these tables, each filling the library's own configuration, so its defaults and rules are the
 library's:
     [material]    `jaxbed.Material` (default: the paper's Table 1)
+    [wall_material]  `jaxbed.Material` of the sphere–wall contacts (E and ν of the walls; e, μ,
+                  Δγ, ε₀ of those contacts); each key not given takes [material]'s value
     [particles]   `Particles`: count and truncated-Gaussian diameters (optional with `initial`)
     [box]         lx, ly, lz: x thin and periodic, y between the side walls, z up
     [contact]     `jaxbed.ContactModel`: adhesion, friction, coulomb, swept, precision
@@ -143,12 +145,16 @@ class Scene:
     material: Material = Material()
     gas: GasConfig | None = None
     initial: str | None = None
+    wall_material: Material | None = None  # None: the walls are of the particles' material
 
     def __post_init__(self):
         _check("name", self.name, isinstance(self.name, str) and bool(_NAME.match(self.name)),
                "must be a file-name-safe word (letters, digits, '_', '-', '.')")
         if self.particles is None and self.initial is None:
             raise SceneError("missing table [particles] (required without `initial`)")
+        if self.wall_material is not None and not self.dem.walls:
+            raise SceneError("[wall_material] is given, but dem.walls = false: a scene without "
+                             "walls has no sphere–wall contacts")
         lx, ly, lz = self.dem.box
         d_max = self.particles.max_diameter if self.particles else particles.DIAMETER_RANGE[1]
         cutoff = d_max + candidate_skin(self.dem.skin, self.dem.list_skin)
@@ -183,7 +189,7 @@ class Scene:
                "box": {"lx": lx, "ly": ly, "lz": lz}, "contact": _fields(self.dem.model),
                "dem": _fields(self.dem, _DERIVED["dem"] + (
                    ("steps_per_period",) if self.run.dt is not None else ())),
-               "run": _fields(self.run)}
+               "run": _fields(self.run), "wall_material": _fields(self.wall_material)}
         if self.gas is not None:
             out["gas"] = {**_fields(self.gas, _DERIVED["gas"]), "inlet": _fields(self.gas.inlet)}
         return {k: v for k, v in out.items() if v is not None}
@@ -199,10 +205,10 @@ def _fields(obj, skip=()) -> dict | None:
 
 # Fields of a table's dataclass that the scene sets itself, not the table.
 _DERIVED = {"dem": ("box", "model"), "gas": ("shape", "gravity", "inlet")}
-_TABLES = {"material": Material, "particles": Particles, "box": Box, "contact": ContactModel,
+_TABLES = {"material": Material, "wall_material": Material, "particles": Particles, "box": Box, "contact": ContactModel,
            "dem": DEMConfig, "run": Run, "gas": GasConfig, "gas.inlet": Inlet}
-_TOP_KEYS = ("name", "description", "initial", "material", "particles", "box", "contact", "dem",
-             "run", "gas")
+_TOP_KEYS = ("name", "description", "initial", "material", "wall_material", "particles", "box",
+             "contact", "dem", "run", "gas")
 _KIND_WORDS = {float: "a number", int: "an integer", bool: "true or false", str: "a string",
                tuple: "an array of numbers"}
 
@@ -271,6 +277,13 @@ def _gas(data: Any, box: Box, gravity: float) -> GasConfig:
     return _build_table("gas", data, shape=tuple(shape), gravity=(0.0, 0.0, -gravity), inlet=inlet)
 
 
+def _wall_material(data: Any, material: Material) -> Material:
+    """[wall_material]: the keys it gives, the rest [material]'s."""
+    if not isinstance(data, dict):
+        raise SceneError(f"[wall_material] must be a table, got {data!r}")
+    return _build_table("wall_material", {**_fields(material), **data})
+
+
 def _required(data: dict, table: str) -> Any:
     if table not in data:
         raise SceneError(f"missing table [{table}] (required)")
@@ -309,10 +322,13 @@ def scene_from_dict(data: dict, name: str | None = None, folder: Path | None = N
         _check("initial", initial, _is_file(Path(initial)), "no such checkpoint file")
     elif "particles" not in data:
         raise SceneError("missing table [particles] (required without `initial`)")
+    material = _build_table("material", data.get("material", {}))
     return Scene(
         name=name, description=description, run=run, dem=dem, initial=initial,
         particles=_build_table("particles", data["particles"]) if "particles" in data else None,
-        material=_build_table("material", data.get("material", {})),
+        material=material,
+        wall_material=(_wall_material(data["wall_material"], material)
+                       if "wall_material" in data else None),
         gas=_gas(data["gas"], box, dem.gravity) if "gas" in data else None)
 
 
