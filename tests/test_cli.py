@@ -166,8 +166,8 @@ def test_cli_study_runs_the_study_then_reports(monkeypatch, tmp_path, capsys):
     DEST` exports it."""
     calls = []
     monkeypatch.setattr("jaxbed.study.run_study",
-                        lambda study, out, members, batched: calls.append(
-                            ("run", study.name, out, members, batched))
+                        lambda study, out, members, batched, restarts: calls.append(
+                            ("run", study.name, out, members, batched, restarts))
                         or [out / "a.h5"])
     monkeypatch.setattr("jaxbed.report.study_report",
                         lambda out: calls.append(("report", out)) or [out / "report.json"])
@@ -179,15 +179,19 @@ def test_cli_study_runs_the_study_then_reports(monkeypatch, tmp_path, capsys):
     assert cli.main(["study", "run", "restitution", "--out", str(tmp_path),
                      "--members", "1,restitution-03"]) == 0
     assert cli.main(["study", "run", "restitution", "--out", str(tmp_path), "--batched"]) == 0
-    assert calls == [("run", "restitution", tmp_path, None, False), ("report", tmp_path),
+    assert cli.main(["study", "run", "restitution", "--out", str(tmp_path), "--restarts",
+                     str(tmp_path / "packed")]) == 0
+    packed = Path("benchmarks") / "restarts"  # the repository's folder, from its root
+    assert calls == [("run", "restitution", tmp_path, None, False, packed), ("report", tmp_path),
                      ("report", tmp_path), ("export", tmp_path, tmp_path / "kept"),
-                     ("run", "restitution", tmp_path, [1, "restitution-03"], False),
-                     ("run", "restitution", tmp_path, None, True)]
+                     ("run", "restitution", tmp_path, [1, "restitution-03"], False, packed),
+                     ("run", "restitution", tmp_path, None, True, packed),
+                     ("run", "restitution", tmp_path, None, False, tmp_path / "packed")]
     err = capsys.readouterr().err
     assert "study restitution: 4 members of scene bubbling, 4 to run" in err
     assert "study restitution: 4 members of scene bubbling, 2 to run" in err
     assert "  restitution-01 (material.restitution = 0.7): 7600 particles" in err
-    assert err.count("restitution-00 (") == 2  # in the two runs of all members only
+    assert err.count("restitution-00 (") == 3  # in the three runs of all members only
 
 
 def test_cli_study_run_prints_each_members_timestep(tmp_path, monkeypatch, capsys):
