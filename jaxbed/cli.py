@@ -143,12 +143,10 @@ def _version() -> str:
         return "unknown"
 
 
-def _check_out(out: Path, resume: bool = False) -> None:
+def _check_out(out: Path) -> None:
     """The output directory, checked before anything heavy is imported."""
     if out.exists() and not out.is_dir():
         raise FileExistsError(f"--out {out}: is a file; name a directory")
-    if resume and not out.is_dir():
-        raise FileNotFoundError(f"--out {out}: no such directory, nothing to resume")
 
 
 def _scene(args):
@@ -182,8 +180,13 @@ def cost_seconds(scene) -> tuple[float, float]:
                        + cells * gas_steps * NS_PER_GAS_CELL_STEP)
 
 
-def summary(scene) -> str:
-    """What a run of `scene` will do, and about how long it takes on this machine."""
+def summary(scene, t_end: float | None = None) -> str:
+    """What a run of `scene` (to `t_end`, default its own) will do, and about how long it takes
+    on this machine."""
+    import dataclasses
+
+    if t_end is not None:
+        scene = dataclasses.replace(scene, run=dataclasses.replace(scene.run, t_end=t_end))
     n = scene.particles.count if scene.particles else None
     dt, seconds = cost_seconds(scene)
     steps = scene.run.t_end / dt
@@ -208,7 +211,7 @@ def _duration(seconds: float) -> str:
 
 
 def _run(args) -> int:
-    _check_out(args.out, args.resume)
+    _check_out(args.out)
     scene = _scene(args)
     record = scene.record_path(args.out)
     if record.exists() and not (args.resume or args.overwrite):
@@ -220,7 +223,7 @@ def _run(args) -> int:
 def _run_scene_and_plots(scene, args) -> int:
     from jaxbed.simulate import run_scene  # the engine: imported only to run
 
-    print(f"scene {scene.name}: {summary(scene)}", file=sys.stderr)
+    print(f"scene {scene.name}: {summary(scene, args.t_end)}", file=sys.stderr)
     written = [Path(p) for p in run_scene(scene, args.out, t_end=args.t_end, resume=args.resume,
                                           overwrite=args.overwrite,
                                           checkpoint_seconds=args.checkpoint_every,
@@ -355,14 +358,26 @@ def _failure(err: BaseException) -> tuple[int, str]:
     return EXIT_USAGE, str(err)
 
 
+def _go_on(args) -> str:
+    """The command that continues the interrupted command of `args`."""
+    if args.command == "study":
+        return f"jaxbed study run {args.study} --out {args.out}"
+    if args.command == "run":
+        extra = "".join(f" --set {'.'.join(path)}={text}" for path, text in args.settings)
+        t_end = f" --t-end {args.t_end:g}" if args.t_end is not None else ""
+        return f"jaxbed run {args.scene} --out {args.out}{extra}{t_end} --resume"
+    return "run the command again"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
     try:
         return {"run": _run, "scenes": _scenes, "study": _study, "studies": _studies,
                 "pack": _pack}[args.command](args)
-    except KeyboardInterrupt:
-        parser.exit(EXIT_INTERRUPTED, "jaxbed: interrupted (rerun with --resume to continue)\n")
+    except KeyboardInterrupt as err:  # driver.Interrupted: stopped after a chunk, checkpointed
+        stopped = f"{err}" if str(err) else "interrupted"
+        parser.exit(EXIT_INTERRUPTED, f"jaxbed: {stopped}\n  to go on: {_go_on(args)}\n")
     except (ValueError, OSError, RuntimeError) as err:  # SceneError, SimulationError, files
         if args.debug:
             raise

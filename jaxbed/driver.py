@@ -14,6 +14,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import signal
+import sys
+import threading
 import time as _time
 from pathlib import Path
 from typing import Any, Callable, NamedTuple
@@ -123,10 +127,11 @@ def _touching(slots: dict) -> dict:
 
 class Checkpoints:
     """Observer: `folder/<name>.checkpoint-<chunks>.h5` (`model.save_state`, written
-    atomically) every `every_chunks` chunks or `every_seconds` of wall time, whichever comes
-    first, keeping the newest `keep`. Each holds the state, the driver's `Counters`, with a
-    `recorder` the record's length then, and `meta` (the caller's plan of the run, e.g. its
-    t_end), so a run resumed from `latest` continues bit for bit."""
+    atomically) after the first chunk it sees, then every `every_chunks` chunks or
+    `every_seconds` of wall time, whichever comes first, keeping the newest `keep`. Each holds
+    the state, the driver's `Counters`, with a `recorder` the record's length then, and `meta`
+    (the caller's plan of the run, e.g. its t_end), so a run resumed from `latest` continues
+    bit for bit; `save` writes one now (e.g. when a run is stopped)."""
 
     def __init__(self, folder, name: str, *, every_chunks: int | None = None,
                  every_seconds: float | None = 600.0, keep: int = 2, recorder=None,
@@ -136,23 +141,30 @@ class Checkpoints:
         self.folder, self.name, self.keep, self.recorder = Path(folder), name, keep, recorder
         self.meta = meta or {}
         self.every_chunks, self.every_seconds = every_chunks, every_seconds
-        self.last = _time.monotonic()
+        self.last, self.saved = _time.monotonic(), None  # chunks of the newest one written
 
     def __call__(self, model, state, stats):
         chunks = stats.counters.chunks
-        due = ((self.every_chunks is not None and chunks % self.every_chunks == 0)
+        due = (self.saved is None
+               or (self.every_chunks is not None and chunks % self.every_chunks == 0)
                or (self.every_seconds is not None
                    and _time.monotonic() - self.last >= self.every_seconds))
-        if not due:
-            return
+        if due:
+            self.save(model, state, stats.counters)
+
+    def save(self, model, state, counters: Counters) -> Path:
+        """Write the checkpoint of `state` after `counters.chunks` chunks (once per chunk)."""
+        path = self.folder / f"{self.name}.checkpoint-{counters.chunks:08d}.h5"
+        if self.saved == counters.chunks:
+            return path
         record = None if self.recorder is None else dict(
             frames=self.recorder.frame_count, samples=self.recorder.sample_count)
-        save_state(self.folder / f"{self.name}.checkpoint-{chunks:08d}.h5", model, state,
-                   {"driver": dataclasses.asdict(stats.counters), "record": record,
-                    "plan": self.meta})
+        save_state(path, model, state, {"driver": dataclasses.asdict(counters),
+                                        "record": record, "plan": self.meta})
         for old in self.paths(self.folder, self.name)[:-self.keep]:
             old.unlink()
-        self.last = _time.monotonic()
+        self.last, self.saved = _time.monotonic(), counters.chunks
+        return path
 
     @staticmethod
     def paths(folder, name: str) -> list[Path]:
@@ -173,6 +185,45 @@ class Checkpoints:
                 meta.get("plan", {}))
 
 
+class Interrupted(KeyboardInterrupt):
+    """A run stopped by SIGINT or SIGTERM after its chunk under way, its checkpoint written."""
+
+
+class StopRequest:
+    """Observer and context manager: while entered (in the main thread), SIGINT (Ctrl-C) and
+    SIGTERM ask the run to stop after the chunk under way — the observer then returns True —
+    and a second signal ends the process at once (exit 130), without waiting for the chunk.
+    `signal` is the first signal's number, None while none came."""
+
+    def __init__(self):
+        self.signal, self._previous = None, {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for kind in (signal.SIGINT, signal.SIGTERM):
+                self._previous[kind] = signal.signal(kind, self._handle)
+        return self
+
+    def __exit__(self, *_):
+        for kind, handler in self._previous.items():
+            signal.signal(kind, handler)
+        self._previous = {}
+
+    def _handle(self, signum, _frame):
+        if self.signal is not None:
+            sys.stderr.write("\njaxbed: aborted at once; the run goes on from its last "
+                             "checkpoint\n")
+            sys.stderr.flush()
+            os._exit(130)  # not through the interpreter's teardown, with XLA still computing
+        self.signal = signum
+        sys.stderr.write(f"\njaxbed: {signal.Signals(signum).name}: stopping after this chunk "
+                         "and writing a checkpoint (again to abort at once)\n")
+        sys.stderr.flush()
+
+    def __call__(self, model, state, stats) -> bool:
+        return self.signal is not None
+
+
 class ProgressBar:
     """Observer: a tqdm bar in simulated seconds (to `t_end`) or in steps."""
 
@@ -188,8 +239,8 @@ class ProgressBar:
             self.bar = tqdm(total=n_steps, unit="step", dynamic_ncols=True)
 
     def __call__(self, model, state, stats):
-        if self.timed:
-            self.bar.update(stats.time - self.bar.n - self.start)
+        if self.timed:  # the last chunk may end a rounding past t_end: the bar ends full
+            self.bar.update(min(stats.time - self.start, self.bar.total) - self.bar.n)
         else:  # in the run's unit: gas steps with a gas
             per = coupled.sub_steps(model.gas, stats.dt) if model.gas is not None else 1
             self.bar.update(stats.steps // per)
@@ -256,7 +307,7 @@ def _chunk(model: Model, state: State, materials: Materials, n: int, adaptive: b
     for _ in range(max_retries + 1):
         tic = _time.perf_counter()
         end, report = model.engine.chunk(start, materials, n)
-        report = jax.device_get(report)
+        report = jax.device_get(_ready(report))
         wall = _time.perf_counter() - tic
         verdict = guard.judge(model.engine, start, end, report, adaptive)
         if isinstance(verdict, guard.Reallocate):
@@ -276,6 +327,17 @@ def _chunk(model: Model, state: State, materials: Materials, n: int, adaptive: b
             return model, end, _stats(model, end, materials, report, n, wall, count)
     raise StabilityError(f"chunk at step {int(start.particles.step)} still failing after "
                          f"{max_retries} re-allocations or Δt reductions")
+
+
+def _ready(tree):
+    """`tree` once its arrays are computed, waited for in short sleeps rather than one blocking
+    call, so that a signal's Python handler (`StopRequest`) runs while a long chunk computes."""
+    pause = 1e-3
+    for leaf in jax.tree_util.tree_leaves(tree):
+        while hasattr(leaf, "is_ready") and not leaf.is_ready():
+            _time.sleep(pause)
+            pause = min(2 * pause, 0.05)
+    return tree
 
 
 def _stats(model: Model, state: State, materials: Materials, report, n: int, wall: float,
@@ -354,6 +416,6 @@ def make_rollout(model: Model, n_steps: int) -> Callable:
     return rollout
 
 
-__all__ = ["Checkpoints", "ChunkStats", "Counters", "DomainError", "Frames", "GasSolverError", "NonFiniteError",
-           "ProgressBar", "RunResult", "Series", "SimulationError", "StabilityError",
-           "make_rollout", "run"]
+__all__ = ["Checkpoints", "ChunkStats", "Counters", "DomainError", "Frames", "GasSolverError",
+           "Interrupted", "NonFiniteError", "ProgressBar", "RunResult", "Series",
+           "SimulationError", "StabilityError", "StopRequest", "make_rollout", "run"]

@@ -8,12 +8,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
 
 from jaxbed import io, report, restart
-from jaxbed.driver import Checkpoints, Counters, run
+from jaxbed.driver import Checkpoints, Counters, Interrupted, StopRequest, run
 from jaxbed.model import Model, build, model_for, save_state
 from jaxbed.scenes import Scene
 
@@ -25,6 +26,15 @@ def settle(model: Model, state, *, duration: float, kinetic_energy_per_particle:
     particle is below `kinetic_energy_per_particle` (J); `observers` see every chunk as in
     `driver.run`. Returns (model, state) with the bed's buffers compacted to its occupancy
     (`Model.compact`)."""
+    result = run(model, state, t_end=state.time + duration,
+                 observers=(_at_rest(model, state, kinetic_energy_per_particle), *observers),
+                 **run_options)
+    return result.model.compact(result.state)
+
+
+def _at_rest(model: Model, state, kinetic_energy_per_particle: float):
+    """Observer: True once the particles touch (contacts + wall contacts >= N) with a mean
+    kinetic energy below `kinetic_energy_per_particle` (J)."""
     if model.config.gravity <= 0:
         raise ValueError("settle: the model's gravity must be > 0")
     n = state.particles.bodies.position.shape[0]
@@ -33,9 +43,15 @@ def settle(model: Model, state, *, duration: float, kinetic_energy_per_particle:
         return (stats.kinetic_energy < kinetic_energy_per_particle * n
                 and stats.contacts + stats.wall_contacts >= n)
 
-    result = run(model, state, t_end=state.time + duration, observers=(at_rest, *observers),
-                 **run_options)
-    return result.model.compact(result.state)
+    return at_rest
+
+
+def _stopped(stop: StopRequest, checkpoints: Checkpoints, result, what: str) -> None:
+    """After a run: raise `Interrupted` if `stop` ended it, its checkpoint written."""
+    if stop.signal is None:
+        return
+    path = checkpoints.save(result.model, result.state, result.counters)
+    raise Interrupted(f"{what} stopped at t = {result.state.time:.6g} s; checkpoint {path}")
 
 
 def settled_bed(scene: Scene, path, kinetic_energy_per_particle: float, progress: bool = True,
@@ -58,9 +74,12 @@ def settled_bed(scene: Scene, path, kinetic_energy_per_particle: float, progress
         model, state, counters, _, _ = latest
     checkpoints = Checkpoints(path.parent, name, every_seconds=checkpoint_seconds,
                               meta={"scene": plan})
-    model, state = settle(model, state, duration=max(scene.run.t_end - state.time, 0.0),
-                          progress=progress, counters=counters, observers=(checkpoints,),
-                          kinetic_energy_per_particle=kinetic_energy_per_particle)
+    with StopRequest() as stop:
+        at_rest = _at_rest(model, state, kinetic_energy_per_particle)
+        result = run(model, state, t_end=max(scene.run.t_end, state.time), progress=progress,
+                     counters=counters, observers=(at_rest, checkpoints, stop))
+        _stopped(stop, checkpoints, result, f"the settling of {path.name}")
+    model, state = result.model.compact(result.state)
     saved = save_state(path, model, state, {"scene": plan, "time": state.time})  # atomic
     for partial in Checkpoints.paths(path.parent, name):
         partial.unlink()
@@ -80,39 +99,59 @@ def run_scene(scene: Scene, out_dir, t_end: float | None = None, progress: bool 
     chunks since). With `restarts` (a folder), `resume` goes on from
     `restarts/<name>.restart.npz` (`jaxbed.restart`) where that is later than the newest
     checkpoint or there is none: a new record from its time on, the measurement fields before
-    it beside the record (`report.EARLIER`), so `report.record_fields` reads the whole run. An
-    existing record is refused unless `resume` or `overwrite`."""
+    it beside the record (`report.EARLIER`), so `report.record_fields` reads the whole run.
+    `resume` without either starts the run from its beginning; `resume` with a `t_end` other
+    than the run's extends it (a finished one too) or ends it sooner. An existing record is
+    refused unless `resume` or `overwrite`. SIGINT or SIGTERM stop the run after the chunk
+    under way (`driver.StopRequest`): its checkpoint is written, the record closed, and
+    `driver.Interrupted` raised."""
     out_dir, h5_path = Path(out_dir), scene.record_path(out_dir)
     if resume and overwrite:
         raise ValueError("run_scene: resume or overwrite, not both")
-    if resume:
-        latest = _latest_checkpoint(scene, out_dir, scene.name)
-        packed = _restart_after(scene, restarts, latest)
-        if packed is not None:
-            recorder = new_record(scene, out_dir)
-            model, state, counters, plan = _from_restart(scene, packed, out_dir)
-        elif latest is None:
-            raise FileNotFoundError(f"{out_dir}: no checkpoint of scene {scene.name!r} to resume "
-                                    "(run it without resume first)")
-        else:
-            model, state, counters, record, plan = latest
-            recorder = io.Recorder(h5_path, scene.name, resume=record)
+    latest = _latest_checkpoint(scene, out_dir, scene.name) if resume else None
+    packed = _restart_after(scene, restarts, latest) if resume else None
+    if packed is not None:
+        recorder = new_record(scene, out_dir)
+        model, state, counters, plan = _from_restart(scene, packed, out_dir)
+        _say(progress, f"{scene.name}: resumed at t = {state.time:.6g} s from the restart "
+                       f"{restart.path_of(restarts, scene.name)}")
+    elif latest is not None:
+        model, state, counters, record, plan = latest
+        recorder = io.Recorder(h5_path, scene.name, resume=record)
+        _say(progress, f"{scene.name}: resumed at t = {state.time:.6g} s from "
+                       f"{Checkpoints.paths(out_dir, scene.name)[-1]}")
     else:
-        if h5_path.exists() and not overwrite:
+        if resume:
+            _say(progress, f"{scene.name}: no checkpoint in {out_dir} to resume from: "
+                           "starting the run from its beginning")
+        elif h5_path.exists() and not overwrite:
             raise FileExistsError(f"{h5_path} exists: resume it or overwrite it")
         model, state = build(scene)
         counters, plan = None, _plan(scene, model, state, t_end)
         recorder = new_record(scene, out_dir)
+    if t_end is not None and t_end != plan["t_end"]:  # a resumed run extended or cut short
+        if t_end <= state.time:
+            raise ValueError(f"{scene.name}: t_end = {t_end:g} s, but the run to resume is at "
+                             f"t = {state.time:.6g} s already")
+        plan = {**plan, "t_end": t_end}
     checkpoints = Checkpoints(out_dir, scene.name, every_chunks=checkpoint_chunks,
                               every_seconds=checkpoint_seconds, recorder=recorder, meta=plan)
-    with recorder:
+    with StopRequest() as stop, recorder:
         result = run(model, state, t_end=plan["t_end"], dt=scene.run.dt,
                      chunk_steps=plan["chunk_steps"], recorder=recorder,
                      record_contacts=scene.run.record_contacts, progress=progress,
-                     counters=counters, observers=(checkpoints, *observers))
+                     counters=counters, observers=(checkpoints, *observers, stop))
+        _stopped(stop, checkpoints, result, f"run {scene.name!r}")
+        checkpoints.save(result.model, result.state, result.counters)  # to extend it later
     final = save_state(out_dir / f"{scene.name}_final.h5", result.model, result.state,
                        {"scene": scene.name, "driver": dataclasses.asdict(result.counters)})
     return [h5_path, recorder.xdmf_path, final]
+
+
+def _say(progress: bool, line: str) -> None:
+    """One line on stderr, beside the progress bar (none without one)."""
+    if progress:
+        print(line, file=sys.stderr)
 
 
 def new_record(scene: Scene, out_dir: Path) -> io.Recorder:

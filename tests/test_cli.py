@@ -94,8 +94,6 @@ def test_cli_refuses_bad_outputs_and_settings_with_one_line(tmp_path, capsys):
     a_file = tmp_path / "a_file"
     a_file.write_text("")
     assert "is a file; name a directory" in _fails(capsys, ["run", "--out", str(a_file)])
-    assert "nothing to resume" in _fails(capsys, ["run", "--out", str(tmp_path / "none"),
-                                                  "--resume"])
     (tmp_path / "demo.h5").write_text("")
     assert "exists: --resume to continue" in _fails(capsys, ["run", "--out", str(tmp_path)])
     assert "--set: [material] Material.friction = -1.0: must be >= 0" in _fails(

@@ -81,8 +81,8 @@ def test_a_killed_run_resumes_as_if_it_never_stopped(tmp_path):
     assert proc.returncode == -signal.SIGKILL, proc.stderr
     h5 = out / f"{scene.name}.h5"
     assert len(io.frame_times(h5)) == 3 and (out / f"{scene.name}.xdmf").exists()
-    assert [p.name for p in Checkpoints.paths(out, scene.name)] == [
-        f"{scene.name}.checkpoint-00000002.h5"]
+    assert [p.name for p in Checkpoints.paths(out, scene.name)] == [  # the first chunk's too
+        f"{scene.name}.checkpoint-00000001.h5", f"{scene.name}.checkpoint-00000002.h5"]
     with pytest.raises(FileExistsError, match="exists: resume it or overwrite it"):
         simulate.run_scene(scene, out, progress=False)
     other = dataclasses.replace(scene, material=scene.material.replace(friction=0.1))
