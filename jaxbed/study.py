@@ -195,13 +195,18 @@ def write_restarts(out_dir: str | Path, folder: str | Path) -> list[Path]:
     for name in set(names) - set(unfinished):
         restart.path_of(to, name).unlink(missing_ok=True)
     written = []
-    settled = out_dir / SETTLED
+    settled, settling = out_dir / SETTLED, _settling_name()
     if unfinished and settled.exists():
         meta = io.read_metadata(settled)
         written.append(restart.write(restart.path_of(to, Path(SETTLED).stem),
                                      load_state(settled), {"scene": meta["scene"],
                                                            "time": meta["time"]}))
-    elif not unfinished:
+    elif unfinished:  # still settling: the settling's newest checkpoint, if it has one
+        path = write_restart(out_dir, settling, to)
+        written += [path] if path is not None else []
+    if settled.exists() or not unfinished:
+        restart.path_of(to, settling).unlink(missing_ok=True)
+    if not unfinished:
         restart.path_of(to, Path(SETTLED).stem).unlink(missing_ok=True)
     for name in unfinished:
         path = write_restart(out_dir / name, name, to)
@@ -210,17 +215,36 @@ def write_restarts(out_dir: str | Path, folder: str | Path) -> list[Path]:
     return written
 
 
+def _settling_name() -> str:
+    """The name of the settling's checkpoints (`simulate.settled_bed`)."""
+    return f"{Path(SETTLED).stem}-settling"
+
+
 def _unpack_settled(study: Study, packed: Path, path: Path) -> None:
-    """`path`, the settled bed, from its restart in `packed` when it is not there yet."""
+    """`path`, the settled bed, from its restart in `packed` when it is not there yet; or, for
+    a settling packed before its end, its checkpoint, where it is later than the folder's."""
     from jaxbed import restart
+    from jaxbed.driver import Checkpoints, Counters
     from jaxbed.model import save_state
 
+    if path.exists():
+        return
     source = restart.path_of(packed, path.stem)
-    if path.exists() or not source.exists():
+    if source.exists():
+        bed = restart.read(source)
+        model, state = restart.restore(bed, study.settling_scene())
+        save_state(path, model, state, bed.meta)
+        return
+    source, name = restart.path_of(packed, _settling_name()), _settling_name()
+    if not source.exists():
         return
     bed = restart.read(source)
+    here = Checkpoints.latest(path.parent, name)
+    if here is not None and here[0].time >= float(bed.meta["time"]):
+        return
     model, state = restart.restore(bed, study.settling_scene())
-    save_state(path, model, state, bed.meta)
+    Checkpoints(path.parent, name, meta=bed.meta["plan"]).save(
+        model, state, Counters(**bed.meta["counters"]))
 
 
 def _finished(out_dir: Path, member: Member) -> bool:

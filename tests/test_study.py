@@ -165,6 +165,35 @@ def test_a_study_goes_on_in_a_fresh_folder_from_its_restarts(ran, tmp_path):
     assert restart.path_of(folder / "tiny", "settled").exists()  # members 0-2 are still to run
 
 
+def test_a_settling_packed_before_its_end_goes_on_in_a_fresh_folder(ran, tmp_path, monkeypatch):
+    """A study stopped while its bed settles packs the settling's newest checkpoint; a fresh
+    folder with that restart only settles on from it to the bed of the uninterrupted study, bit
+    for bit. Once the bed is settled, packing removes the settling's restart."""
+    study, out, _ = ran
+    stopped = tmp_path / "stopped"
+
+    def killed(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as m:
+        m.setattr(simulate, "save_state", killed)
+        with pytest.raises(KeyboardInterrupt):
+            run_study(study, stopped, progress=False)
+    assert [p.name for p in Checkpoints.paths(stopped, "settled-settling")] == [
+        "settled-settling.checkpoint-00000001.h5"]  # its first chunk's: chunks before its end
+    folder = tmp_path / "restarts"
+    written = write_restarts(stopped, folder)
+    assert [p.name for p in written] == ["settled-settling.restart.npz"]
+    fresh = tmp_path / "fresh"
+    run_study(study, fresh, progress=False, members=[0], restarts=folder)
+    a, b = (load_state(f / "settled.h5").particles for f in (out, fresh))
+    np.testing.assert_array_equal(np.asarray(a.bodies.position), np.asarray(b.bodies.position))
+    np.testing.assert_array_equal(np.asarray(a.bodies.velocity), np.asarray(b.bodies.velocity))
+    write_restarts(fresh, folder)
+    assert not restart.path_of(folder / "tiny", "settled-settling").exists()
+    assert restart.path_of(folder / "tiny", "settled").exists()
+
+
 def test_a_folder_of_another_study_is_refused(ran, tmp_path):
     study, out, _ = ran
     other = load_study(_study_file(tmp_path, STUDY.replace("5e6]", "6e6]")))
