@@ -369,7 +369,14 @@ def _go_on(args) -> str:
     return "run the command again"
 
 
+def _one_line_warning(message, category, *_args, **_kwargs) -> str:
+    return f"jaxbed: warning: {message}\n"
+
+
 def main(argv: list[str] | None = None) -> int:
+    import warnings
+
+    warnings.formatwarning = _one_line_warning
     parser = _parser()
     args = parser.parse_args(argv)
     try:

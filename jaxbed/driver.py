@@ -19,6 +19,7 @@ import signal
 import sys
 import threading
 import time as _time
+import warnings
 from pathlib import Path
 from typing import Any, Callable, NamedTuple
 
@@ -174,15 +175,31 @@ class Checkpoints:
     @classmethod
     def latest(cls, folder, name: str):
         """(state, Counters, record length (frames, samples) or None, meta) of the newest
-        checkpoint, or None without one."""
-        paths = cls.paths(folder, name)
-        if not paths:
-            return None
-        meta = io.read_metadata(paths[-1])
-        record = meta.get("record")
-        return (load_state(paths[-1]), Counters(**meta["driver"]),
-                None if record is None else (record["frames"], record["samples"]),
-                meta.get("plan", {}))
+        intact checkpoint, or None without one. A damaged newer one (truncated, say) is passed
+        over with a one-line `DamagedCheckpointWarning` naming it and the one used instead;
+        ValueError, naming the newest, when none can be read."""
+        paths, damaged = cls.paths(folder, name), []
+        for path in reversed(paths):
+            try:
+                meta = io.read_metadata(path)
+                state, counters = load_state(path), Counters(**meta["driver"])
+            except (OSError, ValueError, KeyError, TypeError) as err:
+                damaged.append(f"{path.name} ({type(err).__name__}: {err})".replace("\n", " "))
+                continue
+            if damaged:
+                warnings.warn(f"{folder}: damaged checkpoint {'; '.join(damaged)}: resuming from "
+                              f"{path.name} instead", DamagedCheckpointWarning, stacklevel=2)
+            record = meta.get("record")
+            return (state, counters,
+                    None if record is None else (record["frames"], record["samples"]),
+                    meta.get("plan", {}))
+        if damaged:
+            raise ValueError(f"{folder}: no intact checkpoint of {name!r}: {damaged[0]}")
+        return None
+
+
+class DamagedCheckpointWarning(UserWarning):
+    """A newer checkpoint could not be read; an older one is used."""
 
 
 class Interrupted(KeyboardInterrupt):
@@ -416,6 +433,7 @@ def make_rollout(model: Model, n_steps: int) -> Callable:
     return rollout
 
 
-__all__ = ["Checkpoints", "ChunkStats", "Counters", "DomainError", "Frames", "GasSolverError",
-           "Interrupted", "NonFiniteError", "ProgressBar", "RunResult", "Series",
-           "SimulationError", "StabilityError", "StopRequest", "make_rollout", "run"]
+__all__ = ["Checkpoints", "ChunkStats", "Counters", "DamagedCheckpointWarning", "DomainError",
+           "Frames", "GasSolverError", "Interrupted", "NonFiniteError", "ProgressBar",
+           "RunResult", "Series", "SimulationError", "StabilityError", "StopRequest",
+           "make_rollout", "run"]

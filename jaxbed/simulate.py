@@ -117,7 +117,12 @@ def run_scene(scene: Scene, out_dir, t_end: float | None = None, progress: bool 
                        f"{restart.path_of(restarts, scene.name)}")
     elif latest is not None:
         model, state, counters, record, plan = latest
-        recorder = io.Recorder(h5_path, scene.name, resume=record)
+        try:
+            recorder = io.Recorder(h5_path, scene.name, resume=record)
+        except OSError as err:  # truncated or overwritten
+            raise OSError(f"{h5_path}: the record cannot be reopened to resume "
+                          f"({str(err).splitlines()[0]}); --overwrite starts the run "
+                          "again") from None
         _say(progress, f"{scene.name}: resumed at t = {state.time:.6g} s from "
                        f"{Checkpoints.paths(out_dir, scene.name)[-1]}")
     else:

@@ -4,6 +4,7 @@ once, and the run resumed from what is left equals a run that was never stopped.
 
 import dataclasses
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -17,7 +18,7 @@ import pytest
 
 import jaxbed
 from jaxbed import io, simulate
-from jaxbed.driver import Checkpoints, Interrupted
+from jaxbed.driver import Checkpoints, DamagedCheckpointWarning, Interrupted
 from jaxbed.scenes import load_scene
 
 REPO = Path(jaxbed.__file__).parents[1]
@@ -163,3 +164,47 @@ def test_resume_with_a_later_t_end_extends_a_finished_run(straight, tmp_path):
         simulate.run_scene(scene, out, progress=False, resume=True, t_end=3e-4)
     extended = simulate.run_scene(scene, out, progress=False, resume=True, t_end=CHUNKS * 2e-4)
     _assert_same_run(straight, extended[0])
+
+
+@pytest.fixture(scope="module")
+def checkpointed(tmp_path_factory):
+    """A finished tiny run with a checkpoint after every chunk (the newest two kept)."""
+    folder = tmp_path_factory.mktemp("checkpointed")
+    scene = load_scene(_scene_file(folder, CHUNKS * 2e-4))
+    simulate.run_scene(scene, folder / "out", progress=False, checkpoint_chunks=1,
+                       checkpoint_seconds=None)
+    return scene, folder / "out"
+
+
+@pytest.mark.parametrize("keep", [0, 8, 512, 0.5, -16])  # bytes kept (a fraction: of the file)
+def test_a_truncated_newest_checkpoint_falls_back_to_the_older_one(checkpointed, straight,
+                                                                   tmp_path, keep):
+    scene, out = checkpointed
+    copy = tmp_path / "out"
+    shutil.copytree(out, copy)
+    (copy / "tiny_final.h5").unlink()
+    older, newest = Checkpoints.paths(copy, "tiny")
+    data = newest.read_bytes()
+    newest.write_bytes(data[:int(keep * len(data)) if isinstance(keep, float) else keep])
+    with pytest.warns(DamagedCheckpointWarning, match=rf"damaged checkpoint {newest.name} \(.*"
+                                                      rf"\): resuming from {older.name} instead"):
+        resumed = simulate.run_scene(scene, copy, progress=False, resume=True)
+    _assert_same_run(straight, resumed[0])
+
+
+def test_no_intact_checkpoint_and_a_damaged_record_are_named_in_one_line(checkpointed,
+                                                                          tmp_path):
+    scene, out = checkpointed
+    copy = tmp_path / "out"
+    shutil.copytree(out, copy)
+    for path in Checkpoints.paths(copy, "tiny"):
+        path.write_bytes(b"")
+    with pytest.raises(ValueError, match=r"no intact checkpoint of 'tiny': tiny.checkpoint-"):
+        simulate.run_scene(scene, copy, progress=False, resume=True)
+    shutil.rmtree(copy)
+    shutil.copytree(out, copy)
+    record = copy / "tiny.h5"
+    record.write_bytes(record.read_bytes()[:1000])
+    with pytest.raises(OSError, match=r"tiny.h5: the record cannot be reopened to resume .*; "
+                                      r"--overwrite starts the run again$"):
+        simulate.run_scene(scene, copy, progress=False, resume=True)
