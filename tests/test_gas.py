@@ -204,6 +204,27 @@ def test_wen_yu_reynolds_switch():
     assert above / below == pytest.approx(0.44 / cd_low, rel=1e-7)
 
 
+def test_terminal_velocity_in_the_stokes_and_newton_limits():
+    """Settling speeds of a lone sphere against closed forms: Stokes' (ρ_p − ρ_f) g d²/(18 μ) at
+    Re ≪ 1 (C_d(Re) = 24/Re (1 + 0.15 Re^0.687), so 0.15 Re^0.687 off), Newton's
+    √(4 g d (ρ_p − ρ_f)/(3 · 0.44 ρ_f)) where Re > 1000 (C_d = 0.44); and, between, the drag
+    k V_p v_t equal to the buoyant weight (scipy's root of the same balance)."""
+    rho_p, g = 2200.0, 9.81
+    d = 5e-6
+    stokes = (rho_p - RHO) * g * d**2 / (18.0 * MU)
+    re = RHO * d * stokes / MU
+    assert drag.terminal_velocity(d, rho_p, RHO, MU, g) == pytest.approx(
+        stokes, rel=0.15 * re**0.687 + 1e-6)
+    d = 2e-2  # a 2 cm sphere in the hot air: Re ≈ 5e3
+    newton = math.sqrt(4.0 * g * d * (rho_p - RHO) / (3.0 * 0.44 * RHO))
+    assert RHO * d * newton / MU > 1000
+    assert drag.terminal_velocity(d, rho_p, RHO, MU, g) == pytest.approx(newton, rel=1e-12)
+    d = 72.4e-6
+    balance = lambda v: float(drag.wen_yu(1.0, v, d, RHO, MU)) * v - (rho_p - RHO) * g
+    assert drag.terminal_velocity(d, rho_p, RHO, MU, g) == pytest.approx(
+        brentq(balance, 1e-6, 10.0, xtol=1e-15), rel=1e-12)
+
+
 @pytest.mark.parametrize("law", drag.LAWS)
 def test_stokes_limit_and_finite_gradient_at_zero_slip(law):
     """A lone sphere (ε = 1) at Re → 0 feels Stokes drag 3πμ d v: k = 18 μ/d²."""

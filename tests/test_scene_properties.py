@@ -598,7 +598,7 @@ def test_a_narrow_diameter_distribution_is_accepted_or_named(scene, where, sd):
 # --- the inlet's ramp: two arrays ------------------------------------------------------------
 
 _times = st.floats(-1e6, 1e6)
-_speeds = st.floats(0.0, 1e3)  # inlet speeds are >= 0 (Inlet)
+_speeds = st.floats(0.0, 4.0)  # >= 0 (Inlet), and below 20 terminal velocities (Scene)
 
 
 @FAST
@@ -695,6 +695,10 @@ def test_a_rescaled_scene_is_accepted_or_named(scene, exponent, monodisperse):
         holder = get_in(data, table)
         if key in holder:  # a scene without [gas] has no cell size
             holder[key] *= 10.0**exponent
+    inlet = data.get("gas", {}).get("inlet", {})
+    for key in ("velocity", "jet_velocity"):  # below the terminal velocity, ∝ d² for grains
+        if key in inlet:
+            inlet[key] *= 10.0 ** (2 * min(exponent, 0))
     result = outcome(data)
     p = data["particles"]
     if 1e-9 <= p["min_diameter"] and p["max_diameter"] <= 1.0:

@@ -404,6 +404,14 @@ def test_particles_are_required_without_initial():
      r"\[gas.inlet\] Inlet.jet_width = 0.0: must be > 0 m"),
     ({"gas": {"inlet": {"jet_velocity": 0.05, "jet_width": 2e-3}}},  # box.ly = 1.8 mm
      r"\[gas\] Inlet.jet_width = 0.002: must not exceed Ly = 0.0018\d* m"),
+    ({"gas": {"inlet": {"velocity": 1e9}}},
+     r"gas.inlet.velocity = 1000000000.0: must be <= 4.6 m/s, 20 × the terminal velocity of "
+     r"the largest particle, v_t = 0.23 m/s"),
+    ({"gas": {"inlet": {"jet_velocity": 5.0, "jet_width": 1e-3}}}, r"gas.inlet.jet_velocity = 5.0"),
+    ({"gas": {"inlet": {"ramp_times": [0, 1], "ramp_velocities": [0, 6]}}},
+     r"gas.inlet.ramp_velocities = 6.0: must be <= 4.6 m/s"),
+    ({"gas": {"inlet": {"velocity": 40.0}}, "dem": {"gravity": 0.0}},
+     r"gas.inlet.velocity = 40.0: must be <= 34 m/s, the gas is incompressible"),
     ({"initial": 3}, r"initial = 3: must be a string"),
     ({"name": "../evil"}, r"name = '../evil': must be a file-name-safe word"),
 ])

@@ -41,11 +41,17 @@ from jaxbed import particles
 from jaxbed.contact import ContactModel
 from jaxbed.dem import DEMConfig
 from jaxbed.gas import GasConfig, Inlet
+from jaxbed.gas.drag import terminal_velocity
 from jaxbed.materials import Material
 from jaxbed.neighbors import candidate_skin
 
 RANDOM_CLOSE_PACKING = 0.64  # the densest random packing of spheres; a box needs more room
 MIN_CELLS = 3  # jax-md uses its cell list only with >= 3 cells per axis (docs/facts.md)
+# The fastest inlet a scene may ask for: this many terminal velocities of its largest particle
+# (a bed blown far beyond it leaves the box within the first frames), and never beyond a
+# tenth of the speed of sound in air at 20 °C (the gas is incompressible, §9).
+MAX_INLET_OVER_TERMINAL = 20.0
+MAX_GAS_SPEED = 34.0  # m/s
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
 
@@ -163,6 +169,8 @@ class Scene:
         for axis, length in (("ly", ly), ("lz", lz)):
             _check(f"box.{axis}", length, length >= 2 * d_max,
                    f"must be >= 2 × max_diameter = {2 * d_max:.4g} m")
+        if self.gas is not None:
+            self._check_inlet(d_max)
         if self.particles is not None:
             fill = self.particles.count * self.particles.mean_volume() / (lx * ly * lz)
             limit, what = ((RANDOM_CLOSE_PACKING, "random close packing") if self.initial else
@@ -176,6 +184,25 @@ class Scene:
                           f"of max_diameter + list skin = {cutoff:.4g} m along an axis, so jax-md "
                           "falls back to an all-pairs candidate list (docs/facts.md); reduce "
                           "dem.list_skin", stacklevel=2)
+
+    def _check_inlet(self, d_max: float) -> None:
+        """Refuse inlet speeds that blow the bed out of the box or break the incompressible gas
+        (`MAX_INLET_OVER_TERMINAL`, `MAX_GAS_SPEED`)."""
+        bound, why = MAX_GAS_SPEED, "the gas is incompressible (below Ma = 0.1 in air)"
+        if self.dem.gravity > 0 and self.material.density > self.gas.density:  # they settle
+            v_t = terminal_velocity(d_max, self.material.density, self.gas.density,
+                                    self.gas.viscosity, self.dem.gravity)
+            if MAX_INLET_OVER_TERMINAL * v_t < bound:
+                bound = MAX_INLET_OVER_TERMINAL * v_t
+                why = (f"{MAX_INLET_OVER_TERMINAL:g} × the terminal velocity of the largest "
+                       f"particle, v_t = {v_t:.3g} m/s (its max_diameter = {d_max:.3g} m, "
+                       f"material.density = {self.material.density:.4g} kg/m³, gas.density, "
+                       f"gas.viscosity, dem.gravity): a bed blown harder leaves the box")
+        inlet = self.gas.inlet
+        for key, speed in (("velocity", inlet.velocity), ("jet_velocity", inlet.jet_velocity),
+                           ("ramp_velocities", max(inlet.ramp_velocities, default=None))):
+            _check(f"gas.inlet.{key}", speed, speed is None or speed <= bound,
+                   f"must be <= {bound:.3g} m/s, {why}")
 
     def record_path(self, out_dir) -> Path:
         """Where a run of this scene records into `out_dir` (`jaxbed.simulate.run_scene`)."""
