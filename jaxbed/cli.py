@@ -49,14 +49,22 @@ def _setting(text: str) -> tuple[list[str], str]:
     return key.strip().split("."), value.strip()
 
 
+def _command(commands, name: str, **options) -> argparse.ArgumentParser:
+    """A subcommand's parser; it takes --debug too (after the subcommand's name)."""
+    debug = argparse.ArgumentParser(add_help=False)
+    debug.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                       help="show tracebacks of errors")
+    return commands.add_parser(name, parents=[debug], **options)
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="jaxbed", description="Differentiable CFD-DEM of gas-fluidized beds of adhesive powders.")
     parser.add_argument("--version", action="version", version=f"jaxbed {_version()}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    run = commands.add_parser(
-        "run", help="run a scene; write HDF5 + XDMF (ParaView) + PNG plots",
+    run = _command(
+        commands, "run", help="run a scene; write HDF5 + XDMF (ParaView) + PNG plots",
         formatter_class=argparse.RawDescriptionHelpFormatter, epilog=SCENE_FORMAT,
         description="Run a scene and write DIR/<scene>.h5, DIR/<scene>.xdmf (open it in ParaView),"
                     " checkpoints and PNG plots of the run.")
@@ -80,12 +88,12 @@ def _parser() -> argparse.ArgumentParser:
     _restarts_argument(run, "with --resume, go on from FOLDER/<scene>.restart.npz where it is "
                             "later than DIR's newest checkpoint")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    commands.add_parser("scenes", help="list the built-in scenes, their size and cost here",
+    _command(commands, "scenes", help="list the built-in scenes, their size and cost here",
                         description="List the built-in scenes with their size, an estimate of "
                                     "their cost on this machine and their descriptions.")
     _study_parser(commands)
-    pack = commands.add_parser(
-        "pack", help="write the compact restarts of the runs in a folder (to commit them)",
+    pack = _command(
+        commands, "pack", help="write the compact restarts of the runs in a folder (to commit them)",
         description="Write the compact restart (docs/outputs.md) of each run in DIR from its "
                     "newest checkpoint: for a study's folder, its settled bed and unfinished "
                     "members into FOLDER/<study>/ (the finished members' restarts removed); "
@@ -103,10 +111,10 @@ def _restarts_argument(parser, what: str, flag: str = "--restarts") -> None:
 
 
 def _study_parser(commands) -> None:
-    study = commands.add_parser("study", help="run a parameter study, or report on one",
+    study = _command(commands, "study", help="run a parameter study, or report on one",
                                 description="Parameter studies (docs/studies.md).")
     actions = study.add_subparsers(dest="action", required=True, metavar="ACTION")
-    run = actions.add_parser("run", help="run (or resume) every member of a study",
+    run = _command(actions, "run", help="run (or resume) every member of a study",
                              description="Run every member of STUDY into DIR/<member>/, each "
                                          "checkpointed after every chunk; rerun to resume.")
     run.add_argument("study", metavar="STUDY",
@@ -119,18 +127,18 @@ def _study_parser(commands) -> None:
                           "as one ensemble (one Δt: the smallest of theirs)")
     run.add_argument("--report", action="store_true", help="write the report when all have run")
     _restarts_argument(run, "go on from FOLDER/<study>/ where its restarts are later than DIR's")
-    report = actions.add_parser("report", help="tables and figures of a study's folder",
+    report = _command(actions, "report", help="tables and figures of a study's folder",
                                 description="Write DIR/report.json, DIR/summary.csv and PNG "
                                             "figures from the members recorded so far.")
     report.add_argument("out", type=Path, metavar="DIR", help="the folder of `jaxbed study run`")
-    export = actions.add_parser("export", help="a study's folder without its records",
+    export = _command(actions, "export", help="a study's folder without its records",
                                 description="Copy DIR/study.json and export every recorded "
                                             "member's fields (a few hundred kB each) into DEST, "
                                             "which `jaxbed study report DEST` reports.")
     export.add_argument("out", type=Path, metavar="DIR", help="the folder of `jaxbed study run`")
     export.add_argument("--to", type=Path, required=True, metavar="DEST",
                         help="the folder to export into")
-    commands.add_parser("studies", help="list the built-in studies and their cost here",
+    _command(commands, "studies", help="list the built-in studies and their cost here",
                         description="List the built-in studies, their members and cost.")
 
 
@@ -322,12 +330,16 @@ def _print_study_plan(study, members) -> None:
     from jaxbed.study import member_names
 
     names = member_names(study, members)
-    print(f"study {study.name}: {len(study.members())} members of scene {study.scene.name}, "
+    print(f"study {study.name}: {_members(len(study.members()))} of scene {study.scene.name}, "
           f"{len(names)} to run", file=sys.stderr)
     for member in study.members():
         if member.name in names:
             values = ", ".join(f"{key} = {value}" for key, value in member.settings.items())
             print(f"  {member.name} ({values}): {summary(member.scene)}", file=sys.stderr)
+
+
+def _members(count: int) -> str:
+    return f"{count} member{'' if count == 1 else 's'}"
 
 
 def _studies(_args) -> int:
@@ -336,7 +348,7 @@ def _studies(_args) -> int:
     for name, description in list_studies().items():
         study = load_study(name)
         seconds = sum(cost_seconds(m.scene)[1] for m in study.members())
-        print(f"{name}: {len(study.members())} members of {study.scene.name}, "
+        print(f"{name}: {_members(len(study.members()))} of {study.scene.name}, "
               f"{study.t_end:g} s each, about {_duration(seconds)} here\n  {description}")
     return 0
 

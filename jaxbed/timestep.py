@@ -17,6 +17,7 @@ def contact_period(overlap, c: PairConstants):
     return 2.0 * math.pi * jnp.sqrt(c.m_eff / (0.8 * c.k_n * jnp.sqrt(overlap)))
 
 
+@jax.jit  # compiled once: called eagerly, a fresh loop body would be traced every call
 def impact_overlap(speed, c: PairConstants, adhesion_force=0.0):
     """Largest overlap of a head-on impact at relative `speed` (m/s), damping neglected:
     (2/5) K_n δ^{5/2} − F_adh δ = ½ m* v². Without adhesion δ = (15 m* v²/(16 E* √r*))^{2/5}.

@@ -140,6 +140,15 @@ def test_cli_lists_the_builtin_studies(capsys):
     for name in ("elastic_modulus", "friction", "jet", "pressure_ramp", "restitution"):
         assert f"{name}: " in out
     assert "members of bubbling" in out and "here" in out
+    assert "pressure_ramp_narrow_slow: 1 member of bubbling" in out
+
+
+@pytest.mark.parametrize("where", ["before", "after"])
+def test_debug_goes_before_or_after_the_subcommand(where):
+    argv = ["run", "--set", "gas.inlet.velocity=1e9"]
+    argv = ["--debug", *argv] if where == "before" else [*argv, "--debug"]
+    with pytest.raises(ValueError, match="gas.inlet.velocity = 1000000000.0: must be <= 4.6 m/s"):
+        cli.main(argv)  # --debug: the error itself, its traceback kept
 
 
 def test_cli_study_report_prints_each_drifting_member_on_one_line(monkeypatch, tmp_path,

@@ -9,8 +9,10 @@ finite at zero slip.
 
 from __future__ import annotations
 
+import functools
+
+import jax
 import jax.numpy as jnp
-import numpy as np
 
 LAWS = ("wen_yu", "gidaspow", "beetstra")
 WEN_YU_SWITCH = 1000.0  # ε Re where C_d becomes 0.44 (§8)
@@ -71,17 +73,26 @@ def beta(law: str, eps, slip, diameter, density, viscosity):
     return (1.0 - eps) * get(law)(eps, slip, diameter, density, viscosity)
 
 
+
 def terminal_velocity(diameter: float, particle_density: float, density: float, viscosity: float,
                       gravity: float, law=wen_yu) -> float:
     """The settling speed (m/s) of a lone sphere under `law` at ε = 1, where its drag
     k V_p v carries its buoyant weight (ρ_p − ρ_f) V_p g; by bisection below Stokes' speed,
     which bounds it (C_d >= 24/Re)."""
-    diameter, density, viscosity = (np.float64(x) for x in (diameter, density, viscosity))
-    with np.errstate(all="ignore"):  # extreme inputs give inf or 0, not an exception
-        weight = (particle_density - density) * gravity
-        lo, hi = 0.0, weight * diameter**2 / (18.0 * viscosity)
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            drag = float(law(1.0, mid, diameter, density, viscosity)) * mid
-            lo, hi = (mid, hi) if drag < weight else (lo, mid)
-    return float(0.5 * (lo + hi))
+    return float(_terminal_velocity(diameter, particle_density, density, viscosity, gravity,
+                                    law))
+
+
+@functools.partial(jax.jit, static_argnames="law")
+def _terminal_velocity(diameter, particle_density, density, viscosity, gravity, law):
+    weight = (particle_density - density) * gravity
+
+    def halve(_, bracket):
+        lo, hi = bracket
+        mid = 0.5 * (lo + hi)
+        below = law(1.0, mid, diameter, density, viscosity) * mid < weight
+        return jnp.where(below, mid, lo), jnp.where(below, hi, mid)
+
+    stokes = weight * diameter**2 / (18.0 * viscosity)
+    lo, hi = jax.lax.fori_loop(0, 60, halve, (jnp.zeros_like(stokes), stokes))
+    return 0.5 * (lo + hi)
