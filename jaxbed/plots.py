@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -211,22 +212,30 @@ def _member_label(row: dict) -> str:
                      f"{k.split('.')[-1]} = {v}" for k, v in row["settings"].items()) or row["name"]
 
 
-def plot_study_pdfs(rows: list[dict], key: str, xlabel: str, path: Path, title: str = "") -> Path:
+def plot_study_pdfs(rows: list[dict], key: str, label: tuple[float, str], path: Path,
+                    title: str = "", empty: str = "no samples") -> Path:
     """One PDF (`measures[key]` of `jaxbed.report.measure`) per study member, with its sample
-    count in the legend (docs/studies.md)."""
-    fig = Figure(figsize=(6, 4))
+    count in the legend (docs/studies.md); `label`: (scale of x from SI, the x label). With no
+    samples in any member the axes say `empty`."""
+    scale, xlabel = label
+    fig = Figure(figsize=(6, 4), layout="constrained")
     ax = fig.subplots()
     for row in rows:
         pdf = row["measures"].get(key)
         if pdf and pdf["samples"]:
             style = {"drawstyle": "steps-mid"} if key != "coordination_pdf" else {"marker": "o"}
-            ax.plot(pdf["x"], pdf["density"], label=f"{_member_label(row)} (n = {pdf['samples']})",
-                    **style)
+            ax.plot(np.asarray(pdf["x"]) * scale, np.asarray(pdf["density"]) / scale,
+                    label=f"{_member_label(row)} (n = {pdf['samples']})", **style)
     ax.set_xlabel(xlabel)
     ax.set_ylabel("probability" if key == "coordination_pdf" else "probability density")
     ax.set_title(title)
     if ax.lines:
         ax.legend(fontsize=7)
+    else:
+        ax.text(0.5, 0.5, f"{empty} in any member", transform=ax.transAxes, ha="center",
+                va="center", color="0.4")
+        ax.set_xticks([])
+        ax.set_yticks([])
     return _save(fig, path)
 
 
@@ -260,29 +269,36 @@ def plot_study_ramps(rows: list[dict], path: Path, title: str = "") -> Path:
 def plot_study_means(rows: list[dict], varied: list[str], keys, labels: dict, path: Path,
                      title: str = "") -> Path:
     """Time averages with their errors against the first varied value, one line per
-    combination of the others (docs/studies.md)."""
-    keys = [k for k in keys if any(k in r["measures"] for r in rows)]
-    fig = Figure(figsize=(6, 2.3 * len(keys)))
-    axes = fig.subplots(len(keys), 1, sharex=True, squeeze=False)[:, 0]
+    combination of the others (docs/studies.md); `labels[key]`: (scale from SI, the y label).
+    A measure no member has a value of (no bubbles anywhere) gets no panel."""
+    keys = [k for k in keys
+            if any(np.isfinite(r["measures"].get(k, {}).get("mean", np.nan)) for r in rows)]
+    fig = Figure(figsize=(6, 2.1 * max(len(keys), 1)), layout="constrained")
+    axes = fig.subplots(max(len(keys), 1), 1, sharex=True, squeeze=False)[:, 0]
     first, rest = varied[0], varied[1:]
     groups: dict = {}
     for row in rows:
         groups.setdefault(tuple(str(row["settings"][k]) for k in rest), []).append(row)
     numeric = all(isinstance(r["settings"][first], (int, float)) for r in rows)
     for ax, key in zip(axes, keys):
-        for label, members in groups.items():
+        scale, label = labels[key]
+        for group, members in groups.items():
             members = sorted(members, key=lambda r: r["settings"][first]) if numeric else members
             have = [r for r in members if key in r["measures"]]
             x = [r["settings"][first] if numeric else str(r["settings"][first]) for r in have]
-            ax.errorbar(x, [r["measures"][key]["mean"] for r in have],
-                        yerr=[r["measures"][key]["error"] for r in have], marker="o", capsize=3,
-                        label=", ".join(f"{k.split('.')[-1]} = {v}" for k, v in zip(rest, label)))
-        ax.set_ylabel(labels[key], fontsize=8)
+            ax.errorbar(x, [scale * r["measures"][key]["mean"] for r in have],
+                        yerr=[scale * r["measures"][key]["error"] for r in have], marker="o",
+                        capsize=3,
+                        label=", ".join(f"{k.split('.')[-1]} = {v}" for k, v in zip(rest, group)))
+        ax.set_ylabel(textwrap.fill(label, 24), fontsize=8)
         values = [r["settings"][first] for r in rows]
         if numeric and min(values) > 0 and max(values) >= 10 * min(values):
             ax.set_xscale("log")
+    if not keys:
+        axes[0].text(0.5, 0.5, "no measures", transform=axes[0].transAxes, ha="center")
+    fig.align_ylabels(axes)
     axes[-1].set_xlabel(first)
     axes[0].set_title(title)
-    if rest:
+    if rest and keys:
         axes[0].legend(fontsize=7)
     return _save(fig, path)

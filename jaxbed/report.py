@@ -310,20 +310,26 @@ SCALARS = ("mean_coordination", "pressure_drop", "bed_height", "bubble_count", "
            "bubble_velocity", "velocity_at_height", "bed_bubble_count", "bed_bubble_volume",
            "bed_bubble_velocity")
 RAMP_VELOCITIES = ("u_mf", "u_bubbling", "u_bubbles", "u_bed_bubbles")  # m/s, `_ramp`
-LABELS = {"mean_coordination": "mean coordination", "pressure_drop": "pressure drop (Pa)",
-          "bed_height": "bed height (m)", "bubble_count": "central bubbles per frame",
-          "bubble_volume": "central bubble volume (m³)",
-          "bubble_velocity": "central bubble rise velocity (m/s)",
-          "velocity_at_height": "rise velocity at the sampling height (m/s)",
-          "bed_bubble_count": "bubbles in the bed per frame (walls too)",
-          "bed_bubble_volume": "bubble volume in the bed, walls too (m³)",
-          "bed_bubble_velocity": "bubble rise velocity in the bed, walls too (m/s)",
-          "bed_bubble_volume_pdf": "bubble volume in the bed, walls too (m³)",
-          "bed_bubble_velocity_pdf": "bubble rise velocity in the bed, walls too (m/s)",
-          "velocity_at_height_pdf": "rise velocity at the sampling height (m/s)",
-          "coordination_pdf": "coordination number", "bubble_volume_pdf": "bubble volume (m³)",
-          "bubble_velocity_pdf": "bubble rise velocity (m/s)",
-          "force_ratio_pdf": "|f_t| / (μ F_pull-off)"}
+# What the figures show of each measure: (scale from SI, label with the shown unit).
+LABELS = {"mean_coordination": (1.0, "mean coordination"),
+          "pressure_drop": (1.0, "pressure drop (Pa)"),
+          "bed_height": (1e3, "bed height (mm)"),
+          "bubble_count": (1.0, "central bubbles per frame"),
+          "bubble_volume": (1e9, "central bubble volume (mm³)"),
+          "bubble_velocity": (1e3, "central bubble rise velocity (mm/s)"),
+          "velocity_at_height": (1e3, "rise velocity at the sampling height (mm/s)"),
+          "bed_bubble_count": (1.0, "bubbles in the bed per frame (walls too)"),
+          "bed_bubble_volume": (1e9, "bubble volume in the bed, walls too (mm³)"),
+          "bed_bubble_velocity": (1e3, "bubble rise velocity in the bed, walls too (mm/s)"),
+          "bed_bubble_volume_pdf": (1e9, "bubble volume in the bed, walls too (mm³)"),
+          "bed_bubble_velocity_pdf": (1e3, "bubble rise velocity in the bed, walls too (mm/s)"),
+          "velocity_at_height_pdf": (1e3, "rise velocity at the sampling height (mm/s)"),
+          "coordination_pdf": (1.0, "coordination number"),
+          "bubble_volume_pdf": (1e9, "central bubble volume (mm³)"),
+          "bubble_velocity_pdf": (1e3, "central bubble rise velocity (mm/s)"),
+          "force_ratio_pdf": (1.0, "|f_t| / (μ F_pull-off)")}
+EMPTY = {"coordination_pdf": "no contacts", "force_ratio_pdf": "no contacts",
+         "velocity_at_height_pdf": "no bubble crossed the sampling height"}  # else: no bubbles
 
 
 def study_report(out_dir: str | os.PathLike, threshold: float = 0.8) -> list[Path]:
@@ -353,7 +359,7 @@ def study_report(out_dir: str | os.PathLike, threshold: float = 0.8) -> list[Pat
                 "force_ratio_pdf"):
         if any(key in r["measures"] for r in measured):
             written.append(plot_study_pdfs(measured, key, LABELS[key], out_dir / f"{key}.png",
-                                           plan["name"]))
+                                           plan["name"], EMPTY.get(key, "no bubbles")))
     if measured and plan["vary"]:
         written.append(plot_study_means(measured, list(plan["vary"]), SCALARS, LABELS,
                                         out_dir / "means.png", plan["name"]))

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from jaxbed import io, plots
+from jaxbed import io, plots, report
 from jaxbed.analysis import minimum_fluidization
 
 
@@ -65,3 +65,31 @@ def test_a_constant_inlet_plots_the_pressure_drop_against_time_beside_the_weight
     assert {"demo_pressure_drop.png", "demo_side.png", "demo_series.png"} <= written
     assert not ramp and history == [pytest.approx(
         300 * 2200.0 * 4 / 3 * np.pi * 30e-6**3 * 9.81 / 0.36e-3**2, rel=1e-12)]
+
+
+def _axes_of(monkeypatch):
+    """The Figure each plot function saves, caught at `_save`."""
+    saved = []
+    monkeypatch.setattr(plots, "_save", lambda fig, path: saved.append(fig) or path)
+    return saved
+
+
+def test_study_figures_drop_empty_panels_say_no_bubbles_and_show_mm(monkeypatch, tmp_path):
+    saved = _axes_of(monkeypatch)
+    nan = {"mean": float("nan"), "error": float("nan")}
+    rows = [{"name": f"m{k}", "settings": {"material.youngs_modulus": e},
+             "measures": {"bed_height": {"mean": 1.5e-3 * (k + 1), "error": 1e-5},
+                          "bubble_volume": nan, "bubble_count": {"mean": 0.0, "error": 0.0},
+                          "bubble_volume_pdf": {"x": [], "density": [], "samples": 0}}}
+            for k, e in enumerate((3.162e6, 3.162e7))]
+    plots.plot_study_means(rows, ["material.youngs_modulus"],
+                           ("bed_height", "bubble_volume", "bubble_count"), report.LABELS,
+                           tmp_path / "means.png")
+    axes = saved[-1].axes
+    assert [ax.get_ylabel().replace("\n", " ") for ax in axes] == [
+        "bed height (mm)", "central bubbles per frame"]  # no panel without a value
+    np.testing.assert_allclose(np.asarray(axes[0].containers[0].lines[0].get_ydata(), float),
+                               [1.5, 3.0])  # in mm
+    plots.plot_study_pdfs(rows, "bubble_volume_pdf", report.LABELS["bubble_volume_pdf"],
+                          tmp_path / "pdf.png", empty="no bubbles")
+    assert [t.get_text() for t in saved[-1].axes[0].texts] == ["no bubbles in any member"]
