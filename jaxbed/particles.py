@@ -32,12 +32,16 @@ RANDOM_START_FILL = 0.5
 def truncated_gaussian_diameters(key, n: int, mean: float = DIAMETER_MEAN,
                                  sd: float = DIAMETER_SD,
                                  bounds: tuple = DIAMETER_RANGE):
-    """`n` diameters (m) from a Gaussian of `mean`, `sd` truncated to `bounds` (§1)."""
+    """`n` diameters (m) from a Gaussian of `mean`, `sd` truncated to `bounds` (§1); with
+    sd = 0 (or equal bounds) all of them `mean`: a monodisperse bed."""
     low, high = bounds
     if n < 1:
         raise ValueError(f"n = {n}: need at least one particle")
-    if not (sd > 0 and 0 < low < high):
-        raise ValueError(f"sd = {sd}, bounds = {bounds}: need sd > 0 and 0 < low < high (m)")
+    if not (sd >= 0 and 0 < low <= high and low <= mean <= high):
+        raise ValueError(f"sd = {sd}, bounds = {bounds}, mean = {mean}: need sd >= 0 and "
+                         "0 < low <= mean <= high (m)")
+    if sd == 0 or low == high:
+        return jnp.full((n,), float(mean), dtype=jnp.float64)
     return _truncated_gaussian(key, n, mean, sd, low, high)
 
 
@@ -110,9 +114,12 @@ def initial_packing(key, radius, box):
     """A scene's bed before it settles (§1): `lattice_packing` where its layers fit in the box,
     else, for a deep bed (the paper's 34 952 particles need 15.5 mm of lattice in its 9 mm box:
     the lattice fills ≈ 0.23 of its volume), a `random_packing` filling RANDOM_START_FILL of
-    its height, seeded from `key`; both without overlaps (the random one to 10 nm) and at rest."""
+    its height, seeded from `key`; both without overlaps (the random one to 10 nm) and at rest.
+    Equal spheres always start from the random packing: a lattice of them settles into a
+    crystal, not a powder's random pack."""
     n = np.shape(radius)[0]
-    if _lattice(n, 2.0 * float(np.max(radius)), box, 0.1, 0.0).fits(float(box[2])):
+    equal = float(np.min(radius)) == float(np.max(radius))
+    if not equal and _lattice(n, 2.0 * float(np.max(radius)), box, 0.1, 0.0).fits(float(box[2])):
         return lattice_packing(key, radius, box)
     seed = int(jax.random.randint(key, (), 0, np.iinfo(np.int32).max))
     return jnp.asarray(random_packing(np.asarray(radius), box, RANDOM_START_FILL, seed=seed))
@@ -134,7 +141,8 @@ def _jittered_sites(key, counts, ax, a, y0, z0, jitter):
 def random_packing(radius, box, fill_fraction: float, seed: int = 0, tolerance: float = 1e-8,
                    max_iterations: int = 6000):
     """A random dense packing in the x-periodic box (§1, host side, numpy): centres uniform in the cross-section and
-    in z up to the height H where the spheres fill `fill_fraction` of [0, H], then every
+    in z up to the height H where the spheres fill `fill_fraction` of [0, H] (at least two
+    layers of the largest), then every
     overlapping pair pushed apart by its overlap (half to each; heavy-ball momentum 0.9 for speed)
     between the walls, the floor and a lid at H, until no overlap exceeds `tolerance` (m).
     Returns positions (N, 3), m, x in [0, Lx). Raises RuntimeError if it does not converge
@@ -145,7 +153,9 @@ def random_packing(radius, box, fill_fraction: float, seed: int = 0, tolerance: 
     radius = np.asarray(radius, dtype=float)
     lx, ly, lz = box
     n = radius.size
-    height = np.sum(4 / 3 * np.pi * radius**3) / (lx * ly * fill_fraction)
+    # H, or two layers of the largest spheres for a bed thinner than that (it starts looser)
+    height = max(np.sum(4 / 3 * np.pi * radius**3) / (lx * ly * fill_fraction),
+                 4.0 * radius.max())
     if height > lz:
         raise ValueError(f"{n} particles at fill fraction {fill_fraction} need H = {height:.4g} m "
                          f"> Lz = {lz} m")

@@ -80,6 +80,23 @@ def test_a_bed_too_deep_for_the_lattice_starts_from_a_loose_random_packing():
                           particles.lattice_packing(jax.random.PRNGKey(1), shallow, box))
 
 
+def test_equal_spheres_start_from_the_random_packing():
+    """sd = 0 (or equal bounds) gives one diameter, and equal spheres start from the random
+    packing even where the lattice fits (a lattice of equal spheres settles into a crystal)."""
+    key, box = jax.random.PRNGKey(3), (0.36e-3, 0.36e-3, 2.16e-3)
+    for sd, bounds in ((0.0, (47.6e-6, 72.4e-6)), (6e-6, (60e-6, 60e-6))):
+        d = np.asarray(particles.truncated_gaussian_diameters(key, 300, 60e-6, sd, bounds))
+        assert np.all(d == 60e-6)
+    with pytest.raises(ValueError, match="0 < low <= mean <= high"):
+        particles.truncated_gaussian_diameters(key, 3, 80e-6, 0.0, (47.6e-6, 72.4e-6))
+    r = np.full(300, 30e-6)
+    p = np.asarray(particles.initial_packing(jax.random.PRNGKey(1), r, box))
+    seed = int(jax.random.randint(jax.random.PRNGKey(1), (), 0, np.iinfo(np.int32).max))
+    np.testing.assert_array_equal(p, particles.random_packing(r, box, particles.RANDOM_START_FILL,
+                                                              seed=seed))
+    assert _gaps(p, r, box[0]).min() > -1e-8
+
+
 def test_spatial_order_numbers_particles_cell_by_cell():
     rng = np.random.default_rng(2)
     position = rng.uniform(0, [0.36e-3, 0.72e-3, 2e-3], (500, 3))

@@ -47,6 +47,17 @@ def test_run_scene_records_a_falling_bed(tmp_path):
     np.testing.assert_array_equal(np.asarray(state.bodies.position), last["position"])
 
 
+def test_a_monodisperse_bed_runs(tmp_path):
+    """sd_diameter = 0: one diameter, a random start, and a run like any other."""
+    scene = _tiny()
+    scene = dataclasses.replace(scene, particles=dataclasses.replace(scene.particles,
+                                                                     sd_diameter=0.0))
+    h5, _, _ = simulate.run_scene(scene, tmp_path, progress=False)
+    last = io.read_frame(h5, -1)
+    assert np.all(last["radius"] == 0.5 * scene.particles.mean_diameter)
+    assert np.all(np.isfinite(last["position"])) and io.read_series(h5)["time"][-1] > 9e-4
+
+
 def _series_without_wall_time(path):
     return {k: v for k, v in io.read_series(path).items()
             if k not in ("wall_seconds", "particle_steps_per_second")}
