@@ -204,6 +204,40 @@ def test_wen_yu_reynolds_switch():
     assert above / below == pytest.approx(0.44 / cd_low, rel=1e-7)
 
 
+def syamlal_obrien_textbook(eps, slip, d):
+    """Syamlal & O'Brien as MFiX documents it: β = (3/4) C_D ε(1−ε) ρ|u−v|/(V_r² d),
+    C_D = (0.63 + 4.8/√(Re/V_r))², V_r = ½(A − 0.06Re + √((0.06Re)² + 0.12Re(2B − A) + A²))."""
+    re = RHO * d * slip / MU
+    a = eps**4.14
+    b = 0.8 * eps**1.28 if eps <= 0.85 else eps**2.65
+    vr = 0.5 * (a - 0.06 * re + math.sqrt((0.06 * re) ** 2 + 0.12 * re * (2 * b - a) + a**2))
+    cd = (0.63 + 4.8 / math.sqrt(re / vr)) ** 2
+    return 0.75 * cd * eps * (1 - eps) * RHO * slip / (vr**2 * d), vr
+
+
+@pytest.mark.parametrize("eps, slip, d", [
+    (0.4, 0.05, 60e-6), (0.7, 0.3, 47.6e-6), (0.9, 2.0, 72.4e-6), (0.5, 60.0, 60e-6),
+    (0.99, 600.0, 1e-3),
+])
+def test_syamlal_obrien_matches_the_formula(eps, slip, d):
+    expected, _ = syamlal_obrien_textbook(eps, slip, d)
+    assert float(drag.beta("syamlal_obrien", eps, slip, d, RHO, MU)) == pytest.approx(
+        expected, rel=1e-12)
+
+
+@pytest.mark.parametrize("re", [1e-3, 1.0, 100.0, 1e4])
+def test_syamlal_obrien_terminal_velocity_ratio_of_a_lone_sphere_is_one(re):
+    """V_r is the ratio of a suspension's terminal velocity to a lone sphere's: 1 at ε = 1, at
+    every Re (A = B = 1 make the root (1 + 0.06 Re)), so C_D is Dalla Valle's."""
+    d = 60e-6
+    slip = re * MU / (RHO * d)
+    _, vr = syamlal_obrien_textbook(1.0, slip, d)
+    assert vr == pytest.approx(1.0, rel=1e-12)
+    k = float(drag.syamlal_obrien(1.0, slip, d, RHO, MU))
+    assert k == pytest.approx(0.75 * (0.63 + 4.8 / math.sqrt(re)) ** 2 * RHO * slip / d,
+                              rel=1e-10)
+
+
 def test_terminal_velocity_in_the_stokes_and_newton_limits():
     """Settling speeds of a lone sphere against closed forms: Stokes' (ρ_p − ρ_f) g d²/(18 μ) at
     Re ≪ 1 (C_d(Re) = 24/Re (1 + 0.15 Re^0.687), so 0.15 Re^0.687 off), Newton's
@@ -227,10 +261,12 @@ def test_terminal_velocity_in_the_stokes_and_newton_limits():
 
 @pytest.mark.parametrize("law", drag.LAWS)
 def test_stokes_limit_and_finite_gradient_at_zero_slip(law):
-    """A lone sphere (ε = 1) at Re → 0 feels Stokes drag 3πμ d v: k = 18 μ/d²."""
+    """A lone sphere (ε = 1) at Re → 0 feels Stokes drag 3πμ d v: k = 18 μ/d² (Syamlal–O'Brien:
+    Dalla Valle's C_d → 23.04/Re, so 17.28 μ/d²)."""
     d = 60e-6
     k0 = float(drag.get(law)(1.0, 0.0, d, RHO, MU))
-    assert k0 == pytest.approx(18.0 * MU / d**2, rel=1e-12)
+    assert k0 == pytest.approx((17.28 if law == "syamlal_obrien" else 18.0) * MU / d**2,
+                               rel=1e-12)
     grad = jax.grad(lambda s: drag.get(law)(0.5, s, d, RHO, MU))(0.0)
     assert np.isfinite(float(grad))
 

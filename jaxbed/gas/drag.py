@@ -14,9 +14,10 @@ import functools
 import jax
 import jax.numpy as jnp
 
-LAWS = ("wen_yu", "gidaspow", "beetstra")
+LAWS = ("wen_yu", "gidaspow", "beetstra", "syamlal_obrien")
 WEN_YU_SWITCH = 1000.0  # ε Re where C_d becomes 0.44 (§8)
 GIDASPOW_SWITCH = 0.8  # ε below which Gidaspow uses Ergun
+SYAMLAL_OBRIEN_C1, SYAMLAL_OBRIEN_D1 = 0.8, 2.65  # MFiX's defaults of B (u_mf not fitted)
 
 
 def _power(x, p):
@@ -61,11 +62,29 @@ def beetstra(eps, slip, diameter, density, viscosity):
     return 18.0 * viscosity * eps * f / diameter**2
 
 
+def syamlal_obrien(eps, slip, diameter, density, viscosity):
+    """Syamlal & O'Brien (1988; MFiX's default, §8 option): β = (3/4) C_d ε(1 − ε) ρ_f
+    |u − v_p|/(V_r² d) with Dalla Valle's C_d = (0.63 + 4.8 √(V_r/Re))² and the terminal-
+    velocity ratio V_r = ½ (A − 0.06 Re + √((0.06 Re)² + 0.12 Re (2B − A) + A²)), A = ε^4.14,
+    B = 0.8 ε^1.28 for ε <= 0.85, else ε^2.65; returned as β/(1 − ε).
+
+    C_d |u − v_p| = (0.63 √|u − v_p| + 4.8 √(V_r μ_g/(ρ_f d)))², without dividing by Re, so zero
+    slip is regular (its Stokes limit is 17.28 μ_g/(V_r² d²) at ε = 1: Dalla Valle's 23.04/Re,
+    not Stokes' 24/Re)."""
+    re = reynolds(slip, diameter, density, viscosity)
+    a = eps**4.14
+    b = jnp.where(eps <= 0.85, SYAMLAL_OBRIEN_C1 * eps**1.28, eps**SYAMLAL_OBRIEN_D1)
+    vr = 0.5 * (a - 0.06 * re + jnp.sqrt((0.06 * re) ** 2 + 0.12 * re * (2.0 * b - a) + a**2))
+    cd_slip = (0.63 * _power(slip, 0.5) + 4.8 * jnp.sqrt(vr * viscosity / (density * diameter)))**2
+    return 0.75 * cd_slip * eps * density / (vr**2 * diameter)
+
+
 def get(law: str):
     """The coefficient function of a law named in `LAWS`."""
     if law not in LAWS:
         raise ValueError(f"drag law {law!r}: choose one of {LAWS}")
-    return {"wen_yu": wen_yu, "gidaspow": gidaspow, "beetstra": beetstra}[law]
+    return {"wen_yu": wen_yu, "gidaspow": gidaspow, "beetstra": beetstra,
+            "syamlal_obrien": syamlal_obrien}[law]
 
 
 def beta(law: str, eps, slip, diameter, density, viscosity):

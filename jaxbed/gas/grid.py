@@ -81,8 +81,9 @@ class Inlet:
 class GasConfig:
     """Static description of the gas phase (hashable). Defaults: the paper's Table 1 (§1).
 
-    `drag`: "wen_yu" (§8 default) | "gidaspow" | "beetstra". `kernel`: the particle–grid kernel,
-    "cic" (trilinear cloud-in-cell) or "tsc" (quadratic B-spline over 3 cells, smoother).
+    `drag`: "wen_yu" (§8 default) | "gidaspow" | "beetstra" | "syamlal_obrien". `kernel`: the
+    particle–grid kernel, "cic" (trilinear cloud-in-cell) or "tsc" (quadratic B-spline over 3
+    cells, smoother).
     `pressure_tol`: the continuity residual |∇·(εu) + ∂ε/∂t| the pressure solve reaches in every
     cell (1/s). `momentum_rtol`: relative residual of the implicit momentum predictor.
     """
