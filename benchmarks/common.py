@@ -17,6 +17,10 @@ import subprocess
 import time
 from typing import Any, Callable, Sequence
 
+from jaxbed.cli import use_legacy_emitters  # no JAX import
+
+use_legacy_emitters()  # as the jaxbed command does, before JAX starts (docs/facts.md)
+
 REPO = pathlib.Path(__file__).resolve().parents[1]
 RESULTS_DIR = REPO / "benchmarks" / "results"
 

@@ -4,28 +4,24 @@
     result = jaxbed.run(model, state, t_end=0.05)
     result.series["pressure_drop"], result.state.gas.eps
 
-float64 is the reference precision (docs/model.md; docs/facts.md 'Precision'), so jaxbed turns on
-JAX's 64-bit mode, unless the environment sets JAXBED_PRECISION=float32 (benchmarks and two-body
-studies only: bed positions need float64). It also compiles for the CPU with XLA's legacy loop
-emitters (docs/facts.md 'Kernel speed on XLA:CPU': as fast, ≈ 20 % less compile time), unless
-XLA_FLAGS names `xla_cpu_use_fusion_emitters` itself. The public names are imported when first
-used, so `import jaxbed` (and the command line's checks of its arguments) costs no JAX import.
+float64 is the reference precision (docs/model.md; docs/facts.md 'Precision'), so `import jaxbed`
+turns on JAX's 64-bit mode, its one effect on the process; JAXBED_PRECISION=float32 in the
+environment opts out (benchmarks and two-body studies only: bed positions need float64). The
+public names are imported when first used, so `import jaxbed` (and the command line's checks of
+its arguments) costs no JAX import.
 """
 
-import importlib
-import os
-import sys
+import importlib as _importlib
+import os as _os
+import sys as _sys
 
-PRECISION = os.environ.get("JAXBED_PRECISION", "float64")
+PRECISION = _os.environ.get("JAXBED_PRECISION", "float64")
 if PRECISION not in ("float64", "float32"):
     raise ValueError(f"JAXBED_PRECISION={PRECISION!r}: must be 'float64' (default) or 'float32'")
-if "jax" in sys.modules:  # imported before jaxbed: set its mode directly
-    sys.modules["jax"].config.update("jax_enable_x64", PRECISION == "float64")
+if "jax" in _sys.modules:  # imported before jaxbed: set its mode directly
+    _sys.modules["jax"].config.update("jax_enable_x64", PRECISION == "float64")
 else:  # read by JAX when it is imported
-    os.environ["JAX_ENABLE_X64"] = "1" if PRECISION == "float64" else "0"
-if "xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", ""):  # read at JAX's first use
-    os.environ["XLA_FLAGS"] = " ".join(filter(None, [os.environ.get("XLA_FLAGS"),
-                                                     "--xla_cpu_use_fusion_emitters=false"]))
+    _os.environ["JAX_ENABLE_X64"] = "1" if PRECISION == "float64" else "0"
 
 _PUBLIC = {  # name: the module that defines it (a module itself when the name is its own)
     "ContactModel": "jaxbed.contact", "Material": "jaxbed.materials",
@@ -42,11 +38,11 @@ def __getattr__(name: str):
     if name not in _PUBLIC:
         raise AttributeError(f"module 'jaxbed' has no attribute {name!r}")
     home = _PUBLIC[name]
-    value = (importlib.import_module(f"jaxbed.{name}") if home is None
-             else getattr(importlib.import_module(home), name))
+    value = (_importlib.import_module(f"jaxbed.{name}") if home is None
+             else getattr(_importlib.import_module(home), name))
     globals()[name] = value
     return value
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_PUBLIC))
+    return sorted({*_PUBLIC, "PRECISION", "__version__"})

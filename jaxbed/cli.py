@@ -385,9 +385,24 @@ def _one_line_warning(message, category, *_args, **_kwargs) -> str:
     return f"jaxbed: warning: {message}\n"
 
 
+LEGACY_EMITTERS = "--xla_cpu_use_fusion_emitters=false"
+
+
+def use_legacy_emitters() -> None:
+    """XLA:CPU's legacy loop emitters for the whole process (every program compiles 15–25 %
+    faster and runs as fast, docs/facts.md 'Kernel speed on XLA:CPU'), unless XLA_FLAGS names
+    them; before JAX starts its backend. The command does this; a library user may too."""
+    import os
+
+    if "xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = " ".join(filter(None, [os.environ.get("XLA_FLAGS"),
+                                                         LEGACY_EMITTERS]))
+
+
 def main(argv: list[str] | None = None) -> int:
     import warnings
 
+    use_legacy_emitters()
     warnings.formatwarning = _one_line_warning
     parser = _parser()
     args = parser.parse_args(argv)

@@ -19,6 +19,10 @@ OPTIMISATION = "--xla_backend_optimization_level"
 if OPTIMISATION not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {OPTIMISATION}=0".strip()
 
+from jaxbed.cli import use_legacy_emitters  # noqa: E402  (no JAX import)
+
+use_legacy_emitters()  # as the command does: the suite compiles 15-25 % faster
+
 import jaxbed  # noqa: E402, F401
 from jaxbed import engine  # noqa: E402
 

@@ -1,5 +1,6 @@
-"""`import jaxbed` sets JAX's environment before JAX starts: 64-bit mode, and XLA:CPU's legacy
-loop emitters unless the user's XLA_FLAGS choose (docs/facts.md 'Kernel speed on XLA:CPU')."""
+"""`import jaxbed` sets JAX's 64-bit mode before JAX starts and nothing else: XLA_FLAGS stay the
+user's, and `dir(jaxbed)` is the API. The command (`jaxbed.cli`) also turns on XLA:CPU's legacy
+loop emitters, unless the user's XLA_FLAGS choose (docs/facts.md 'Kernel speed on XLA:CPU')."""
 
 import os
 import subprocess
@@ -7,25 +8,38 @@ import sys
 
 import pytest
 
-LEGACY = "--xla_cpu_use_fusion_emitters=false"
+import jaxbed
+from jaxbed.cli import LEGACY_EMITTERS
+
+CODE = ("import os, jaxbed{extra}; print(os.environ.get('XLA_FLAGS', '<unset>')); "
+        "print(os.environ['JAX_ENABLE_X64'])")
 
 
-def _after_import(xla_flags: str | None) -> tuple[str, str]:
+def _after(xla_flags: str | None, extra: str = "") -> tuple[str, str]:
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_ENABLE_X64")}
     if xla_flags is not None:
         env["XLA_FLAGS"] = xla_flags
-    code = "import os, jaxbed; print(os.environ['XLA_FLAGS']); print(os.environ['JAX_ENABLE_X64'])"
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                         check=True)
+    out = subprocess.run([sys.executable, "-c", CODE.format(extra=extra)], env=env,
+                         capture_output=True, text=True, check=True)
     flags, x64 = out.stdout.splitlines()
     return flags, x64
 
 
+@pytest.mark.parametrize("given", [None, "--xla_force_host_platform_device_count=2"])
+def test_import_sets_64_bit_mode_and_leaves_xla_flags_alone(given):
+    assert _after(given) == (given or "<unset>", "1")
+
+
 @pytest.mark.parametrize("given, expected", [
-    (None, LEGACY),
+    (None, LEGACY_EMITTERS),
     ("--xla_force_host_platform_device_count=2",
-     f"--xla_force_host_platform_device_count=2 {LEGACY}"),
+     f"--xla_force_host_platform_device_count=2 {LEGACY_EMITTERS}"),
     ("--xla_cpu_use_fusion_emitters=true", "--xla_cpu_use_fusion_emitters=true"),  # the user's
 ])
-def test_import_sets_the_legacy_emitters_unless_xla_flags_name_them(given, expected):
-    assert _after_import(given) == (expected, "1")
+def test_the_command_sets_the_legacy_emitters_unless_xla_flags_name_them(given, expected):
+    assert _after(given, "; from jaxbed import cli; cli.use_legacy_emitters()") == (expected, "1")
+
+
+def test_dir_shows_the_api_only():
+    assert dir(jaxbed) == sorted({*jaxbed.__all__, "PRECISION", "__version__"})
+    assert not {"os", "sys", "importlib"} & set(dir(jaxbed))
