@@ -149,10 +149,10 @@ def make_contact_force(model: ContactModel):
     def contact_force(c: PairConstants, g: ContactGeometry, history: ContactHistory, dt):
         if model.swept:
             kick = g.kick_velocity
-            f_n, f_adh = normal.at_force_time(g.overlap, dot(kick, g.normal), history.net_normal,
-                                              c, dt, adhesion_force)
+            f_n, f_adh, powers = normal.at_force_time(g.overlap, dot(kick, g.normal),
+                                                      history.net_normal, c, dt, adhesion_force)
         else:
-            kick = g.velocity
+            kick, powers = g.velocity, None
             f_n = normal.hertz_tsuji(g.overlap, dot(g.velocity, g.normal), c)
             f_adh = adhesion_force(g.overlap, c, 0.0)
         net = f_n - f_adh
@@ -166,7 +166,7 @@ def make_contact_force(model: ContactModel):
         spring = tangential.rotate_spring(history.spring, history.normal, g.normal, g.spin_sum, dt)
         limit = tangential.coulomb_normal(model.coulomb, f_n, f_adh)
         f_t, spring, slipping = tangential.spring_force(spring, tangent(g.velocity), tangent(kick),
-                                                        g.overlap, limit, c, dt)
+                                                        g.overlap, limit, c, dt, powers)
         history = ContactHistory(spring, jnp.where(touching[..., None], g.normal, history.normal),
                                  net)
         return ContactForces(force + f_t, f_t, f_n, f_adh, touching, slipping, history)

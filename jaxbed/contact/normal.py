@@ -24,7 +24,8 @@ def hertz_tsuji(overlap, approach_speed, c: PairConstants):
 
 
 def at_force_time(overlap, predicted_approach, last_net, c: PairConstants, dt, adhesion_force):
-    """(f_n, F_adh) of a slot at the force time of a Verlet step of `dt` (§6).
+    """(f_n, F_adh, the window's `SweptPowers`) of a slot at the force time of a Verlet step of
+    `dt` (§6); the tangential law sweeps its dashpot and spring with the same powers (§5).
 
     Hertz, dashpot and adhesion are swept over the kick window (w = ½|v̂|Δt, v̂ the
     `predicted_approach`, from the last forces). The dashpot's velocity is the slot's own
@@ -42,7 +43,7 @@ def at_force_time(overlap, predicted_approach, last_net, c: PairConstants, dt, a
     eta = dashpot * powers.quarter
     h = 0.5 * dt / c.m_eff
     approach = (predicted_approach + h * (last_net - static)) / (1.0 + h * eta)
-    return static + f_adh + eta * approach, f_adh
+    return static + f_adh + eta * approach, f_adh, powers
 
 
 def hertz_energy(overlap, c: PairConstants):

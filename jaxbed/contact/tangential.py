@@ -40,16 +40,26 @@ def mindlin_stiffness(overlap, c: PairConstants):
 
 
 def spring_force(spring, tangential_velocity, kick_velocity, overlap, limit_force,
-                 c: PairConstants, dt):
+                 c: PairConstants, dt, swept=None):
     """Advance ξ by v_t Δt (the drift's `tangential_velocity`), form f_t = −k_t ξ − η_t v_t
     (the dashpot at the force time's `kick_velocity`, §6) and cap it at μ_f·limit (§5 steps 2–3).
+
+    With the normal law's `swept` powers of the kick window (§6), the dashpot η_t ∝ δ^{1/4} is
+    their mean of δ₊^{1/4}, as the normal dashpot's, and ξ grows only over the part of the window
+    in contact: where a contact starts, the trial force and the Coulomb limit are then means over
+    the same window, so their ratio is the continuous model's (a point η_t against a swept
+    limit made contacts near the stick–slip threshold slip at their first step, at every Δt).
 
     Returns (f_t on particle i, new ξ, slipping flag). Outside contact both are zero.
     """
     touching = overlap > 0
     k_t = mindlin_stiffness(overlap, c)
-    eta_t = c.alpha * jnp.sqrt(c.m_eff * k_t)
-    spring = spring + tangential_velocity * dt
+    if swept is None:
+        eta_t, travel = c.alpha * jnp.sqrt(c.m_eff * k_t), dt
+    else:
+        eta_t = c.alpha * jnp.sqrt(8.0 * c.m_eff * c.g_eff * jnp.sqrt(c.r_eff)) * swept.quarter
+        travel = dt * swept.step
+    spring = spring + tangential_velocity * jnp.expand_dims(travel, -1)
     trial = -k_t[..., None] * spring - eta_t[..., None] * kick_velocity
     magnitude = safe_norm(trial)
     cap = c.friction * limit_force
