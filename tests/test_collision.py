@@ -449,3 +449,43 @@ def test_a_wall_material_sets_the_sphere_wall_contact():
     slow = collision.head_on(TABLE1, 60e-6, None, 1e-4)  # v_c ≈ 0.2 mm/s at E = 3.16e7 Pa
     assert bool(slow.stuck) and not bool(mixed.stuck[1])
     assert float(mixed.rebound[1]) / 1e-4 == pytest.approx(0.6, rel=1e-3)  # the wall's e
+
+
+# --- the tangential law against its documented algorithm (§5) -----------------------------------
+
+def _documented_wall_impact(theta, steps_per_contact):
+    """e_t of a Table 1 sphere (60 µm) hitting a wall at 0.1 m/s normal speed, `theta` from the
+    normal, by a fixed-step run of docs/model.md §5 written apart from jaxbed: Hertz–Tsuji f_n,
+    Mindlin k_t = 8G*√(r*δ), η_t = α√(m* k_t), trial −k_t ξ − η_t v_c capped at μ|f_n| with the
+    spring reset ξ = −f_t/k_t on slip (symplectic Euler, Δt = t_c/steps)."""
+    c = materials.wall_constants(TABLE1, 30e-6)
+    k, m, g, a, mu, r = (float(x) for x in (c.k_n, c.m_eff, c.g_eff, c.alpha, c.friction,
+                                             c.r_eff))
+    inertia_ = 0.4 * m * r * r
+    vn, vt, w, delta, xi = 0.1, 0.1 * np.tan(theta), 0.0, 0.0, 0.0
+    dt = 2.87 * (m * m / (k * k * 0.1)) ** 0.2 / steps_per_contact
+    while True:
+        fn = ft = 0.0
+        if delta > 0:
+            fn = k * delta**1.5 + a * np.sqrt(m * k) * delta**0.25 * vn
+            kt = 8 * g * np.sqrt(r * delta)
+            ft = -kt * xi - a * np.sqrt(m * kt) * (vt - r * w)
+            if abs(ft) > mu * abs(fn):
+                ft = np.copysign(mu * abs(fn), ft)
+                xi = -ft / kt
+        vn, vt, w = vn - fn / m * dt, vt + ft / m * dt, w - r * ft / inertia_ * dt
+        if delta > 0 or vn > 0:
+            delta += vn * dt
+        if delta <= 0 and fn != 0:
+            return vt / (0.1 * np.tan(theta))
+        xi = xi + (vt - r * w) * dt if delta > 0 else 0.0
+
+
+@pytest.mark.parametrize("degrees", [17, 45])
+def test_oblique_wall_impacts_converge_to_the_documented_tangential_model(degrees):
+    """Near the stick–slip threshold (17°: stick, then slip) and sliding (45°)."""
+    theta = np.radians(degrees)
+    got = collision.oblique(TABLE1, 60e-6, None, 0.1, theta, model=NO_ADHESION,
+                            steps_per_period=800)
+    e_t = float(got.tangential) / (0.1 * np.tan(theta))
+    assert e_t == pytest.approx(_documented_wall_impact(theta, 6400), rel=3e-3)
