@@ -117,7 +117,10 @@ def test_overflow_reallocates_and_reruns_without_dropping_contacts():
     assert after.pairs == got.state.particles.neighbors.i.shape[0]
     assert (after.pairs > before.pairs and after.candidates > before.candidates
             and after.cells > before.cells)
-    assert got.series["contacts"].max() > 0
+    # the pile met the floor and itself: particles rebound (mean v_z up, thrown at −0.5 m/s)
+    # and pairs sit in the slots (the chunks' ends may fall between contacts)
+    assert float(got.state.particles.bodies.velocity[:, 2].mean()) > 0
+    assert int((got.state.particles.neighbors.i < N).sum()) > 0
     for name in ("contacts", "wall_contacts", "rebuilds"):
         np.testing.assert_array_equal(got.series[name], ref.series[name])
     _same(got.series["kinetic_energy"], ref.series["kinetic_energy"])
