@@ -26,7 +26,7 @@ import time
 import numpy as np
 
 from benchmarks import common
-from jaxbed import ContactModel, Material, collision, io
+from jaxbed import ContactModel, Material, collision, damping, io
 from jaxbed.calibrate import reduced
 
 NAME = "reduced_stiffness"
@@ -98,7 +98,26 @@ def main() -> None:
                                       "diameter": D, "angles": list(ANGLES),
                                       "speeds": speeds.tolist(), "record": args.record,
                                       "weights": None if weights is None else weights.tolist()},
-                         {"target_critical_velocity": v_c})
+                         {"target_critical_velocity": v_c,
+                          "calibrations": [_calibration(rows, modulus) for modulus in SOFT]})
+
+
+def _material_keys(youngs_modulus, alpha, work_of_adhesion, friction) -> dict:
+    return {"youngs_modulus": youngs_modulus,
+            "restitution": float(damping.restitution_from_alpha(alpha)),
+            "work_of_adhesion": work_of_adhesion, "friction": friction, "adhesion": "constant"}
+
+
+def _calibration(rows: list[dict], modulus: float) -> dict:
+    """The fitted soft material at `modulus`, the target and every candidate's residuals."""
+    mine = {r["material"]: r for r in rows if r["youngs_modulus"] == modulus}
+    fit = mine["fit"]
+    return {"calibrated": _material_keys(modulus, fit["alpha"], fit["work_of_adhesion"],
+                                         fit["friction"]),
+            "target": _material_keys(TARGET.youngs_modulus, float(TARGET.damping_constant()),
+                                     TARGET.work_of_adhesion, TARGET.friction),
+            "residuals": {name: {"collisions": r["residual"], "pull_off_force_ratio":
+                                 r["cohesion"]} for name, r in mine.items()}}
 
 
 if __name__ == "__main__":
