@@ -123,8 +123,8 @@ def run_scene(scene: Scene, out_dir, t_end: float | None = None, progress: bool 
             raise OSError(f"{h5_path}: the record cannot be reopened to resume "
                           f"({str(err).splitlines()[0]}); --overwrite starts the run "
                           "again") from None
-        _say(progress, f"{scene.name}: resumed at t = {state.time:.6g} s from "
-                       f"{Checkpoints.paths(out_dir, scene.name)[-1]}")
+        _say(progress, f"{scene.name}: resumed at t = {state.time:.6g} s from its newest intact "
+                       f"checkpoint in {out_dir}")
     else:
         if resume:
             _say(progress, f"{scene.name}: no checkpoint in {out_dir} to resume from: "
