@@ -3,6 +3,7 @@
 no tracked file points at material that is not part of the repository."""
 
 import json
+import html.parser
 import os
 import re
 import shutil
@@ -87,6 +88,46 @@ def test_site_builds_strictly(tmp_path):
     for page in ("model", "facts", "architecture", "api", "notebooks/01_single_collisions",
                  "notebooks/02_fluidized_bed"):
         assert (site / page / "index.html").is_file(), f"the site lacks {page}/"
+    processed = re.search(r'processHtmlClass:\s*"([^"]+)"',
+                          (ROOT / "docs" / "javascripts" / "mathjax.js").read_text()).group(1)
+    for page in sorted(site.rglob("index.html")):
+        finder = _MathOutside(processed)
+        finder.feed(page.read_text(encoding="utf-8"))
+        assert not finder.found, (f"{page.relative_to(site)}: math MathJax will not process "
+                                  f"(outside class {processed!r}): {finder.found[:3]}")
+
+
+class _MathOutside(html.parser.HTMLParser):
+    """The text with math delimiters (\\( \\[ $…$) that lies in no element of a class
+    MathJax processes (`processed`, its processHtmlClass), code and scripts left out."""
+
+    VOID = {"area", "base", "br", "col", "embed", "hr", "img", "input", "link", "meta",
+            "source", "track", "wbr"}
+    MATH = re.compile(r"\\\(|\\\[|\$[^$\s][^$]*\$")
+
+    def __init__(self, processed: str):
+        super().__init__()
+        self.processed, self.stack, self.found = re.compile(processed), [], []
+
+    def handle_starttag(self, tag, attrs):
+        if tag in self.VOID:
+            return
+        inside = bool(self.stack) and self.stack[-1][1]
+        classes = (dict(attrs).get("class") or "").split()
+        skip = (tag in ("code", "pre", "script", "style", "textarea")
+                or "clipboard-copy-txt" in classes  # a code cell's text for the copy button
+                or bool(self.stack) and self.stack[-1][2])
+        self.stack.append((tag, inside or any(self.processed.fullmatch(c) for c in classes),
+                           skip))
+
+    def handle_endtag(self, tag):
+        while self.stack and self.stack.pop()[0] != tag:
+            pass
+
+    def handle_data(self, data):
+        if self.stack and not self.stack[-1][1] and not self.stack[-1][2] \
+                and self.MATH.search(data):
+            self.found.append(data.strip()[:80])
 
 
 def test_every_notebook_is_on_the_site():
