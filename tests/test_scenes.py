@@ -209,6 +209,14 @@ def test_the_tables_fill_the_library_configuration():
     assert scene_from_dict(s.as_dict()) == s
 
 
+def test_a_scene_made_in_python_keeps_its_gas_and_particles_under_one_gravity():
+    s = scene_from_dict(scene_toml(gas={}), name="t")
+    with pytest.raises(SceneError, match=r"gas.gravity = \(0.0, 0.0, -9.81\): must be the "
+                                         r"particles' gravity, \(0, 0, -dem.gravity\) = "
+                                         r"\(0, 0, 0\) m/s²"):
+        dataclasses.replace(s, dem=dataclasses.replace(s.dem, gravity=0.0))
+
+
 def test_a_wall_material_takes_the_particles_values_it_does_not_give():
     s = scene_from_dict(scene_toml(material={"youngs_modulus": 1e7},
                                    wall_material={"work_of_adhesion": 0.0}), name="t")

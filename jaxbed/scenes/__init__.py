@@ -170,6 +170,10 @@ class Scene:
             _check(f"box.{axis}", length, length >= 2 * d_max,
                    f"must be >= 2 × max_diameter = {2 * d_max:.4g} m")
         if self.gas is not None:
+            _check("gas.gravity", self.gas.gravity,
+                   tuple(self.gas.gravity) == (0.0, 0.0, -self.dem.gravity),
+                   f"must be the particles' gravity, (0, 0, -dem.gravity) = "
+                   f"(0, 0, {-self.dem.gravity or 0.0:g}) m/s²: gas and particles fall alike")
             self._check_inlet(d_max)
         if self.particles is not None:
             fill = self.particles.count * self.particles.mean_volume() / (lx * ly * lz)
