@@ -221,7 +221,12 @@ def write_restart(out_dir, name: str, folder) -> Path | None:
     h5_path = out_dir / f"{name}.h5"
     fields = {}
     if record is not None and min(record) > 0 and h5_path.exists():
-        fields = report.record_fields(h5_path, *record)
+        try:
+            fields = report.record_fields(h5_path, *record)
+        except OSError as err:  # HDF5's lock: the run is writing its record
+            raise OSError(f"{h5_path}: cannot be read while its run writes it "
+                          f"({str(err).splitlines()[0]}); stop the run (Ctrl-C or SIGTERM: "
+                          "it writes its checkpoint first), then pack") from None
     meta = {"name": name, "time": state.time, "plan": plan,
             "counters": dataclasses.asdict(counters)}
     return restart.write(restart.path_of(folder, name), state, meta, fields)

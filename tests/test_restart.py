@@ -4,6 +4,9 @@ fresh folder as if it had never stopped; damaged or foreign files are one-line e
 import dataclasses
 import json
 import shutil
+import subprocess
+import sys
+import textwrap
 import zipfile
 
 import numpy as np
@@ -135,3 +138,24 @@ def test_a_restart_of_another_set_up_is_refused(runs, tmp_path):
     with pytest.raises(ValueError, match="another set-up"):
         simulate.run_scene(other, tmp_path, progress=False, resume=True,
                            restarts=root / "restarts")
+
+
+def test_packing_a_record_its_run_still_writes_names_the_way_out(runs, tmp_path):
+    """HDF5 locks a record its run writes: packing then says to stop the run first."""
+    scene, root, _ = runs
+    record = root / "stopped" / f"{scene.name}.h5"
+    holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+        import sys, time, h5py
+        f = h5py.File({str(record)!r}, "a")
+        print("open", flush=True)
+        time.sleep(60)
+    """)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "open"
+        with pytest.raises(OSError, match=r"cannot be read while its run writes it .*; stop the "
+                                          r"run \(Ctrl-C or SIGTERM: it writes its checkpoint "
+                                          r"first\), then pack$"):
+            simulate.write_restart(root / "stopped", scene.name, tmp_path)
+    finally:
+        holder.kill()
+        holder.wait()
