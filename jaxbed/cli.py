@@ -372,8 +372,9 @@ def _failure(err: BaseException) -> tuple[int, str]:
 
 def _go_on(args) -> str:
     """The command that continues the interrupted command of `args`."""
-    if args.command == "study":
-        return f"jaxbed study run {args.study} --out {args.out}"
+    if args.command == "study" and args.action == "run":
+        members = "" if args.members is None else " --members " + ",".join(map(str, args.members))
+        return f"jaxbed study run {args.study} --out {args.out}{members}"
     if args.command == "run":
         extra = "".join(f" --set {'.'.join(path)}={text}" for path, text in args.settings)
         t_end = f" --t-end {args.t_end:g}" if args.t_end is not None else ""

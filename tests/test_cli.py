@@ -221,3 +221,21 @@ def test_cli_bad_study_is_one_line_and_nonzero(tmp_path, capsys):
         cli.main(["study", "report", str(tmp_path)])
     assert exit_.value.code == cli.EXIT_USAGE
     assert "no study.json" in capsys.readouterr().err
+
+
+def test_an_interrupted_command_names_the_one_that_goes_on(monkeypatch, capsys):
+    """Ctrl-C (KeyboardInterrupt, or a run's `driver.Interrupted`) exits 130 with the command
+    that continues: a study's own run with its members, a run with --resume."""
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("jaxbed.study.run_study", interrupted)
+    monkeypatch.setattr("jaxbed.report.study_report", interrupted)
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["study", "run", "restitution", "--out", "x", "--members", "1,restitution-03"])
+    assert exit_.value.code == 130
+    assert capsys.readouterr().err.endswith(
+        "to go on: jaxbed study run restitution --out x --members 1,restitution-03\n")
+    with pytest.raises(SystemExit):
+        cli.main(["study", "report", "x"])
+    assert capsys.readouterr().err.endswith("to go on: run the command again\n")
