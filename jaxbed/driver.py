@@ -348,12 +348,13 @@ def _chunk(model: Model, state: State, materials: Materials, n: int, adaptive: b
 
 def _ready(tree):
     """`tree` once its arrays are computed, waited for in short sleeps rather than one blocking
-    call, so that a signal's Python handler (`StopRequest`) runs while a long chunk computes."""
-    pause = 1e-3
+    call, so that a signal's Python handler (`StopRequest`) runs while a long chunk computes.
+    Each sleep is at most a tenth of the wait so far (and 50 ms), so a chunk's result is
+    picked up within about 10 % of its time, a short chunk's within a fraction of a ms."""
+    start = _time.perf_counter()
     for leaf in jax.tree_util.tree_leaves(tree):
         while hasattr(leaf, "is_ready") and not leaf.is_ready():
-            _time.sleep(pause)
-            pause = min(2 * pause, 0.05)
+            _time.sleep(min(max(0.1 * (_time.perf_counter() - start), 2e-4), 0.05))
     return tree
 
 
