@@ -185,3 +185,12 @@ def test_citation_patterns():
     assert FACTS_CITATION.search(f"{facts}: the double-where form") is None
     assert FOREIGN.search("see " + "NOTES" + ".md")
     assert not FOREIGN.search("RELEASE_" + "NOTES" + ".md")  # (spelled in parts: see the grep)
+
+
+def test_no_control_characters_in_text():
+    """A Python string that meant a TeX command ("\\alpha", "\\right") but lost its backslash to
+    an escape (BEL, CR) renders as broken maths: no tracked text file holds such characters."""
+    control = re.compile(r"[\x00-\x08\x0b-\x1f\x7f]")
+    bad = [f"{name}:{line_of(text, m.start())}: {m.group(0)!r}"
+           for name, text in tracked_text_files() for m in control.finditer(text)]
+    assert not bad, "control characters in text files:\n" + "\n".join(bad)
