@@ -32,6 +32,11 @@ How each piece of the model maps onto LAMMPS 2025.7 (`pair_style granular`, `fix
 The domain is split among ranks along y only (`processors 1 * 1`): a bed fills the bottom of the
 tall box, so LAMMPS's default split along z would leave one rank with every particle.
 
+- §4 JKR: `jkr E 0 ν Δγ/2` with `damping viscoelastic` (η_n0 = 0: undamped; LAMMPS refuses
+  its cohesive laws with the Tsuji-form dampings) and no friction. LAMMPS's γ is the surface
+  energy per surface, so its √(16πγE*a³) is jaxbed's √(8πΔγE*a³); it also makes a contact at
+  δ = 0 and holds it to −δ_c.
+
 `tests/test_lammps_parity.py` verifies the mapping (it skips where LAMMPS is not installed):
 static pair and wall forces against `jaxbed.materials` (to 1e-9), head-on restitution = e, and
 pair and wall impacts against `jaxbed.collision` at the same Δt (to 1e-9; oblique only where the
@@ -86,8 +91,14 @@ def _tangential_damping_ratio(material: Material) -> float:
     return math.sqrt(6.0 * float(c.g_eff) / float(c.e_eff))
 
 
-def _granular_model(material: Material, friction: bool) -> str:
-    """The `pair granular` / `fix wall/gran granular` model words for §3 and §5."""
+def _granular_model(material: Material, friction: bool, jkr: bool = False) -> str:
+    """The `pair granular` / `fix wall/gran granular` model words for §3 and §5; `jkr`: the JKR
+    normal law of §4 without damping and without friction (LAMMPS refuses its cohesive laws with
+    the Tsuji-form damping; its surface energy γ is Δγ/2)."""
+    if jkr:
+        return (f"jkr {float(material.youngs_modulus)!r} 0.0 {float(material.poisson_ratio)!r} "
+                f"{0.5 * float(material.work_of_adhesion)!r} damping viscoelastic "
+                "tangential linear_nohistory 0.0 0.0 rolling none twisting none")
     e = _lammps_restitution(material)
     normal = f"hertz/material {float(material.youngs_modulus)!r} {e!r} {float(material.poisson_ratio)!r}"
     if friction:
@@ -107,10 +118,13 @@ def _adhesion_energy(material: Material) -> str:
     return f"{two_pi_dg!r}*radi*radj/(radi+radj)*(r-radi-radj)*step(radi+radj-r)"
 
 
-def _model_commands(material, box, max_radius, adhesion, friction, gravity, dt) -> list[str]:
-    """Pair styles, walls, gravity and integrator of jaxbed's full model (§3–§6)."""
+def _model_commands(material, box, max_radius, adhesion, friction, gravity, dt,
+                    jkr: bool = False) -> list[str]:
+    """Pair styles, walls, gravity and integrator of jaxbed's full model (§3–§6); `jkr`: the
+    undamped JKR law of §4 instead of §3 and the constant adhesion."""
     lx, ly, lz = (float(b) for b in box)
-    model = _granular_model(material, friction)
+    model = _granular_model(material, friction, jkr)
+    adhesion = adhesion and not jkr
     cut = 2.0 * float(max_radius)
     lines = []
     if adhesion:
@@ -261,10 +275,11 @@ def run_lammps(positions, radii, box, material: Material = Material(), steps: in
 
 
 def final_atoms(material, positions, radii, box, fields, *, velocities=None, steps=0, dt=1e-9,
-                 adhesion=False) -> np.ndarray:
-    """Per-atom `fields` (LAMMPS dump names) after `steps` steps without gravity, (N, len(fields))."""
+                 adhesion=False, jkr=False) -> np.ndarray:
+    """Per-atom `fields` (LAMMPS dump names) after `steps` steps without gravity, (N, len(fields));
+    `jkr`: the undamped, frictionless JKR law (`_granular_model`)."""
     cmds = _header() + _model_commands(
-        material, box, radii.max(), adhesion, friction=True, gravity=False, dt=dt)
+        material, box, radii.max(), adhesion, friction=not jkr, gravity=False, dt=dt, jkr=jkr)
     cmds += [f"run {steps}",
              f"write_dump all custom final.dump id {' '.join(fields)} modify sort id format float %.17e"]
     data = dict(positions=positions, radii=radii, box=box, density=float(material.density),

@@ -39,7 +39,7 @@ class Collision(NamedTuple):
     tangential: Any  # tangential velocity of the centres along x̂ after the impact (m/s)
     tangential_contact: Any  # ... of the contact point, spins included (m/s)
     stuck: Any  # still interacting when the run ends
-    contact_time: Any  # duration of the first contact, δ > 0 (s)
+    contact_time: Any  # duration of the first contact: δ > 0 (JKR: until it breaks) (s)
     max_overlap: Any  # (m)
     dt: Any  # timestep used (s)
     final: Bodies  # the bodies at the end (for conservation checks)
@@ -71,7 +71,7 @@ def _setup(material, d1, d2, speed, angle, wall_material, model, steps_per_perio
     position = position.at[0, 2].add(lead * speed * dt)  # the interaction starts `lead` steps in
     zeros = jnp.zeros_like(position)
     bodies = Bodies(position, velocity, zeros, radius, mass, zeros, zeros)
-    return bodies, start, dt
+    return bodies, start, model.adhesion_model.release_gap(c), dt
 
 
 def _make_forces(model: ContactModel, wall: bool, start):
@@ -102,8 +102,8 @@ def _make_forces(model: ContactModel, wall: bool, start):
 def _impact(material, d1, d2, speed, angle, wall_material, dt, lead, model, steps_per_period,
             periods, n_steps, history):
     wall = d2 is None
-    bodies, start, dt = _setup(material, d1, d2, speed, angle, wall_material, model,
-                               steps_per_period, dt, lead)
+    bodies, start, release, dt = _setup(material, d1, d2, speed, angle, wall_material, model,
+                                        steps_per_period, dt, lead)
     n_steps = n_steps or int(math.ceil(periods * steps_per_period))
     forces = _make_forces(model, wall, start)
     step = make_velocity_verlet(lambda b, hist, dt: forces(b, hist, material, wall_material, dt))
@@ -111,7 +111,7 @@ def _impact(material, d1, d2, speed, angle, wall_material, dt, lead, model, step
     def body(carry, _):
         b, hist, t_contact, left, max_overlap = carry
         b, hist, (overlap, f) = step(b, hist, dt)
-        touching = overlap > 0
+        touching = f.touching[0]
         t_contact = t_contact + jnp.where(touching & ~left, dt, 0.0)
         left = left | (~touching & (t_contact > 0))
         out = (overlap, f.normal_force[0], f.tangential[0]) if history else None
@@ -129,7 +129,7 @@ def _impact(material, d1, d2, speed, angle, wall_material, dt, lead, model, step
         final_gap = b.position[0, 2] - b.position[1, 2] - b.radius[0] - b.radius[1]
     n = jnp.array([0.0, 0.0, -1.0])
     contact_v = v_rel + jnp.cross(spin_lever, n)
-    stuck = final_gap < -start
+    stuck = final_gap < release
     rebound = jnp.where(stuck, 0.0, v_rel[2])
     if history:
         overlap, f_n, f_t = out

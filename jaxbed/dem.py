@@ -122,7 +122,7 @@ def neighbor_spec(config: DEMConfig, radius, material: Material | None = None,
     """The list spec of a scene with these radii (host side; capacities are filled by
     `neighbors.allocate`). The contact distance is 2 r_max plus the adhesion range (§4)."""
     r_max = float(np.max(radius))
-    reach = -float(config.model.adhesion_model.interaction_start(
+    reach = float(config.model.adhesion_model.release_gap(
         materials.pair_constants(material or Material(), r_max, r_max)))
     return neighbors.NeighborSpec(
         box=config.box, contact_distance=2.0 * r_max + reach, reach=reach,
@@ -171,7 +171,9 @@ def near_pairs(config: DEMConfig, b: Bodies, nb: neighbors.Neighbors, material: 
     b = jax.lax.stop_gradient(b)
     velocity, _ = predicted(b, dt)
     travel = dt * jnp.sqrt(jnp.sum(velocity * velocity, -1))
-    reach = config.model.adhesion_model.reach * jax.lax.stop_gradient(material.equilibrium_distance)
+    r_max = jnp.max(b.radius)
+    reach = config.model.adhesion_model.release_gap(materials.pair_constants(
+        jax.lax.stop_gradient(material), r_max, r_max))
     return (nb.j < b.position.shape[0]) & neighbors.closer_than(
         config.box, b.position, b.radius, nb.i, nb.j, reach + travel[nb.i] + travel[nb.j])
 
@@ -236,8 +238,7 @@ def make_pair_sums(config: DEMConfig, near_only: bool = False):
                     jnp.maximum(stiffness, w2.astype(stiffness.dtype)))
 
         zero = jnp.zeros((n, 3), dtype)
-        empty = history._replace(spring=jnp.zeros_like(history.spring),
-                                 net_normal=jnp.zeros_like(history.net_normal))
+        empty = jax.tree.map(jnp.zeros_like, history)
         carry = (zero, zero if friction else None, empty, jnp.zeros((), dtype),
                  jnp.zeros((), dtype))
         force, arm, memory, ratio, stiffness = jax.lax.fori_loop(

@@ -90,17 +90,20 @@ def test_sticking_spring_is_mindlin_with_dashpot():
 @pytest.mark.parametrize("model", adhesion.MODELS)
 def test_no_spring_and_no_friction_outside_contact(model):
     """A stored ξ is dropped once δ <= 0; DMT still attracts along n̂ there, the others give 0
-    (sliding without approach: the kick window sweeps no overlap, §6)."""
+    (sliding without approach: the kick window sweeps no overlap, §6). For JKR, whose contacts
+    are held below δ = 0, a slot not in contact (no stored normal)."""
     contact_force = make_contact_force(ContactModel(adhesion=model))
-    history = ContactHistory(jnp.array([[1e-9, 2e-9, 0.0]] * 3), jnp.array([[0.0, 0.0, 1.0]] * 3),
-                             jnp.zeros(3))
+    held = adhesion.get(model).held
+    history = ContactHistory(jnp.array([[1e-9, 2e-9, 0.0]] * 3),
+                             jnp.array([[0.0, 0.0, 0.0 if held else 1.0]] * 3), jnp.zeros(3))
     n = jnp.array([[0.0, 0.0, 1.0]] * 3)
     g = ContactGeometry(n, jnp.array([0.0, -1e-9, -1e-6]), jnp.array([[0.1, 0.1, 0.0]] * 3),
                         jnp.ones((3, 3)))
     f = contact_force(PAIR, g, history, DT)
     assert np.all(np.asarray(f.history.spring) == 0) and np.all(np.asarray(f.tangential) == 0)
     assert not np.any(np.asarray(f.touching))
-    expected = adhesion.get(model).force(g.overlap, PAIR)[:, None] * np.asarray(n)  # pull toward j
+    attraction = (np.zeros(3) if held else adhesion.get(model).force(g.overlap, PAIR))
+    expected = attraction[:, None] * np.asarray(n)  # pull toward j
     np.testing.assert_array_equal(f.force, expected)
     if model == "dmt":
         assert float(f.force[1, 2]) > 0 and float(f.force[2, 2]) == 0  # within/after DMT_RANGE ε₀

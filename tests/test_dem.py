@@ -320,3 +320,38 @@ def test_long_elastic_run_energy_drift(bouncing):
         drift.append((sum(e.values()) - sum(e0.values())) / e0["kinetic"])
     print("relative energy drift per 20 000 steps:", np.round(drift, 7))
     assert max(abs(d) for d in drift) < 1e-3
+
+
+def test_a_jkr_pair_settles_at_its_zero_load_overlap_and_holds_below_contact(monkeypatch):
+    """JKR in the bed's engine (§4): two spheres released just touching pull together and, damped,
+    come to rest where the JKR force is zero, δ₀ = a₀²/r* − √(2πΔγa₀/E*) with
+    a₀ = (9πΔγr*²/(2E*))^{1/3} (the held bit carried step to step in the slot's normal). Pulled
+    apart to a gap of δ_c/2 the held contact still attracts, on the near slots as on every slot;
+    a pair never in contact at that gap feels nothing."""
+    monkeypatch.setattr(dem, "NEAR_SLOTS_FROM", 0)
+    soft = MATERIAL.replace(youngs_modulus=3.16e6, restitution=0.5)
+    config = dataclasses.replace(CLUSTER, model=ContactModel(adhesion="jkr", friction=False))
+    r = 30e-6
+    position = np.array([[0.18e-3, 0.4e-3 - r, 0.4e-3], [0.18e-3, 0.4e-3 + r - 1e-12, 0.4e-3]])
+    bed = make_state(config, soft, position, np.full(2, r))
+    out = run(*bed, t_end=8e-4, chunk_steps=2100, progress=False).state.particles
+    from jaxbed.contact import jkr
+    c = materials.pair_constants(soft, r, r)
+    a0 = (9 * math.pi * c.work_of_adhesion * c.r_eff**2 / (2 * c.e_eff)) ** (1 / 3)
+    zero_load = a0**2 / c.r_eff - math.sqrt(2 * math.pi * c.work_of_adhesion * a0 / c.e_eff)
+    overlap = 2 * r - float(np.linalg.norm(np.diff(np.asarray(out.bodies.position), axis=0)))
+    assert overlap == pytest.approx(float(zero_load), rel=1e-6)
+    assert np.max(np.abs(np.asarray(out.bodies.velocity))) < 1e-9
+    shift = float(zero_load) + 0.5 * float(jkr.critical_overlap(c))
+    apart = out._replace(bodies=out.bodies._replace(
+        position=out.bodies.position.at[1, 1].add(shift)))
+    args = (apart.pair_history, apart.wall_history, soft, None, 1e-8)
+    every, only_near = (jax.jit(dem.make_forces(config, near_only))(
+        apart.bodies, apart.neighbors, *args) for near_only in (False, True))
+    _assert_same(every, only_near)
+    pull = float(every[0][0, 1])
+    assert pull > 0.5 * float(jkr.pull_off_force(c))  # held: i pulled towards j
+    fresh = jax.tree.map(jnp.zeros_like, apart.pair_history)
+    never = jax.jit(dem.make_forces(config))(apart.bodies, apart.neighbors, fresh,
+                                             apart.wall_history, soft, None, 1e-8)
+    assert float(np.max(np.abs(np.asarray(never[0])))) == 0.0

@@ -103,3 +103,40 @@ def test_wall_impacts_match_jaxbed(material, degrees, exact):
     else:  # LAMMPS's slip reset stores the dashpot: 1.2 % less tangential speed here
         assert vx == pytest.approx(float(ref.tangential), rel=0.03)
         assert vx != pytest.approx(float(ref.tangential), rel=1e-3)
+
+
+# --- JKR (§4): LAMMPS `jkr`, undamped and frictionless (it refuses Tsuji-form damping with it) ---
+
+SOFT = MATERIAL.replace(youngs_modulus=3.16e6, restitution=1.0)
+
+
+@pytest.mark.parametrize("overlap", [2e-8, 1e-9])
+def test_jkr_static_pair_force(overlap):
+    """F = 4E*a³/(3r*) − √(8πΔγE*a³) at a(δ): LAMMPS' γ is Δγ/2."""
+    from jaxbed.contact import jkr
+    pc = materials.pair_constants(SOFT, R1, R2)
+    repulsion, adhesion = (float(x) for x in jkr.elastic_forces(jkr.contact_radius(overlap, pc),
+                                                                pc))
+    f = _atoms([[C, C, C], [C + R1 + R2 - overlap, C, C]], ("fx",), material=SOFT, jkr=True)
+    assert f[0, 0] == pytest.approx(-(repulsion - adhesion), rel=1e-9)
+
+
+def test_jkr_impacts_rebound_as_jaxbed_with_lammps_break():
+    """LAMMPS holds a JKR contact until the overlap of the pull-off force, jaxbed's
+    `jkr_pull_off` (its default `jkr` holds it to −δ_c): head-on pair impacts agree to 1e-7 at
+    the same Δt, the point law, and both lose the energy of that hysteresis."""
+    from jaxbed.contact import jkr
+    pc = materials.pair_constants(SOFT, R1, R2)
+    loss = float(jkr.hysteresis_energy(pc, jkr.LOAD_CONTROLLED))
+    speed = 3.0 * math.sqrt(2 * loss / float(pc.m_eff))
+    share = RADII[::-1] ** 3 / np.sum(RADII**3)
+    dt, steps = 2e-9, 20000
+    out = _atoms([[C, C, C], [C + (R1 + R2) * (1 + 1e-12), C, C]], ("vx",), material=SOFT,
+                 steps=steps, dt=dt, jkr=True,
+                 velocities=np.array([[share[0] * speed, 0, 0], [-share[1] * speed, 0, 0]]))
+    rebound = out[1, 0] - out[0, 0]
+    model = ContactModel(adhesion="jkr_pull_off", friction=False, swept=False)
+    pair = collision.head_on(SOFT, 2 * R1, 2 * R2, speed, model=model, lead=0.0, dt=dt,
+                             n_steps=steps)
+    assert rebound == pytest.approx(float(pair.rebound), rel=1e-7)
+    assert rebound == pytest.approx(math.sqrt(speed**2 - 2 * loss / float(pc.m_eff)), rel=1e-4)

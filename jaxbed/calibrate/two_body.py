@@ -252,9 +252,9 @@ def _critical_velocity_loss(start: Material, d, critical_velocity, model: Contac
                             steps_per_period: int):
     """loss(ln Δγ) = (ln v_c(Δγ) − ln v_c_target)², v_c = V_c(α) · velocity_scale(Δγ) with V_c
     bisected once at `start` (`fit_adhesion`)."""
-    if not model.adhesion_model.step_at_contact:
+    if not model.adhesion_model.head_on_scales:
         raise ValueError(f"model.adhesion = {model.adhesion!r}: the v_c ∝ Δγ^(5/6) scaling is"
-                         " exact only for an adhesion that is a step at contact ('constant')")
+                         " exact only for 'constant' and 'jkr' adhesion")
     if not critical_velocity > 0:
         raise ValueError(f"critical_velocity = {critical_velocity!r}: must be > 0 m/s")
     v_c = collision.critical_velocity(start, d, d, model=model, steps_per_period=steps_per_period)

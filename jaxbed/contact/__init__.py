@@ -12,7 +12,7 @@ from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 
-from jaxbed.contact import adhesion, normal, tangential
+from jaxbed.contact import adhesion, jkr, normal, tangential
 from jaxbed.contact.vector import cross, dot, safe_divide, safe_norm
 from jaxbed.materials import PairConstants
 
@@ -23,7 +23,8 @@ PRECISIONS = ("float64", "mixed")
 class ContactModel:
     """Static choice of sub-models (hashable; closed over at build time)."""
 
-    adhesion: str = "constant"  # "constant" | "dmt" | "none" (§4)
+    # "constant" | "dmt" | "jkr" | "jkr_pull_off" (JKR held only to the pull-off force) | "none"
+    adhesion: str = "constant"  # (§4)
     friction: bool = True  # tangential spring, Coulomb slip and torques (§5)
     coulomb: str = "tsuji"  # normal force in the slip limit: "tsuji" | "net" | "offset" (§5)
     # contact events resolved inside a step: forces swept over the kick window, dashpots at the
@@ -73,12 +74,13 @@ class ContactGeometry(NamedTuple):
 
 
 class ContactHistory(NamedTuple):
-    """Per-contact memory: the tangential spring ξ and the normal it was last rotated to (§5),
-    and the net normal force of the last evaluation, which the dashpot's solve takes out of the
-    velocity predicted from it (§6)."""
+    """Per-contact memory: the tangential spring ξ and the contact's normal n̂, which the spring
+    is rotated from (§5) and which is zero where no contact exists (a JKR contact is held while
+    it is not, §4), and the net normal force of the last evaluation, which the dashpot's solve
+    takes out of the velocity predicted from it (§6)."""
 
     spring: Any  # (..., 3)
-    normal: Any  # (..., 3)
+    normal: Any  # (..., 3), zero outside a contact
     net_normal: Any  # f_n − F_adh at the slot's last force evaluation (N), (...)
 
     @classmethod
@@ -90,9 +92,9 @@ class ContactHistory(NamedTuple):
 class ContactForces(NamedTuple):
     force: Any  # total force on i, (..., 3); j receives its negative
     tangential: Any  # f_t on i, (..., 3)
-    normal_force: Any  # Tsuji repulsion f_n, (...)
+    normal_force: Any  # Tsuji repulsion f_n (JKR: 4E*a³/(3r*) and its dashpot), (...)
     adhesion: Any  # adhesive magnitude F_adh, (...)
-    touching: Any  # δ > 0
+    touching: Any  # the contact exists: δ > 0 (JKR: made, or held until δ = −δ_c)
     slipping: Any  # Coulomb limit reached
     history: ContactHistory
 
@@ -142,33 +144,56 @@ def torques(forces: ContactForces, geometry: ContactGeometry, radius_i, radius_j
     return t_i if radius_j is None else (t_i, radius_j[..., None] * arm)
 
 
-def make_contact_force(model: ContactModel):
-    """Build contact_force(constants, geometry, history, dt) -> ContactForces (§3–§5)."""
+def _normal_law(model: ContactModel):
+    """normal(constants, geometry, history, dt) -> (f_n, F_adh, tangential.Stiffness) of the
+    model's normal law (§3, §4, §6)."""
+    breaks_at = model.adhesion_model.breaks_at
+    if breaks_at is not None:
+        def held_law(c: PairConstants, g: ContactGeometry, history: ContactHistory, dt):
+            held = jnp.any(history.normal != 0, axis=-1)
+            kick, law_dt = (g.kick_velocity, dt) if model.swept else (g.velocity, 0.0 * dt)
+            f = jkr.at_force_time(g.overlap, dot(kick, g.normal), held, history.net_normal, c,
+                                  law_dt, breaks_at)
+            return f.repulsion, f.adhesion, tangential.radius_stiffness(f.held, f.radius,
+                                                                        f.covered, c, dt)
+        return held_law
+
     adhesion_force = model.adhesion_model.force
 
-    def contact_force(c: PairConstants, g: ContactGeometry, history: ContactHistory, dt):
+    def hertz_law(c: PairConstants, g: ContactGeometry, history: ContactHistory, dt):
         if model.swept:
-            kick = g.kick_velocity
-            f_n, f_adh, powers = normal.at_force_time(g.overlap, dot(kick, g.normal),
+            f_n, f_adh, powers = normal.at_force_time(g.overlap, dot(g.kick_velocity, g.normal),
                                                       history.net_normal, c, dt, adhesion_force)
         else:
-            kick, powers = g.velocity, None
+            powers = None
             f_n = normal.hertz_tsuji(g.overlap, dot(g.velocity, g.normal), c)
             f_adh = adhesion_force(g.overlap, c, 0.0)
+        return f_n, f_adh, tangential.hertz_stiffness(g.overlap, c, dt, powers)
+
+    return hertz_law
+
+
+def make_contact_force(model: ContactModel):
+    """Build contact_force(constants, geometry, history, dt) -> ContactForces (§3–§5)."""
+    normal_law = _normal_law(model)
+
+    def contact_force(c: PairConstants, g: ContactGeometry, history: ContactHistory, dt):
+        f_n, f_adh, stiffness = normal_law(c, g, history, dt)
         net = f_n - f_adh
         force = -net[..., None] * g.normal
-        touching = g.overlap > 0
+        touching = stiffness.touching
+        normal_memory = jnp.where(touching[..., None], g.normal, 0.0)
         if not model.friction:
             zero = jnp.zeros_like(force)
             return ContactForces(force, zero, f_n, f_adh, touching, jnp.zeros_like(touching),
-                                 history._replace(net_normal=net))
+                                 ContactHistory(history.spring, normal_memory, net))
+        kick = g.kick_velocity if model.swept else g.velocity
         tangent = lambda v: v - dot(v, g.normal)[..., None] * g.normal
         spring = tangential.rotate_spring(history.spring, history.normal, g.normal, g.spin_sum, dt)
         limit = tangential.coulomb_normal(model.coulomb, f_n, f_adh)
         f_t, spring, slipping = tangential.spring_force(spring, tangent(g.velocity), tangent(kick),
-                                                        g.overlap, limit, c, dt, powers)
-        history = ContactHistory(spring, jnp.where(touching[..., None], g.normal, history.normal),
-                                 net)
+                                                        stiffness, limit, c)
+        history = ContactHistory(spring, normal_memory, net)
         return ContactForces(force + f_t, f_t, f_n, f_adh, touching, slipping, history)
 
     return contact_force

@@ -1,6 +1,7 @@
-"""Adhesion models: constant (default), DMT (tabulated), none (docs/model.md §4).
+"""Adhesion models: constant (default), DMT (tabulated), JKR, none (docs/model.md §4).
 
-Each returns the attractive magnitude F_adh (N) that opposes the repulsive normal force.
+Each but JKR returns the attractive magnitude F_adh (N) that opposes the Hertz force; JKR is a
+normal law of its own (`jaxbed.contact.jkr`), which the registry describes here too.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbed import materials
+from jaxbed.contact import jkr
 from jaxbed.contact.window import swept_powers
 from jaxbed.materials import PairConstants
 
@@ -99,22 +101,46 @@ class Adhesion:
     """An adhesion sub-model and what its callers need to know of it (static, hashable)."""
 
     name: str
-    force: Callable  # (overlap, PairConstants, width) -> F_adh (N), opposing the repulsion
+    # (overlap, PairConstants, width) -> F_adh (N), opposing the Hertz repulsion; None: the
+    # model replaces Hertz as the whole elastic normal force (jkr)
+    force: Callable | None
     reach: float = 0.0  # acts from δ = −reach ε₀ (a gap), not only in contact
-    adhesive: bool = True  # pulls at all; then its pull-off force is 2π r* Δγ (§4)
-    step_at_contact: bool = False  # F_adh jumps from 0 to F_a at δ = 0 and has no length scale
+    adhesive: bool = True  # pulls at all
+    pull_off_share: float = 1.0  # its pull-off force over 2π r* Δγ (0.75 for jkr)
+    # a contact made at δ = 0 is held until δ = breaks_at δ_c < 0 (jkr); None: not held
+    breaks_at: float | None = None
+    # its head-on collision depends on α alone in the units of `collision.velocity_scale`, so
+    # v_c ∝ Δγ^{5/6} E*^{−1/3} exactly (a step at contact, or jkr's universal law)
+    head_on_scales: bool = False
 
     def interaction_start(self, c: PairConstants):
-        """Overlap (m, <= 0) from which the model acts: −reach ε₀ (dmt), 0 for the others."""
+        """Overlap (m, <= 0) from which a pair approaching acts: −reach ε₀ (dmt), else 0."""
         return -self.reach * c.equilibrium_distance if self.reach else 0.0
 
+    @property
+    def held(self) -> bool:
+        """A contact, once made, is held to a negative overlap (a pair-history bit, §4)."""
+        return self.breaks_at is not None
+
+    def release_gap(self, c: PairConstants):
+        """The widest gap (m, >= 0) at which the model still acts: reach ε₀ (dmt), the gap
+        where a held contact breaks, −D_b δ_c (jkr), 0 for the others."""
+        if self.held:
+            return -self.breaks_at * jkr.critical_overlap(c)
+        return -self.interaction_start(c)
+
     def pull_off_force(self, c: PairConstants):
-        """The force that separates a pair at rest (N): 2π r* Δγ, 0 without adhesion."""
-        return materials.pull_off_force(c) if self.adhesive else 0.0
+        """The force that separates a pair at rest (N): 2π r* Δγ (constant, dmt), 1.5π r* Δγ
+        (jkr), 0 without adhesion."""
+        return self.pull_off_share * materials.pull_off_force(c) if self.adhesive else 0.0
 
 
-_MODELS = {"constant": Adhesion("constant", constant, step_at_contact=True),
+_MODELS = {"constant": Adhesion("constant", constant, head_on_scales=True),
            "dmt": Adhesion("dmt", dmt, reach=DMT_RANGE),
+           "jkr": Adhesion("jkr", None, pull_off_share=0.75,
+                           breaks_at=jkr.DISPLACEMENT_CONTROLLED, head_on_scales=True),
+           "jkr_pull_off": Adhesion("jkr_pull_off", None, pull_off_share=0.75,
+                                    breaks_at=jkr.LOAD_CONTROLLED, head_on_scales=True),
            "none": Adhesion("none", none, adhesive=False)}
 MODELS = tuple(_MODELS)
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any, NamedTuple
+
 import jax.numpy as jnp
 
 from jaxbed.contact.vector import cross, dot, safe_divide, safe_norm
@@ -33,39 +35,54 @@ def coulomb_normal(convention: str, f_n, f_adh):
     raise ValueError(f"Coulomb convention {convention!r}: choose one of {COULOMB_CONVENTIONS}")
 
 
-def mindlin_stiffness(overlap, c: PairConstants):
-    """k_t = 8 G* √(r* δ) (N/m); zero out of contact."""
+class Stiffness(NamedTuple):
+    """What the tangential law takes from the normal law of a batch of contacts (§5, §6)."""
+
+    touching: Any  # the contact exists after this evaluation: it keeps a spring
+    k_t: Any  # Mindlin's spring 8 G* a at contact radius a (N/m); zero out of contact
+    eta_t: Any  # the dashpot α √(m* 8 G* a), as a mean over the kick window (N s/m)
+    travel: Any  # the time the spring grows over in this step: Δt times the part in contact
+
+
+def hertz_stiffness(overlap, c: PairConstants, dt, swept=None) -> Stiffness:
+    """Mindlin's k_t = 8 G* √(r* δ) at the overlap; with the normal law's `swept` powers of the
+    kick window (§6) the dashpot η_t ∝ δ^{1/4} is their mean of δ₊^{1/4}, as the normal
+    dashpot's, and ξ grows only over the part of the window in contact. Where a contact starts
+    the trial force and the Coulomb limit are then means over the same window, so their ratio
+    is the continuous model's (a point η_t against a swept limit made contacts near the
+    stick–slip threshold slip at their first step, at every Δt)."""
     touching = overlap > 0
-    return jnp.where(touching, 8.0 * c.g_eff * jnp.sqrt(c.r_eff * jnp.where(touching, overlap, 1.0)), 0.0)
+    k_t = jnp.where(touching,
+                    8.0 * c.g_eff * jnp.sqrt(c.r_eff * jnp.where(touching, overlap, 1.0)), 0.0)
+    if swept is None:
+        return Stiffness(touching, k_t, c.alpha * jnp.sqrt(c.m_eff * k_t), dt)
+    eta_t = c.alpha * jnp.sqrt(8.0 * c.m_eff * c.g_eff * jnp.sqrt(c.r_eff)) * swept.quarter
+    return Stiffness(touching, k_t, eta_t, dt * swept.step)
 
 
-def spring_force(spring, tangential_velocity, kick_velocity, overlap, limit_force,
-                 c: PairConstants, dt, swept=None):
-    """Advance ξ by v_t Δt (the drift's `tangential_velocity`), form f_t = −k_t ξ − η_t v_t
-    (the dashpot at the force time's `kick_velocity`, §6) and cap it at μ_f·limit (§5 steps 2–3).
+def radius_stiffness(touching, radius, covered, c: PairConstants, dt) -> Stiffness:
+    """k_t = 8 G* a at a normal law's contact radius a (JKR, §4), its dashpot weighted by the
+    `covered` part of the kick window, as `hertz_stiffness` weights Hertz's."""
+    k_t = jnp.where(touching, 8.0 * c.g_eff * radius, 0.0)
+    eta_t = covered * c.alpha * jnp.sqrt(8.0 * c.m_eff * c.g_eff * radius)
+    return Stiffness(touching, k_t, eta_t, dt * covered)
 
-    With the normal law's `swept` powers of the kick window (§6), the dashpot η_t ∝ δ^{1/4} is
-    their mean of δ₊^{1/4}, as the normal dashpot's, and ξ grows only over the part of the window
-    in contact: where a contact starts, the trial force and the Coulomb limit are then means over
-    the same window, so their ratio is the continuous model's (a point η_t against a swept
-    limit made contacts near the stick–slip threshold slip at their first step, at every Δt).
+
+def spring_force(spring, tangential_velocity, kick_velocity, s: Stiffness, limit_force,
+                 c: PairConstants):
+    """Advance ξ by v_t times `s.travel` (the drift's `tangential_velocity`), form
+    f_t = −k_t ξ − η_t v_t (the dashpot at the force time's `kick_velocity`, §6) and cap it at
+    μ_f·limit (§5 steps 2–3).
 
     Returns (f_t on particle i, new ξ, slipping flag). Outside contact both are zero.
     """
-    touching = overlap > 0
-    k_t = mindlin_stiffness(overlap, c)
-    if swept is None:
-        eta_t, travel = c.alpha * jnp.sqrt(c.m_eff * k_t), dt
-    else:
-        eta_t = c.alpha * jnp.sqrt(8.0 * c.m_eff * c.g_eff * jnp.sqrt(c.r_eff)) * swept.quarter
-        travel = dt * swept.step
-    spring = spring + tangential_velocity * jnp.expand_dims(travel, -1)
-    trial = -k_t[..., None] * spring - eta_t[..., None] * kick_velocity
+    spring = spring + tangential_velocity * jnp.expand_dims(s.travel, -1)
+    trial = -s.k_t[..., None] * spring - s.eta_t[..., None] * kick_velocity
     magnitude = safe_norm(trial)
     cap = c.friction * limit_force
-    slipping = touching & (magnitude > cap)
+    slipping = s.touching & (magnitude > cap)
     capped = trial * safe_divide(cap, magnitude)[..., None]
     force = jnp.where(slipping[..., None], capped, trial)
-    spring = jnp.where(slipping[..., None], -capped * safe_divide(1.0, k_t)[..., None], spring)
-    mask = touching[..., None]
+    spring = jnp.where(slipping[..., None], -capped * safe_divide(1.0, s.k_t)[..., None], spring)
+    mask = s.touching[..., None]
     return jnp.where(mask, force, 0.0), jnp.where(mask, spring, 0.0), slipping
