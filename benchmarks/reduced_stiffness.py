@@ -10,7 +10,9 @@ velocity, over the impact speed), the pull-off force over the target's, v_c, the
 the bed's cost at that E relative to the target's (Δt ∝ E^-2/5 of §7, so particle steps ∝
 E^2/5) and the fit's wall time. The impacts are log-spaced normal speeds from 1.2 to 100 v_c of
 the target at four angles (0 to 1.2 rad), weighted equally, or by the approach speeds of a
-bed's recorded frames (`--record`, `reduced.approach_speeds` within 0.1 d).
+bed's recorded frames (`--record`, `reduced.approach_speeds` within 0.1 d). Each adhesion law of
+`--adhesion` is calibrated on its own (the target and the soft material both use it): the
+constant adhesion (the paper's) and JKR (docs/model.md §4).
 
 Usage, from the repository root:
 
@@ -60,12 +62,40 @@ def main() -> None:
     parser.add_argument("--record", help="weight the speeds by this bed's approach speeds")
     parser.add_argument("--after", type=float, default=0.05, help="its frames after this time (s)")
     parser.add_argument("--speeds", type=int, default=8, help="log-spaced normal speeds")
+    parser.add_argument("--adhesion", nargs="+", default=["constant", "jkr"],
+                        choices=["constant", "jkr"], help="the adhesion laws to calibrate")
     args = parser.parse_args()
-    model = ContactModel()
-    v_c = float(collision.critical_velocity(TARGET, D, D, model=model).velocity)
-    speeds = v_c * np.geomspace(1.2, 100.0, args.speeds)
-    weights = _bed_weights(args.record, speeds, args.after) if args.record else None
-    sample = reduced.impacts(speeds, weights, ANGLES)
+    rows, targets, settings = [], {}, None
+    for law in args.adhesion:
+        model = ContactModel(adhesion=law)
+        v_c = float(collision.critical_velocity(TARGET, D, D, model=model).velocity)
+        speeds = v_c * np.geomspace(1.2, 100.0, args.speeds)
+        weights = _bed_weights(args.record, speeds, args.after) if args.record else None
+        targets[law] = v_c
+        rows += _calibrate(model, reduced.impacts(speeds, weights, ANGLES))
+        settings = settings or {"speeds_over_target_critical_velocity":
+                                np.geomspace(1.2, 100.0, args.speeds).tolist(),
+                                "weights": None if weights is None else weights.tolist()}
+    columns = [("adhesion", "adhesion", "s"), ("youngs_modulus", "E (Pa)", ".3g"),
+               ("material", "soft material", "s"),
+               ("residual", "rms mismatch", ".2e"), ("cohesion", "F_a / target", ".3f"),
+               ("critical_velocity", "v_c (m/s)", ".3e"), ("alpha", "α", ".4f"),
+               ("work_of_adhesion", "Δγ (J/m²)", ".3e"), ("friction", "μ", ".4f"),
+               ("cost_over_target", "cost", ".3f"), ("fit_seconds", "fit (s)", ".1f")]
+    print(f"target: E = {TARGET.youngs_modulus:.4g} Pa, Δγ = {TARGET.work_of_adhesion:g} J/m², "
+          + ", ".join(f"v_c ({law}) = {v:.4e} m/s" for law, v in targets.items())
+          + f"; {args.speeds * len(ANGLES)} impacts each")
+    print(common.format_table(rows, columns))
+    common.write_results(NAME, rows, {"target": TARGET.youngs_modulus, "soft": list(SOFT),
+                                      "diameter": D, "angles": list(ANGLES),
+                                      "record": args.record, **settings},
+                         {"target_critical_velocity": targets,
+                          "calibrations": [_calibration(rows, modulus, law)
+                                           for law in args.adhesion for modulus in SOFT]})
+
+
+def _calibrate(model: ContactModel, sample) -> list[dict]:
+    """The rows of every candidate soft material at each modulus of SOFT, for one law."""
     rows = []
     for modulus in SOFT:
         for label, weight in (("fit", 0.0), ("fit, cohesion weighted", 1.0)):
@@ -79,43 +109,33 @@ def main() -> None:
                               in fit.rules.items()] + candidates
             for name, m, residual, cohesion, wall in candidates:
                 rows.append({
-                    "youngs_modulus": modulus, "material": name, "residual": residual,
+                    "adhesion": model.adhesion, "youngs_modulus": modulus, "material": name,
+                    "residual": residual,
                     "cohesion": cohesion, "critical_velocity": float(collision.critical_velocity(
                         m, D, D, model=model).velocity),
                     "alpha": float(m.damping_constant()),
                     "work_of_adhesion": float(m.work_of_adhesion), "friction": float(m.friction),
                     "cost_over_target": (TARGET.youngs_modulus / modulus) ** -0.4,
                     "fit_seconds": wall, "iterations": fit.iterations if wall else None})
-    columns = [("youngs_modulus", "E (Pa)", ".3g"), ("material", "soft material", "s"),
-               ("residual", "rms mismatch", ".2e"), ("cohesion", "F_a / target", ".3f"),
-               ("critical_velocity", "v_c (m/s)", ".3e"), ("alpha", "α", ".4f"),
-               ("work_of_adhesion", "Δγ (J/m²)", ".3e"), ("friction", "μ", ".4f"),
-               ("cost_over_target", "cost", ".3f"), ("fit_seconds", "fit (s)", ".1f")]
-    print(f"target: E = {TARGET.youngs_modulus:.4g} Pa, Δγ = {TARGET.work_of_adhesion:g} J/m², "
-          f"v_c = {v_c:.4e} m/s; {sample.speeds.size} impacts")
-    print(common.format_table(rows, columns))
-    common.write_results(NAME, rows, {"target": TARGET.youngs_modulus, "soft": list(SOFT),
-                                      "diameter": D, "angles": list(ANGLES),
-                                      "speeds": speeds.tolist(), "record": args.record,
-                                      "weights": None if weights is None else weights.tolist()},
-                         {"target_critical_velocity": v_c,
-                          "calibrations": [_calibration(rows, modulus) for modulus in SOFT]})
+    return rows
 
 
-def _material_keys(youngs_modulus, alpha, work_of_adhesion, friction) -> dict:
+def _material_keys(youngs_modulus, alpha, work_of_adhesion, friction, adhesion) -> dict:
     return {"youngs_modulus": youngs_modulus,
             "restitution": float(damping.restitution_from_alpha(alpha)),
-            "work_of_adhesion": work_of_adhesion, "friction": friction, "adhesion": "constant"}
+            "work_of_adhesion": work_of_adhesion, "friction": friction, "adhesion": adhesion}
 
 
-def _calibration(rows: list[dict], modulus: float) -> dict:
-    """The fitted soft material at `modulus`, the target and every candidate's residuals."""
-    mine = {r["material"]: r for r in rows if r["youngs_modulus"] == modulus}
+def _calibration(rows: list[dict], modulus: float, adhesion: str) -> dict:
+    """The fitted soft material at `modulus` for one law, the target and every candidate's
+    residuals."""
+    mine = {r["material"]: r for r in rows
+            if r["youngs_modulus"] == modulus and r["adhesion"] == adhesion}
     fit = mine["fit"]
     return {"calibrated": _material_keys(modulus, fit["alpha"], fit["work_of_adhesion"],
-                                         fit["friction"]),
+                                         fit["friction"], adhesion),
             "target": _material_keys(TARGET.youngs_modulus, float(TARGET.damping_constant()),
-                                     TARGET.work_of_adhesion, TARGET.friction),
+                                     TARGET.work_of_adhesion, TARGET.friction, adhesion),
             "residuals": {name: {"collisions": r["residual"], "pull_off_force_ratio":
                                  r["cohesion"]} for name, r in mine.items()}}
 

@@ -13,14 +13,18 @@ D = 60e-6
 V_C = 1.0016e-4  # the stiff pair's critical velocity at N_c = 50 (m/s)
 
 
-def test_the_velocity_scale_rule_keeps_head_on_collisions_exactly():
-    """With constant adhesion the head-on equation, its Δt rule and its sticking test depend on
-    E and Δγ only through the velocity scale: the rule's rebounds are the target's to rounding,
-    the unscaled soft pair's are not (it sticks below 4.6 v_c)."""
+@pytest.mark.parametrize("adhesion", ["constant", "jkr"])
+def test_the_velocity_scale_rule_keeps_head_on_collisions_exactly(adhesion):
+    """With constant adhesion, and with JKR (docs/model.md §4), the head-on equation, its Δt
+    rule and its sticking test depend on E and Δγ only through the velocity scale: the rule's
+    rebounds are the target's to rounding, the unscaled soft pair's are not (it sticks below
+    4.6 v_c with the constant law)."""
     soft = reduced.velocity_scale_rule(STIFF, 3.162e6, D)
     assert soft.work_of_adhesion == pytest.approx(5e-5 * 0.01**0.4, rel=1e-12)  # (E*_s/E*_t)^{2/5}
-    speeds = np.array([1.2, 2.0, 10.0, 50.0]) * V_C
-    model = ContactModel(friction=False)
+    model = ContactModel(adhesion=adhesion, friction=False)
+    v_c = V_C if adhesion == "constant" else float(
+        collision.critical_velocity(STIFF, D, D, model=model).velocity)
+    speeds = np.array([1.2, 2.0, 10.0, 50.0]) * v_c
     want, got = (np.asarray(collision.head_on(m, D, D, speeds, model=model).rebound)
                  for m in (STIFF, soft))
     np.testing.assert_allclose(got, want, rtol=1e-8)

@@ -13,9 +13,10 @@ it reports the rules it is compared with:
 - `unscaled`: the soft E with the target's e, μ and Δγ (what a softened bed usually runs);
 - `velocity_scale`: Δγ scaled to keep the target's velocity scale, Δγ_s = Δγ_t (V_t/V_s)^{6/5}
   (= Δγ_t (E*_s/E*_t)^{2/5}), e and μ kept: the rule that keeps v_c (the principle of Hærvig et
-  al. 2017, here for the constant law). With constant adhesion the head-on collision depends
-  on E and Δγ only through that scale, so the rule is exact head-on; obliquely the contact
-  normal turns by the tangential travel over the radius, which does not scale (≈ 1e-3 here).
+  al. 2017). With constant adhesion, and with JKR (whose head-on collision is universal in the
+  same units, §4), the head-on collision depends on E and Δγ only through that scale, so the
+  rule is exact head-on; obliquely the contact normal turns by the tangential travel over the
+  radius, which does not scale (≈ 1e-3 here).
 
 `cohesion_weight` adds the relative mismatch of the static pull-off force 2π r* Δγ to the loss:
 a bed's enduring contacts feel that force against gravity and drag (its Bond number), which the
