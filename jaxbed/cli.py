@@ -101,7 +101,45 @@ def _parser() -> argparse.ArgumentParser:
     pack.add_argument("out", type=Path, metavar="DIR",
                       help="a folder of `jaxbed run` or `jaxbed study run`")
     _restarts_argument(pack, "where to write them", flag="--to")
+    _calibrate_parser(commands)
     return parser
+
+
+def _calibrate_parser(commands) -> None:
+    calibrate = _command(commands, "calibrate", help="calibrate contact parameters",
+                         description="Contact parameters fitted by gradients (docs/model.md §4).")
+    actions = calibrate.add_subparsers(dest="action", required=True, metavar="ACTION")
+    soft = _command(
+        actions, "soft", help="a softer material whose collisions match a scene's material",
+        description="Fit, by gradients, the restitution, work of adhesion and friction of a "
+                    "material at the Young's modulus --modulus so that its collisions (rebound, "
+                    "tangential and contact-point velocity, over impact speeds from 1.2 to 100 "
+                    "times the target's critical velocity at four angles from 0 to 1.2 rad) "
+                    "match those of the "
+                    "scene's material and contact law; print it as a scene's [material] table "
+                    "beside the velocity-scale rule and the unscaled material "
+                    "(docs/model.md §4 'Softer particles that collide like stiffer ones').")
+    soft.add_argument("scene", nargs="?", default="wilson2016", metavar="SCENE",
+                      help="the scene whose material is the target (default: wilson2016)")
+    soft.add_argument("--modulus", type=_positive_modulus, required=True, metavar="E",
+                      help="the soft material's Young's modulus (Pa), below the target's")
+    soft.add_argument("--set", type=_setting, action="append", default=[], metavar="KEY=VALUE",
+                      dest="settings", help="change a scene value first, e.g. --set "
+                      "material.youngs_modulus=3.162e8 --set contact.adhesion='jkr'")
+    soft.add_argument("--cohesion-weight", type=float, default=0.0, metavar="W",
+                      help="weight of the static pull-off force's mismatch in the fit "
+                           "(default 0: collisions only)")
+    soft.add_argument("--speeds", type=int, default=8, metavar="N",
+                      help="log-spaced impact speeds from 1.2 to 100 v_c (default: 8)")
+    soft.add_argument("--json", type=Path, default=None, metavar="FILE",
+                      help="also write the result as JSON to FILE")
+
+
+def _positive_modulus(text: str) -> float:
+    value = float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be > 0 Pa")
+    return value
 
 
 def _restarts_argument(parser, what: str, flag: str = "--restarts") -> None:
@@ -389,6 +427,64 @@ def _one_line_warning(message, category, *_args, **_kwargs) -> str:
 LEGACY_EMITTERS = "--xla_cpu_use_fusion_emitters=false"
 
 
+def _calibrate(args) -> int:
+    """`jaxbed calibrate soft`: the fit, its rules and their residuals, as TOML and JSON."""
+    import json
+
+    import numpy as np
+
+    from jaxbed import collision
+    from jaxbed.calibrate import reduced
+
+    scene = _scene(args)
+    target, model = scene.material, scene.dem.model
+    if not args.modulus < float(target.youngs_modulus):
+        raise ValueError(f"--modulus {args.modulus:g}: must be below the target's "
+                         f"{float(target.youngs_modulus):g} Pa")
+    if not model.adhesion_model.adhesive:
+        raise ValueError("contact.adhesion = 'none': without adhesion a softer particle collides"
+                         " as a stiffer one already (Hertz–Tsuji restitution does not depend "
+                         "on E)")
+    d = scene.particles.mean_diameter if scene.particles else 60e-6
+    v_c = float(collision.critical_velocity(target, d, d, model=model).velocity)
+    if args.speeds < 1:
+        raise ValueError(f"--speeds {args.speeds}: must be >= 1")
+    sample = reduced.impacts(v_c * np.geomspace(1.2, 100.0, args.speeds),
+                             angles=(0.0, 0.4, 0.8, 1.2))
+    fit = reduced.reduced_stiffness(target, args.modulus, d, sample=sample, model=model,
+                                    cohesion_weight=args.cohesion_weight)
+    results = {"fit": (fit.material, fit.residual, fit.cohesion), **fit.rules}
+    print(f"target: scene {scene.name!r}, E = {float(target.youngs_modulus):.4g} Pa, adhesion "
+          f"{model.adhesion}, d = {d * 1e6:.3g} µm, v_c = {v_c:.4g} m/s; "
+          f"{sample.speeds.size} impacts")
+    out = {"target": _material_table(target), "adhesion": model.adhesion, "diameter": d,
+           "converged": bool(fit.converged), "candidates": {}}
+    for name, (m, residual, cohesion) in results.items():
+        print(f"  {name:<15} rms mismatch {residual:.2e}, pull-off force {cohesion:.3f} of "
+              f"the target's")
+        out["candidates"][name] = {"material": _material_table(m), "residual": residual,
+                                   "pull_off_force_ratio": cohesion}
+    print("\n# the fit, as a scene's table (docs/scenes.md):\n[material]")
+    for key, value in _material_table(fit.material).items():
+        print(f"{key} = {value:.6g}")
+    if not fit.converged:
+        print("jaxbed: warning: the fit stopped before converging; see its residual")
+    if args.json:
+        args.json.write_text(json.dumps(out, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _material_table(material) -> dict:
+    """The calibrated keys of a `[material]` table (restitution from the fitted α)."""
+    from jaxbed import damping
+
+    return {"youngs_modulus": float(material.youngs_modulus),
+            "restitution": float(damping.restitution_from_alpha(material.damping_constant())),
+            "work_of_adhesion": float(material.work_of_adhesion),
+            "friction": float(material.friction)}
+
+
 def use_legacy_emitters() -> None:
     """XLA:CPU's legacy loop emitters for the whole process (every program compiles 15–25 %
     faster and runs as fast, docs/facts.md 'Kernel speed on XLA:CPU'), unless XLA_FLAGS names
@@ -409,7 +505,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return {"run": _run, "scenes": _scenes, "study": _study, "studies": _studies,
-                "pack": _pack}[args.command](args)
+                "pack": _pack, "calibrate": _calibrate}[args.command](args)
     except KeyboardInterrupt as err:  # driver.Interrupted: stopped after a chunk, checkpointed
         stopped = f"{err}" if str(err) else "interrupted"
         parser.exit(EXIT_INTERRUPTED, f"jaxbed: {stopped}\n  to go on: {_go_on(args)}\n")

@@ -239,3 +239,50 @@ def test_an_interrupted_command_names_the_one_that_goes_on(monkeypatch, capsys):
     with pytest.raises(SystemExit):
         cli.main(["study", "report", "x"])
     assert capsys.readouterr().err.endswith("to go on: run the command again\n")
+
+
+def test_cli_calibrate_soft_prints_the_fit_as_a_material_table(monkeypatch, tmp_path, capsys):
+    """`jaxbed calibrate soft`: the fit and its rules with their residuals, the fit as a scene's
+    [material] table that loads back, and JSON. The fit itself is tested in
+    tests/test_reduced_stiffness.py; here it is a stand-in, so the test is quick."""
+    import json
+    import tomllib
+
+    from jaxbed import Material
+    from jaxbed.calibrate import reduced
+
+    seen = {}
+
+    def fake_fit(target, modulus, d, *, sample, model, cohesion_weight):
+        seen.update(target=target, modulus=modulus, d=d, impacts=sample.speeds.size,
+                    adhesion=model.adhesion)
+        soft = target.replace(youngs_modulus=modulus, work_of_adhesion=1e-5, friction=0.36)
+        rules = {"unscaled": (target.replace(youngs_modulus=modulus), 0.28, 1.0),
+                 "velocity_scale": (soft, 4.7e-3, 0.158)}
+        return reduced.ReducedStiffnessFit(soft, 3.5e-3, 0.158, rules, critical_velocity={},
+                                           loss_history=[1.0], iterations=7, converged=True)
+
+    monkeypatch.setattr(reduced, "reduced_stiffness", fake_fit)
+    out_json = tmp_path / "soft.json"
+    assert cli.main(["calibrate", "soft", "--modulus", "3.162e6", "--speeds", "2", "--set",
+                     "material.youngs_modulus=3.162e8", "--set", "contact.adhesion='jkr'",
+                     "--json", str(out_json)]) == 0
+    assert seen["modulus"] == 3.162e6 and seen["adhesion"] == "jkr" and seen["impacts"] == 8
+    assert seen["target"].youngs_modulus == 3.162e8 and seen["d"] == pytest.approx(60e-6)
+    out = capsys.readouterr().out
+    assert "velocity_scale  rms mismatch 4.70e-03, pull-off force 0.158" in out
+    table = tomllib.loads(out[out.index("[material]"):out.index("wrote")])["material"]
+    material = Material(**table)
+    assert material.youngs_modulus == 3.162e6 and material.work_of_adhesion == 1e-5
+    assert material.restitution == pytest.approx(0.85, rel=1e-5)
+    written = json.loads(out_json.read_text())
+    assert written["candidates"]["fit"]["residual"] == 3.5e-3 and written["adhesion"] == "jkr"
+
+
+def test_cli_calibrate_soft_refuses_bad_input_with_one_line(capsys):
+    assert "must be below the target's 3.162e+07 Pa" in _fails(
+        capsys, ["calibrate", "soft", "--modulus", "1e9"])
+    assert "must be > 0 Pa" in _fails(capsys, ["calibrate", "soft", "--modulus", "-1"],
+                                      usage=True)
+    assert "without adhesion a softer particle collides" in _fails(
+        capsys, ["calibrate", "soft", "--modulus", "1e6", "--set", "contact.adhesion='none'"])
