@@ -21,6 +21,7 @@ nav:
   - Parameter studies: studies.md
   - Ensembles: ensembles.md
   - Gradients through beds: gradients.md
+  - Softer particles: softening.md
   - One bed over many devices: decomposition.md
   - Outputs and ParaView: outputs.md
   - Measured facts: facts.md
@@ -31,6 +32,7 @@ nav:
       - Parameter studies: notebooks/03_parameter_studies.ipynb
       - Bubbles and the jet: notebooks/04_bubbles_and_jet.ipynb
       - Differentiable beds: notebooks/05_differentiable_beds.ipynb
+      - Softer particles: notebooks/06_softer_particles.ipynb
   - API reference: api.md
 
 validation:
