@@ -292,7 +292,7 @@ def run(model: Model, state: State, *, t_end: float | None = None, n_steps: int 
     materials = model.materials
     check_inlet_velocity(model.gas, materials.inlet_velocity)
     if dt is not None:
-        state = _with_dt(state, _fitted(model, dt))
+        state = _with_dt(state, model.particle_dt(dt))
     series = Series()
     watchers = [series,
                 *([Frames(recorder, frame_every, record_contacts)] if recorder is not None else []),
@@ -303,8 +303,8 @@ def run(model: Model, state: State, *, t_end: float | None = None, n_steps: int 
             if dt is None:
                 limit = min(float(model.engine.timestep(state.particles, materials)),
                             count.dt_limit)
-                state = _with_dt(state, _fitted(model, limit))
-            left = _steps_left(model, state, t_end, n_steps, count.taken)
+                state = _with_dt(state, model.particle_dt(limit))
+            left = steps_left(model, state, t_end, n_steps, count.taken)
             if left <= 0:
                 break
             model, state, stats = _chunk(model, state, materials, min(chunk_steps, left),
@@ -327,21 +327,22 @@ def _chunk(model: Model, state: State, materials: Materials, n: int, adaptive: b
         report = jax.device_get(_ready(report))
         wall = _time.perf_counter() - tic
         verdict = guard.judge(model.engine, start, end, report, adaptive)
-        if isinstance(verdict, guard.Reallocate):
-            model, start = model.reallocate(start, end)
-            count.reallocations += 1
-        elif isinstance(verdict, guard.Retry):
-            count.dt_limit = verdict.dt_limit
-            start = _with_dt(start, _fitted(model, verdict.dt_limit))
-            count.retries += 1
-        elif isinstance(verdict, guard.Fail):
+        action = guard.combine([verdict]).action
+        if isinstance(verdict, guard.Fail):
             located = guard.locate(model.engine, start, materials, n) if verdict.locate else None
             raise located or verdict.error
+        if isinstance(action, guard.Reallocate):
+            model, start = model.reallocate(start, end)
+            count.reallocations += 1
+        elif isinstance(action, guard.Retry):
+            count.dt_limit = action.dt_limit
+            start = _with_dt(start, model.particle_dt(action.dt_limit))
+            count.retries += 1
         else:
             count.dt_limit *= 1.1
             count.chunks += 1
             count.taken += n
-            return model, end, _stats(model, end, materials, report, n, wall, count)
+            return model, end, chunk_stats(model, end, materials, report, n, wall, count)
     raise StabilityError(f"chunk at step {int(start.particles.step)} still failing after "
                          f"{max_retries} re-allocations or Δt reductions")
 
@@ -358,8 +359,9 @@ def _ready(tree):
     return tree
 
 
-def _stats(model: Model, state: State, materials: Materials, report, n: int, wall: float,
-           count: Counters) -> ChunkStats:
+def chunk_stats(model: Model, state: State, materials: Materials, report, n: int, wall: float,
+                count: Counters) -> ChunkStats:
+    """The `ChunkStats` of a kept chunk of `n` steps that ended in `state` after `wall` s."""
     p = state.particles
     dt = float(p.dt)
     steps = n * (coupled.sub_steps(model.gas, dt) if model.gas is not None else 1)
@@ -378,18 +380,14 @@ def _stats(model: Model, state: State, materials: Materials, report, n: int, wal
                                    else math.inf), gas=gas, counters=dataclasses.replace(count))
 
 
-def _fitted(model: Model, limit: float) -> float:
-    """The particle Δt for a limit of `limit` (s): itself, or with a gas the largest Δt_f/n
-    below it."""
-    return model.gas.dt / coupled.sub_steps(model.gas, limit) if model.gas is not None else limit
-
-
 def _with_dt(state: State, dt: float) -> State:
     return state._replace(particles=state.particles._replace(
         dt=jnp.asarray(dt, dtype=jnp.float64)))
 
 
-def _steps_left(model: Model, state: State, t_end, n_steps, taken: int) -> int:
+def steps_left(model: Model, state: State, t_end, n_steps, taken: int) -> int:
+    """The steps of the run's unit (gas steps with a gas) from `state` to `t_end`, or of
+    `n_steps` after `taken`."""
     if t_end is None:
         return n_steps - taken
     if model.gas is not None:  # whole gas steps
@@ -437,4 +435,4 @@ def make_rollout(model: Model, n_steps: int) -> Callable:
 __all__ = ["Checkpoints", "ChunkStats", "Counters", "DamagedCheckpointWarning", "DomainError",
            "Frames", "GasSolverError", "Interrupted", "NonFiniteError", "ProgressBar",
            "RunResult", "Series", "SimulationError", "StabilityError", "StopRequest",
-           "make_rollout", "run"]
+           "chunk_stats", "make_rollout", "run", "steps_left"]

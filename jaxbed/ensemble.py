@@ -23,7 +23,6 @@ import dataclasses
 import functools
 import math
 import time as _time
-from types import SimpleNamespace
 from typing import Any, Callable, NamedTuple, Sequence
 
 import jax
@@ -32,7 +31,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxbed import coupled, guard
-from jaxbed.driver import Counters, ProgressBar, _fitted, _stats, _steps_left
+from jaxbed.driver import ChunkStats, Counters, ProgressBar, chunk_stats, steps_left
 from jaxbed.engine import MEMBER_AXIS, Engine, Materials, State, check_inlet_velocity
 from jaxbed.materials import Material
 from jaxbed.model import Model
@@ -148,7 +147,7 @@ def run_ensemble(model: Model, state: State, materials: Materials, *, t_end: flo
     over = mesh(devices)
 
     if dt is not None:
-        batched = _with_dt_all(batched, _fitted(model, dt))
+        batched = _with_dt_all(batched, model.particle_dt(dt))
     alive, failures, rows = list(range(size)), {}, []
     dt_limit, taken = math.inf, 0
     counts = [Counters() for _ in range(size)]
@@ -159,8 +158,8 @@ def run_ensemble(model: Model, state: State, materials: Materials, *, t_end: flo
             chunk, timestep, measure = _batched(model.engine)
             if dt is None:
                 limit = min(float(jnp.min(timestep(batched.particles, materials))), dt_limit)
-                batched = _with_dt_all(batched, _fitted(model, limit))
-            left = _steps_left(model, member(batched, 0), t_end, n_steps, taken)
+                batched = _with_dt_all(batched, model.particle_dt(limit))
+            left = steps_left(model, member(batched, 0), t_end, n_steps, taken)
             if left <= 0:
                 break
             n = min(chunk_steps, left)
@@ -173,12 +172,8 @@ def run_ensemble(model: Model, state: State, materials: Materials, *, t_end: flo
                 _observe(model, batched, materials, report, alive, n, wall, dt_limit, reruns,
                          counts, observers)
             if bar is not None and _live(alive):
-                bar(model, None, SimpleNamespace(
-                    time=_time_of(batched), dt=float(batched.particles.dt[0]), gas={},
-                    steps=n * (coupled.sub_steps(model.gas, float(batched.particles.dt[0]))
-                               if model.gas is not None else 1),
-                    particle_steps_per_second=float(rows[-1]["particle_steps_per_second"][0]),
-                    contacts=int(np.nansum(rows[-1]["contacts"]))))
+                bar(model, None, _batch_stats(model, batched, materials, report, alive, n, wall,
+                                              rows[-1]))
     finally:
         for watch in (w for own in observers or () for w in own):
             getattr(watch, "close", lambda: None)()
@@ -222,9 +217,21 @@ def _observe(model, batched, materials, report, alive, n, wall, dt_limit, reruns
         count.dt_limit = dt_limit
         own = dataclasses.replace(model, materials=member(materials, k))
         state = member(batched, k)
-        stats = _stats(own, state, own.materials, member(report, k), n, wall, count)
+        stats = chunk_stats(own, state, own.materials, member(report, k), n, wall, count)
         for watch in observers[b]:
             watch(own, state, stats)
+
+
+def _batch_stats(model, batched, materials, report, alive, n, wall, row) -> ChunkStats:
+    """The batch's `ChunkStats` for the progress bar: its first live member's, with the contacts
+    and the particle steps per second of all live members."""
+    k = _live(alive)[0]
+    stats = chunk_stats(dataclasses.replace(model, materials=member(materials, k)),
+                        member(batched, k), member(materials, k), member(report, k), n, wall,
+                        Counters())
+    return dataclasses.replace(stats, contacts=int(np.nansum(row["contacts"])),
+                               particle_steps_per_second=float(
+                                   row["particle_steps_per_second"][0]))
 
 
 def _time_of(batched: State) -> float:
@@ -251,7 +258,7 @@ def _chunk(model, start, materials, n, adaptive, max_retries, alive, failures, d
         wall = _time.perf_counter() - tic
         verdicts = [guard.judge(model.engine, member(start, b), member(end, b), member(report, b),
                                 adaptive) for b in range(len(alive))]
-        failed = [b for b, v in enumerate(verdicts) if isinstance(v, guard.Fail)]
+        failed, action = guard.combine(verdicts)
         for b in (b for b in failed if alive[b] is not None):
             v = verdicts[b]
             located = guard.locate(model.engine, member(start, b), member(materials, b), n) \
@@ -264,13 +271,12 @@ def _chunk(model, start, materials, n, adaptive, max_retries, alive, failures, d
                 return model, start, materials, alive, dt_limit, wall, None, (0, 0)
             start, end, report, materials = (jax.tree.map(lambda x: x[keep], t)
                                              for t in (start, end, report, materials))
-            verdicts = [verdicts[b] for b in keep]
-        if any(isinstance(v, guard.Reallocate) for v in verdicts):
+        if isinstance(action, guard.Reallocate):
             model, start = _reallocate(model, start, end)
             reallocations += 1
-        elif any(isinstance(v, guard.Retry) for v in verdicts):
-            dt_limit = min(v.dt_limit for v in verdicts if isinstance(v, guard.Retry))
-            start = _with_dt_all(start, _fitted(model, dt_limit))
+        elif isinstance(action, guard.Retry):
+            dt_limit = action.dt_limit
+            start = _with_dt_all(start, model.particle_dt(dt_limit))
             retries += 1
         else:
             return (model, end, materials, alive, dt_limit * 1.1, wall, report,
@@ -282,12 +288,11 @@ def _chunk(model, start, materials, n, adaptive, max_retries, alive, failures, d
 def _reallocate(model: Model, start: State, end: State) -> tuple[Model, State]:
     """Buffers for every member at the largest that any member needs (`Model.reallocate`)."""
     size = start.particles.bodies.position.shape[0]
-    grown = [model.reallocate(member(start, b), member(end, b))[0].capacities
-             for b in range(size)]
-    # each member's grown buffers hold its own need, so their maximum holds every member's
-    minimum = type(grown[0])(*(max(c) for c in zip(*grown)))
-    pairs = [model.allocated(member(start, b), minimum) for b in range(size)]
-    return pairs[0][0], stack([s for _, s in pairs])
+    starts = [member(start, b) for b in range(size)]
+    # each member's grown buffers hold its own need, so their union holds every member's
+    grown = [model.reallocate(s, member(end, b))[0].capacities for b, s in enumerate(starts)]
+    model, placed = model.fitted(starts, grown)
+    return model, stack(placed)
 
 
 def _row(model, batched, materials, measure, alive, size, n, wall) -> dict:

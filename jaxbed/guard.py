@@ -5,7 +5,8 @@
 (a list overflowed: grow the buffers and rerun the chunk, so no contact is ever dropped),
 `Retry` (adaptive Δt: the stiffest contact was resolved by fewer than
 max(min_steps_per_period, N_c/2) steps per period; rerun with a smaller Δt) or `Fail` (an error
-to raise). `locate` replays a failing chunk step by step — gas step by gas step with a gas — and
+to raise). `combine` turns the verdicts of a batch's members (one for a single run) into what
+the batch does. `locate` replays a failing chunk step by step — gas step by gas step with a gas — and
 returns the error of its first failing step, naming the step and the particles.
 """
 
@@ -96,6 +97,26 @@ def judge(engine: Engine, start: State, end: State, report: Report, adaptive: bo
             f"{gas.pressure_tol}), {g.iterations} CG iterations (max_iterations = "
             f"{gas.max_iterations}); raise max_iterations or lower Δt_f"), locate=False)
     return Ok()
+
+
+class Batch(NamedTuple):
+    """What a batch of members does after a chunk (`combine`)."""
+
+    failed: tuple  # the members whose verdict is `Fail`: dropped (a single run raises)
+    action: Ok | Reallocate | Retry  # for the others, all together
+
+
+def combine(verdicts) -> Batch:
+    """The batch's decision from its members' verdicts (pure): the failed members go; the rest
+    grow their buffers if any of them overflowed, else rerun with the smallest Δt limit any of
+    them asks for, else keep the chunk. Buffers come before Δt: an overflow drops contacts, so
+    the Δt the chunk asked for is not known until it reruns with them."""
+    failed = tuple(b for b, v in enumerate(verdicts) if isinstance(v, Fail))
+    rest = [v for v in verdicts if not isinstance(v, Fail)]
+    if any(isinstance(v, Reallocate) for v in rest):
+        return Batch(failed, Reallocate())
+    limits = [v.dt_limit for v in rest if isinstance(v, Retry)]
+    return Batch(failed, Retry(min(limits)) if limits else Ok())
 
 
 def locate(engine: Engine, start: State, materials: Materials, n: int):

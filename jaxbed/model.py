@@ -74,6 +74,21 @@ class Model:
             zip(neighbors.headroom(need, self.config.capacity_factor), old, grown)))
         return self.allocated(start, minimum)
 
+    def fitted(self, states, needs=None) -> tuple[Model, list[State]]:
+        """One set of buffers for a batch of `states`: buffer by buffer the largest of each
+        state's own `needs` (default: its `allocated` fit at least this model's buffers), and
+        every state in it (springs carried) — the buffers an ensemble's members share."""
+        if needs is None:
+            needs = [self.allocated(s, self.capacities)[0].capacities for s in states]
+        union = neighbors.Capacities(*map(max, zip(*needs)))
+        placed = [self.allocated(s, union) for s in states]
+        return placed[0][0], [s for _, s in placed]
+
+    def particle_dt(self, limit: float) -> float:
+        """The particle Δt for a limit of `limit` (s): itself, or with a gas the largest
+        Δt_f/n below it (§7, §9)."""
+        return self.gas.dt / coupled.sub_steps(self.gas, limit) if self.gas is not None else limit
+
     def compact(self, state: State) -> tuple[Model, State]:
         """Buffers fitted to the occupancy of `state` × capacity_factor (springs carried), e.g.
         after settling: on all slots every empty pair slot costs as much per step as a full one

@@ -132,7 +132,7 @@ def run_scene(scene: Scene, out_dir, t_end: float | None = None, progress: bool 
         elif h5_path.exists() and not overwrite:
             raise FileExistsError(f"{h5_path} exists: resume it or overwrite it")
         model, state = build(scene)
-        counters, plan = None, _plan(scene, model, state, t_end)
+        counters, plan = None, run_plan(scene, model, state, t_end)
         recorder = new_record(scene, out_dir)
     if t_end is not None and t_end != plan["t_end"]:  # a resumed run extended or cut short
         if t_end <= state.time:
@@ -170,7 +170,7 @@ def new_record(scene: Scene, out_dir: Path) -> io.Recorder:
                        overwrite=True)
 
 
-def _plan(scene: Scene, model: Model, state, t_end: float | None) -> dict:
+def run_plan(scene: Scene, model: Model, state, t_end: float | None) -> dict:
     """The run's scene, end and chunk length (steps of a frame interval), kept in its
     checkpoints so a resumed run is the same run and chunks as the first did."""
     interval = model.gas.dt if model.gas is not None else float(state.particles.dt)

@@ -156,7 +156,7 @@ def run_study(study: Study, out_dir: str | Path, progress: bool = True,
     chosen = set(member_names(study, members))
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    _write_plan(study, out_dir)
+    write_plan(study, out_dir)
     packed = None if restarts is None else Path(restarts) / study.name
     settled = None
     if study.settle is not None:
@@ -289,17 +289,17 @@ def _run_batch(group: list[Member], out_dir: Path, progress: bool) -> None:
     its error once the others are saved."""
     import contextlib
 
-    from jaxbed import driver, ensemble, neighbors
+    from jaxbed import driver, ensemble
     from jaxbed.model import build, save_state
-    from jaxbed.simulate import _plan, new_record
+    from jaxbed.simulate import new_record, run_plan
 
     built = [build(m.scene) for m in group]
     # One set of buffers, the largest of each kind (each member's hold its bed and a packed
     # bed): a growth would rerun the chunk of every member and recompile the batched program.
-    largest = neighbors.Capacities(*map(max, zip(*(model.capacities for model, _ in built))))
-    built = [model.allocated(state, largest) for model, state in built]
-    model = built[0][0]
-    plans = [_plan(m.scene, b[0], b[1], None) for m, b in zip(group, built)]
+    model, states = built[0][0].fitted([state for _, state in built],
+                                       [model.capacities for model, _ in built])
+    materials = [own.materials for own, _ in built]  # each member's own
+    plans = [run_plan(m.scene, model, state, None) for m, state in zip(group, states)]
     scene = group[0].scene
     with contextlib.ExitStack() as stack:
         observers = []
@@ -311,8 +311,7 @@ def _run_batch(group: list[Member], out_dir: Path, progress: bool) -> None:
                 driver.Checkpoints(folder, member.name, every_chunks=1, every_seconds=None,
                                    recorder=recorder, meta=plan)])
         result = ensemble.run_ensemble(
-            model, ensemble.stack([state for _, state in built]),
-            ensemble.stack([b[0].materials for b in built]), t_end=plans[0]["t_end"],
+            model, ensemble.stack(states), ensemble.stack(materials), t_end=plans[0]["t_end"],
             dt=scene.run.dt, chunk_steps=plans[0]["chunk_steps"], progress=progress,
             observers=observers)
     for k, b in enumerate(result.members):
@@ -354,7 +353,7 @@ def _has_checkpoint(folder: Path, name: str) -> bool:
 ADDED_LATER = {("contact", "swept"): False, ("contact", "precision"): "float64"}
 
 
-def _write_plan(study: Study, out_dir: Path) -> None:
+def write_plan(study: Study, out_dir: Path) -> None:
     """`out_dir/study.json`: the study and its members' settings; a folder holding another
     study's runs is refused, naming the first value that differs. A plan written before a
     key of `ADDED_LATER` existed is read with that key at the value the code then ran as."""

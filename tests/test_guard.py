@@ -73,3 +73,15 @@ def test_a_gas_solve_that_missed_its_tolerance_fails_without_a_replay():
     assert isinstance(fail.error, guard.GasSolverError) and not fail.locate
     assert "max_iterations = 2" in str(fail.error)
     assert _judge(gas=gas) == guard.Ok()
+
+
+def test_combine_decides_for_the_batch():
+    """Failed members go; then an overflow anywhere grows every buffer (before any Δt retry:
+    the overflowed chunk dropped contacts); else the smallest Δt limit asked; else keep."""
+    fail = guard.Fail(guard.StabilityError("x"))
+    assert guard.combine([guard.Ok()]) == guard.Batch((), guard.Ok())
+    assert guard.combine([guard.Ok(), guard.Retry(2e-7), guard.Retry(1e-7)]) == \
+        guard.Batch((), guard.Retry(1e-7))
+    assert guard.combine([guard.Retry(1e-7), guard.Reallocate(), fail]) == \
+        guard.Batch((2,), guard.Reallocate())
+    assert guard.combine([fail, guard.Ok(), fail]) == guard.Batch((0, 2), guard.Ok())

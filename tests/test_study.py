@@ -15,7 +15,7 @@ from jaxbed.analysis.statistics import block_average, linear_drift, ratio_averag
 from jaxbed.model import load_state
 from jaxbed.scenes import SceneError
 from jaxbed.driver import Checkpoints
-from jaxbed.study import AT_REST, _write_plan, load_study, run_study, write_restarts
+from jaxbed.study import AT_REST, write_plan, load_study, run_study, write_restarts
 
 STUDY = """
 name = "tiny"
@@ -222,11 +222,11 @@ def test_a_plan_from_before_a_key_existed_is_read_at_the_value_its_runs_had(ran,
         folder.mkdir()
         (folder / "study.json").write_text(json.dumps(old))
         if resumes:
-            _write_plan(study, folder)
+            write_plan(study, folder)
             assert json.loads((folder / "study.json").read_text()) == plan
         else:
             with pytest.raises(ValueError, match=r"scene\.contact\.swept is False there, True"):
-                _write_plan(study, folder)
+                write_plan(study, folder)
 
 
 def test_the_report_measures_every_member(ran):

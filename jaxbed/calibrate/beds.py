@@ -98,12 +98,10 @@ def make_windows(model: Model, states: Sequence[State], n_sub: int,
         raise ValueError(f"n_sub = {n_sub}: Δt_f/n_sub = {model.gas.dt / n_sub:.3g} s exceeds the "
                          f"states' particle step {dt:.3g} s (docs/model.md §7); give n_sub >= "
                          f"{coupled.sub_steps(model.gas, dt)}")
-    grown = [model.allocated(s, model.capacities)[0].capacities for s in states]
-    largest = type(grown[0])(*(max(c) for c in zip(*grown)))
-    placed = [model.allocated(s, largest) for s in states]
+    model, placed = model.fitted(states)
     step = jnp.asarray(model.gas.dt / n_sub)
-    return placed[0][0], Windows(stack([s.particles._replace(dt=step) for _, s in placed]),
-                                 stack([s.gas for _, s in placed]), inlet)
+    return model, Windows(stack([s.particles._replace(dt=step) for s in placed]),
+                          stack([s.gas for s in placed]), inlet)
 
 
 def make_window_observables(model: Model, n_sub: int, n_gas: int,
