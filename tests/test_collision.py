@@ -489,3 +489,20 @@ def test_oblique_wall_impacts_converge_to_the_documented_tangential_model(degree
                             steps_per_period=800)
     e_t = float(got.tangential) / (0.1 * np.tan(theta))
     assert e_t == pytest.approx(_documented_wall_impact(theta, 6400), rel=3e-3)
+
+
+@pytest.mark.parametrize("degrees", [10, 15, 17])
+@pytest.mark.parametrize("steps_per_period, tolerance", [(50, 2e-2), (200, 1e-2)])
+def test_sticking_oblique_impacts_are_accurate_at_the_beds_resolution(degrees, steps_per_period,
+                                                                       tolerance):
+    """At N_c = 50 (the bed's) and 200 the stick-then-slip impacts keep e_t within 2 % and 1 % of
+    the documented model at every contact phase: the spring grows over the part of the drift in
+    contact, not of the kick window, which runs half a step ahead (doubling the spring at a
+    contact's first step made these contacts slip at once: +8 % at 15°, +6 % at 17°, at N_c = 50
+    and 200). What remains is first order: the stick–slip switches inside a step."""
+    theta = np.radians(degrees)
+    got = collision.oblique(TABLE1, 60e-6, None, 0.1, theta, model=NO_ADHESION,
+                            steps_per_period=steps_per_period,
+                            lead=0.5 + np.linspace(0, 1, 4, endpoint=False))
+    e_t = np.asarray(got.tangential) / (0.1 * np.tan(theta))
+    np.testing.assert_allclose(e_t, _documented_wall_impact(theta, 6400), rtol=tolerance)

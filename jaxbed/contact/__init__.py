@@ -12,7 +12,7 @@ from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 
-from jaxbed.contact import adhesion, jkr, normal, tangential
+from jaxbed.contact import adhesion, jkr, normal, tangential, window
 from jaxbed.contact.vector import cross, dot, safe_divide, safe_norm
 from jaxbed.materials import PairConstants
 
@@ -154,8 +154,11 @@ def _normal_law(model: ContactModel):
             kick, law_dt = (g.kick_velocity, dt) if model.swept else (g.velocity, 0.0 * dt)
             f = jkr.at_force_time(g.overlap, dot(kick, g.normal), held, history.net_normal, c,
                                   law_dt, breaks_at)
+            start = jnp.where(held, breaks_at * jkr.critical_overlap(c), 0.0)
+            travel = (dt * window.drift_fraction(g.overlap, dot(g.velocity, g.normal), dt, start)
+                      if model.swept else dt)
             return f.repulsion, f.adhesion, tangential.radius_stiffness(f.held, f.radius,
-                                                                        f.covered, c, dt)
+                                                                        f.covered, c, travel)
         return held_law
 
     adhesion_force = model.adhesion_model.force
@@ -168,7 +171,9 @@ def _normal_law(model: ContactModel):
             powers = None
             f_n = normal.hertz_tsuji(g.overlap, dot(g.velocity, g.normal), c)
             f_adh = adhesion_force(g.overlap, c, 0.0)
-        return f_n, f_adh, tangential.hertz_stiffness(g.overlap, c, dt, powers)
+        travel = (dt * window.drift_fraction(g.overlap, dot(g.velocity, g.normal), dt)
+                  if model.swept else None)
+        return f_n, f_adh, tangential.hertz_stiffness(g.overlap, c, dt, powers, travel)
 
     return hertz_law
 

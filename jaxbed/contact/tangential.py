@@ -39,33 +39,37 @@ class Stiffness(NamedTuple):
     """What the tangential law takes from the normal law of a batch of contacts (§5, §6)."""
 
     touching: Any  # the contact exists after this evaluation: it keeps a spring
+    acting: Any  # the kick window reaches the contact: the dashpot acts (touching or not)
     k_t: Any  # Mindlin's spring 8 G* a at contact radius a (N/m); zero out of contact
     eta_t: Any  # the dashpot α √(m* 8 G* a), as a mean over the kick window (N s/m)
     travel: Any  # the time the spring grows over in this step: Δt times the part in contact
 
 
-def hertz_stiffness(overlap, c: PairConstants, dt, swept=None) -> Stiffness:
+def hertz_stiffness(overlap, c: PairConstants, dt, swept=None, travel=None) -> Stiffness:
     """Mindlin's k_t = 8 G* √(r* δ) at the overlap; with the normal law's `swept` powers of the
     kick window (§6) the dashpot η_t ∝ δ^{1/4} is their mean of δ₊^{1/4}, as the normal
-    dashpot's, and ξ grows only over the part of the window in contact. Where a contact starts
-    the trial force and the Coulomb limit are then means over the same window, so their ratio
-    is the continuous model's (a point η_t against a swept limit made contacts near the
-    stick–slip threshold slip at their first step, at every Δt)."""
+    dashpot's, and ξ grows only over `travel`, the part of the drift in contact
+    (`window.drift_fraction` × Δt). Where a contact starts the trial force and the Coulomb
+    limit are then means over the same window and the spring the continuous model's at the
+    force time, so their ratio is the continuous model's (a point η_t against a swept limit,
+    or a spring grown over the kick window, half a step ahead, made contacts near the
+    stick–slip threshold slip at their first steps)."""
     touching = overlap > 0
     k_t = jnp.where(touching,
                     8.0 * c.g_eff * jnp.sqrt(c.r_eff * jnp.where(touching, overlap, 1.0)), 0.0)
     if swept is None:
-        return Stiffness(touching, k_t, c.alpha * jnp.sqrt(c.m_eff * k_t), dt)
+        return Stiffness(touching, touching, k_t, c.alpha * jnp.sqrt(c.m_eff * k_t), dt)
     eta_t = c.alpha * jnp.sqrt(8.0 * c.m_eff * c.g_eff * jnp.sqrt(c.r_eff)) * swept.quarter
-    return Stiffness(touching, k_t, eta_t, dt * swept.step)
+    return Stiffness(touching, swept.step > 0, k_t, eta_t, dt if travel is None else travel)
 
 
-def radius_stiffness(touching, radius, covered, c: PairConstants, dt) -> Stiffness:
+def radius_stiffness(touching, radius, covered, c: PairConstants, travel) -> Stiffness:
     """k_t = 8 G* a at a normal law's contact radius a (JKR, §4), its dashpot weighted by the
-    `covered` part of the kick window, as `hertz_stiffness` weights Hertz's."""
+    `covered` part of the kick window and its spring grown over `travel` (s), as
+    `hertz_stiffness` weights and grows Hertz's."""
     k_t = jnp.where(touching, 8.0 * c.g_eff * radius, 0.0)
     eta_t = covered * c.alpha * jnp.sqrt(8.0 * c.m_eff * c.g_eff * radius)
-    return Stiffness(touching, k_t, eta_t, dt * covered)
+    return Stiffness(touching, covered > 0, k_t, eta_t, travel)
 
 
 def spring_force(spring, tangential_velocity, kick_velocity, s: Stiffness, limit_force,
@@ -74,15 +78,19 @@ def spring_force(spring, tangential_velocity, kick_velocity, s: Stiffness, limit
     f_t = −k_t ξ − η_t v_t (the dashpot at the force time's `kick_velocity`, §6) and cap it at
     μ_f·limit (§5 steps 2–3).
 
+    Where the kick window reaches a contact that does not exist at the force time (it starts
+    or ends inside the window, `s.acting` but not `s.touching`) the dashpot's mean acts, capped
+    by the swept normal force's limit, as the normal dashpot's does; no spring is kept there.
+
     Returns (f_t on particle i, new ξ, slipping flag). Outside contact both are zero.
     """
     spring = spring + tangential_velocity * jnp.expand_dims(s.travel, -1)
     trial = -s.k_t[..., None] * spring - s.eta_t[..., None] * kick_velocity
     magnitude = safe_norm(trial)
     cap = c.friction * limit_force
-    slipping = s.touching & (magnitude > cap)
+    slipping = s.acting & (magnitude > cap)
     capped = trial * safe_divide(cap, magnitude)[..., None]
     force = jnp.where(slipping[..., None], capped, trial)
     spring = jnp.where(slipping[..., None], -capped * safe_divide(1.0, s.k_t)[..., None], spring)
-    mask = s.touching[..., None]
-    return jnp.where(mask, force, 0.0), jnp.where(mask, spring, 0.0), slipping
+    return (jnp.where(s.acting[..., None], force, 0.0),
+            jnp.where(s.touching[..., None], spring, 0.0), s.touching & slipping)

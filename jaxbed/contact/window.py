@@ -31,6 +31,18 @@ def half_width(approach_speed, dt):
     return 0.5 * jnp.abs(approach_speed) * dt
 
 
+def drift_fraction(overlap, drift_approach, dt, start=0.0):
+    """The fraction of the drift that ended at `overlap` spent above the overlap `start` where
+    the contact begins, the overlap moving linearly from δ − v_n Δt (`drift_approach` v_n, the
+    drift's): what the tangential spring grows over (§5). The drift ends at the force time, so
+    this is the drift interval's part, not the kick window's, which runs half a step beyond."""
+    before = overlap - drift_approach * dt
+    travelled = overlap - before
+    inside = before >= start
+    span = jnp.where(inside | (travelled <= 0), 1.0, travelled)
+    return jnp.where(inside, 1.0, jnp.clip((overlap - start) / span, 0.0, 1.0))
+
+
 def swept_powers(overlap, width) -> SweptPowers:
     """Means of δ₊^p over [δ − w, δ + w] (`width` = w >= 0); δ₊^p where w = 0.
 
