@@ -12,9 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import warnings
 from pathlib import Path
-from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -274,31 +272,4 @@ def load_state(path) -> State:
                             periodic_x=meta["gas"]["periodic_x"])
         cells = jnp.zeros(grid_of.shape)
         gas_like = GasState(grid.zeros_faces(grid_of), cells, cells, jnp.zeros(()))
-    try:
-        return io.load_checkpoint(path, State(like, gas_like))[0]
-    except ValueError as err:  # a checkpoint written before contacts kept their net normal force
-        older = like._replace(pair_history=_SpringsOnly(*like.pair_history[:2]),
-                              wall_history=_SpringsOnly(*like.wall_history[:2]))
-        try:
-            state = io.load_checkpoint(path, State(older, gas_like))[0]
-        except ValueError:
-            raise err from None
-    warnings.warn(f"{path}: a checkpoint without its contacts' last net normal forces (written "
-                  "by an older jaxbed); they start at zero, so in the first step each touching "
-                  "contact's dashpot sees its own last force twice in the predicted velocity "
-                  "(docs/model.md §6)", stacklevel=2)
-    p = state.particles
-    p = p._replace(pair_history=_with_zero_net(p.pair_history),
-                   wall_history=_with_zero_net(p.wall_history))
-    return state._replace(particles=p)
-
-
-class _SpringsOnly(NamedTuple):
-    """The contact memory of checkpoints written before `ContactHistory.net_normal`."""
-
-    spring: Any
-    normal: Any
-
-
-def _with_zero_net(history: _SpringsOnly) -> ContactHistory:
-    return ContactHistory(history.spring, history.normal, jnp.zeros(history.spring.shape[:-1]))
+    return io.load_checkpoint(path, State(like, gas_like))[0]
