@@ -116,20 +116,16 @@ class _OlderHistory(NamedTuple):  # contact memory before it kept the net normal
     normal: Any
 
 
-def test_an_older_checkpoint_loads_with_a_warning(settled):
-    """A checkpoint written before contacts kept their net normal force (§6) loads: springs as
-    stored, those forces at zero, and a warning that says what that does to the first step."""
+def test_a_checkpoint_of_another_layout_is_refused_naming_it(settled):
+    """A checkpoint whose contact memory lacks the net normal forces (§6; an older jaxbed)
+    is refused with one line naming the file, not read half-filled."""
     _, checkpoint = settled
     state = load_state(checkpoint)
     p = state.particles
-    assert np.any(np.asarray(p.pair_history.net_normal) != 0)
     older = p._replace(pair_history=_OlderHistory(*p.pair_history[:2]),
                        wall_history=_OlderHistory(*p.wall_history[:2]))
     path = io.save_checkpoint(checkpoint.with_name("older.h5"), state._replace(particles=older),
                               io.read_metadata(checkpoint))
-    with pytest.warns(UserWarning, match="net normal forces"):
-        loaded = load_state(path).particles
-    np.testing.assert_array_equal(np.asarray(loaded.pair_history.spring),
-                                  np.asarray(p.pair_history.spring))
-    assert not np.any(np.asarray(loaded.pair_history.net_normal))
-    assert loaded.wall_history.net_normal.shape == p.wall_history.net_normal.shape
+    with pytest.raises(ValueError, match="older.h5") as err:
+        load_state(path)
+    assert "\n" not in str(err.value)
