@@ -46,7 +46,7 @@ def test_traced_material_is_not_validated():
 
 
 @pytest.mark.parametrize("kwargs, field", [
-    ({"adhesion": "jkr"}, "adhesion"),
+    ({"adhesion": "jkr2"}, "adhesion"),
     ({"coulomb": "x"}, "coulomb"),
 ])
 def test_bad_contact_model_names_the_field(kwargs, field):
