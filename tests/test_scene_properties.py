@@ -453,10 +453,11 @@ def test_an_impossible_gas_config_names_the_key(scene, mutation):
 
 @FAST
 @given(st.sampled_from(BUILTINS), st.sampled_from(["adhesion", "coulomb"]), _text)
-@example("demo", "adhesion", "jkr")
+@example("demo", "adhesion", "jkr2")
 @example("demo", "coulomb", "Tsuji")
 def test_an_unknown_contact_model_names_the_key(scene, key, value):
-    choices = {"adhesion": ("constant", "dmt", "none"), "coulomb": ("tsuji", "net", "offset")}
+    choices = {"adhesion": ("constant", "dmt", "jkr", "jkr_pull_off", "none"),
+               "coulomb": ("tsuji", "net", "offset")}
     result = outcome(put(base(scene), "contact", key, value))
     if value in choices[key]:
         assert isinstance(result, Scene) and getattr(result.dem.model, key) == value

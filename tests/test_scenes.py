@@ -370,8 +370,9 @@ def test_particles_are_required_without_initial():
     ({"material": {"restitution": 1.5}}, r"\[material\] Material.restitution = 1.5: must lie in \(0, 1\]"),
     ({"material": {"stiffness": 1.0}},
      r"unknown key material.stiffness; \[material\] allows: youngs_modulus"),
-    ({"contact": {"adhesion": "jkr"}},
-     r"\[contact\] adhesion model 'jkr': choose one of \('constant', 'dmt', 'none'\)"),
+    ({"contact": {"adhesion": "jkr2"}},
+     r"\[contact\] adhesion model 'jkr2': choose one of \('constant', 'dmt', 'jkr', "
+     r"'jkr_pull_off', 'none'\)"),
     ({"contact": {"coulomb": "x"}}, r"\[contact\] coulomb='x': choose one of \('tsuji', 'net', 'offset'\)"),
     ({"contact": {"precision": "float16"}},
      r"\[contact\] precision='float16': choose one of \('float64', 'mixed'\)"),
