@@ -35,17 +35,20 @@ class ContactModel:
     precision: str = "float64"
 
     def __post_init__(self):
-        adhesion.get(self.adhesion)  # raises for an unknown name
+        adhesion.get(self.adhesion)  # raise for an unknown name
+        tangential.coulomb(self.coulomb)
         if self.precision not in PRECISIONS:
             raise ValueError(f"precision={self.precision!r}: choose one of {PRECISIONS}")
-        if self.coulomb not in tangential.COULOMB_CONVENTIONS:
-            raise ValueError(
-                f"coulomb={self.coulomb!r}: choose one of {tangential.COULOMB_CONVENTIONS}")
 
     @property
     def adhesion_model(self) -> adhesion.Adhesion:
         """The adhesion sub-model: its force, range and pull-off force (§4)."""
         return adhesion.get(self.adhesion)
+
+    @property
+    def coulomb_model(self) -> tangential.Coulomb:
+        """The Coulomb convention: the normal force the slip limit takes (§5)."""
+        return tangential.coulomb(self.coulomb)
 
     @property
     def law_dtype(self):
@@ -195,7 +198,7 @@ def make_contact_force(model: ContactModel):
         kick = g.kick_velocity if model.swept else g.velocity
         tangent = lambda v: v - dot(v, g.normal)[..., None] * g.normal
         spring = tangential.rotate_spring(history.spring, history.normal, g.normal, g.spin_sum, dt)
-        limit = tangential.coulomb_normal(model.coulomb, f_n, f_adh)
+        limit = model.coulomb_model.normal(f_n, f_adh)
         f_t, spring, slipping = tangential.spring_force(spring, tangent(g.velocity), tangent(kick),
                                                         stiffness, limit, c)
         history = ContactHistory(spring, normal_memory, net)

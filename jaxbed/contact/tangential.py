@@ -2,17 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+import dataclasses
+from typing import Any, Callable, NamedTuple
 
 import jax.numpy as jnp
 
 from jaxbed.contact.vector import cross, dot, safe_divide, safe_norm
 from jaxbed.materials import PairConstants
-
-# Normal force entering the Coulomb limit μ_f |·|: the paper's Tsuji part only (default), or the
-# conventions of other codes, net of adhesion or offset by twice the pull-off force.
-COULOMB_CONVENTIONS = ("tsuji", "net", "offset")
-
 
 def rotate_spring(spring, old_normal, normal, spin_sum, dt):
     """Carry ξ with a rotating contact (§5 step 1, paper eqs. 11–14), keeping its length."""
@@ -24,15 +20,38 @@ def rotate_spring(spring, old_normal, normal, spin_sum, dt):
     return turned * safe_divide(length, safe_norm(turned))[..., None]
 
 
-def coulomb_normal(convention: str, f_n, f_adh):
-    """The normal force that sets the slip limit (§5 step 3)."""
-    if convention == "tsuji":
-        return jnp.abs(f_n)
-    if convention == "net":
-        return jnp.abs(f_n - f_adh)
-    if convention == "offset":
-        return jnp.abs(f_n + 2.0 * f_adh)
-    raise ValueError(f"Coulomb convention {convention!r}: choose one of {COULOMB_CONVENTIONS}")
+@dataclasses.dataclass(frozen=True)
+class Coulomb:
+    """A convention for the normal force that sets the slip limit μ_f |·| (§5 step 3): the
+    paper's Tsuji part only (the default), or those of other codes, net of adhesion or offset
+    by twice the pull-off force."""
+
+    name: str
+    normal: Callable  # (f_n, F_adh) -> the normal force the limit takes the magnitude of
+
+
+def _tsuji(f_n, f_adh):
+    return jnp.abs(f_n)
+
+
+def _net(f_n, f_adh):
+    return jnp.abs(f_n - f_adh)
+
+
+def _offset(f_n, f_adh):
+    return jnp.abs(f_n + 2.0 * f_adh)
+
+
+_COULOMB = {c.name: c for c in (Coulomb("tsuji", _tsuji), Coulomb("net", _net),
+                                Coulomb("offset", _offset))}
+COULOMB_CONVENTIONS = tuple(_COULOMB)
+
+
+def coulomb(convention: str) -> Coulomb:
+    """The Coulomb convention named `convention` (one of `COULOMB_CONVENTIONS`)."""
+    if convention not in _COULOMB:
+        raise ValueError(f"coulomb={convention!r}: choose one of {COULOMB_CONVENTIONS}")
+    return _COULOMB[convention]
 
 
 class Stiffness(NamedTuple):

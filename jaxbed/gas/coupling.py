@@ -21,7 +21,7 @@ import jax.numpy as jnp
 
 from jaxbed.contact.vector import safe_norm
 from jaxbed.gas import drag as drag_laws
-from jaxbed.gas import grid
+from jaxbed.gas import grid, kernels
 from jaxbed.gas.grid import Faces, GasConfig, GasState
 
 
@@ -52,18 +52,11 @@ def node_layout(config: GasConfig, component: int | None):
 
 
 def _axis_stencil(config: GasConfig, coord, offset, count, wrap):
+    kernel = kernels.get(config.kernel)
     s = coord / config.cell_size - offset
-    if config.kernel == "cic":
-        base = jnp.floor(s)
-        f = s - base
-        offsets = jnp.arange(2)
-        weight = jnp.stack([1.0 - f, f], axis=-1)
-    else:  # quadratic B-spline over the nearest node and its two neighbours
-        base = jnp.round(s)
-        f = s - base
-        offsets = jnp.arange(-1, 2)
-        weight = jnp.stack([0.5 * (0.5 - f) ** 2, 0.75 - f**2, 0.5 * (0.5 + f) ** 2], axis=-1)
-    index = base.astype(jnp.int32)[:, None] + offsets
+    base = kernel.nearest(s)
+    weight = kernel.weights(s - base)
+    index = base.astype(jnp.int32)[:, None] + jnp.asarray(kernel.offsets)
     index = index % count if wrap else jnp.clip(index, 0, count - 1)
     return index, weight
 

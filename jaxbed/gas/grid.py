@@ -26,8 +26,7 @@ import numpy as np
 from jax import lax
 
 from jaxbed.gas import drag as drag_laws
-
-KERNELS = ("cic", "tsc")
+from jaxbed.gas.kernels import KERNELS
 
 
 def _require(ok: bool, name: str, rule: str, value: Any) -> None:
