@@ -15,6 +15,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.special import beta
 
+from benchmarks import tangential_reference
 from jaxbed import ContactModel, Material, collision, damping, materials, timestep
 from jaxbed.integrate import inertia, kinetic_energy
 
@@ -455,30 +456,9 @@ def test_a_wall_material_sets_the_sphere_wall_contact():
 
 def _documented_wall_impact(theta, steps_per_contact):
     """e_t of a Table 1 sphere (60 µm) hitting a wall at 0.1 m/s normal speed, `theta` from the
-    normal, by a fixed-step run of docs/model.md §5 written apart from jaxbed: Hertz–Tsuji f_n,
-    Mindlin k_t = 8G*√(r*δ), η_t = α√(m* k_t), trial −k_t ξ − η_t v_c capped at μ|f_n| with the
-    spring reset ξ = −f_t/k_t on slip (symplectic Euler, Δt = t_c/steps)."""
-    c = materials.wall_constants(TABLE1, 30e-6)
-    k, m, g, a, mu, r = (float(x) for x in (c.k_n, c.m_eff, c.g_eff, c.alpha, c.friction,
-                                             c.r_eff))
-    inertia_ = 0.4 * m * r * r
-    vn, vt, w, delta, xi = 0.1, 0.1 * np.tan(theta), 0.0, 0.0, 0.0
-    dt = 2.87 * (m * m / (k * k * 0.1)) ** 0.2 / steps_per_contact
-    while True:
-        fn = ft = 0.0
-        if delta > 0:
-            fn = k * delta**1.5 + a * np.sqrt(m * k) * delta**0.25 * vn
-            kt = 8 * g * np.sqrt(r * delta)
-            ft = -kt * xi - a * np.sqrt(m * kt) * (vt - r * w)
-            if abs(ft) > mu * abs(fn):
-                ft = np.copysign(mu * abs(fn), ft)
-                xi = -ft / kt
-        vn, vt, w = vn - fn / m * dt, vt + ft / m * dt, w - r * ft / inertia_ * dt
-        if delta > 0 or vn > 0:
-            delta += vn * dt
-        if delta <= 0 and fn != 0:
-            return vt / (0.1 * np.tan(theta))
-        xi = xi + (vt - r * w) * dt if delta > 0 else 0.0
+    normal, by the fixed-step run of docs/model.md §5 written apart from jaxbed
+    (`benchmarks.tangential_reference`)."""
+    return tangential_reference.wall_impact(TABLE1, 30e-6, theta, steps_per_contact)[0]
 
 
 @pytest.mark.parametrize("degrees", [17, 45])
