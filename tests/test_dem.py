@@ -350,7 +350,7 @@ def test_a_jkr_pair_settles_at_its_zero_load_overlap_and_holds_below_contact(mon
         apart.bodies, apart.neighbors, *args) for near_only in (False, True))
     _assert_same(every, only_near)
     pull = float(every[0][0, 1])
-    assert pull > 0.5 * float(jkr.pull_off_force(c))  # held: i pulled towards j
+    assert pull > 0.5 * float(config.model.adhesion_model.pull_off_force(c))  # held: i pulled to j
     fresh = jax.tree.map(jnp.zeros_like, apart.pair_history)
     never = jax.jit(dem.make_forces(config))(apart.bodies, apart.neighbors, fresh,
                                              apart.wall_history, soft, None, 1e-8)

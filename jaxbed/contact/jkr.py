@@ -41,13 +41,9 @@ def critical_radius(c: PairConstants):
 
 
 def force_scale(c: PairConstants):
-    """πΔγr* (N): the JKR forces in its units are A³/6 − A^{3/2}; the pull-off force is 1.5."""
+    """πΔγr* (N): the JKR forces in its units are A³/6 − A^{3/2}; the pull-off force is 1.5
+    (`adhesion.get("jkr").pull_off_force`)."""
     return math.pi * c.work_of_adhesion * c.r_eff
-
-
-def pull_off_force(c: PairConstants):
-    """The load-controlled pull-off force 1.5πΔγr* (N)."""
-    return 1.5 * force_scale(c)
 
 
 def reduced_radius(reduced_overlap):
