@@ -32,14 +32,21 @@ units; every value not given is the library's default (the paper's Table 1). The
 lists the built-in scenes."""
 
 
-def _positive_time(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: must be > 0 s")
-    return value
+def _positive(unit: str):
+    """An argparse type: a number > 0 (in `unit`), refused in one line otherwise."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not value > 0:
+            raise argparse.ArgumentTypeError(f"{text!r}: must be > 0 {unit}")
+        return value
+
+    return parse
+
+
+_positive_time = _positive("s")
 
 
 def _setting(text: str) -> tuple[list[str], str]:
@@ -75,9 +82,8 @@ def _parser() -> argparse.ArgumentParser:
                      help="output directory (default: out/)")
     run.add_argument("--t-end", type=_positive_time, default=None, metavar="T",
                      help="simulated time in s, overriding the scene's run.t_end")
-    run.add_argument("--set", type=_setting, action="append", default=[], metavar="KEY=VALUE",
-                     dest="settings", help="change a scene value, e.g. --set material.friction=0.1"
-                     " --set gas.inlet.velocity=0.03 (a TOML value; repeatable)")
+    _settings_argument(run, "change a scene value, e.g. --set material.friction=0.1 --set "
+                            "gas.inlet.velocity=0.03 (a TOML value; repeatable)")
     again = run.add_mutually_exclusive_group()
     again.add_argument("--resume", action="store_true",
                        help="continue the run recorded in DIR from its newest checkpoint")
@@ -121,11 +127,10 @@ def _calibrate_parser(commands) -> None:
                     "(docs/model.md §4 'Softer particles that collide like stiffer ones').")
     soft.add_argument("scene", nargs="?", default="wilson2016", metavar="SCENE",
                       help="the scene whose material is the target (default: wilson2016)")
-    soft.add_argument("--modulus", type=_positive_modulus, required=True, metavar="E",
+    soft.add_argument("--modulus", type=_positive("Pa"), required=True, metavar="E",
                       help="the soft material's Young's modulus (Pa), below the target's")
-    soft.add_argument("--set", type=_setting, action="append", default=[], metavar="KEY=VALUE",
-                      dest="settings", help="change a scene value first, e.g. --set "
-                      "material.youngs_modulus=3.162e8 --set contact.adhesion='jkr'")
+    _settings_argument(soft, "change a scene value first, e.g. --set "
+                             "material.youngs_modulus=3.162e8 --set contact.adhesion='jkr'")
     soft.add_argument("--cohesion-weight", type=float, default=0.0, metavar="W",
                       help="weight of the static pull-off force's mismatch in the fit "
                            "(default 0: collisions only)")
@@ -135,11 +140,12 @@ def _calibrate_parser(commands) -> None:
                       help="also write the result as JSON to FILE")
 
 
-def _positive_modulus(text: str) -> float:
-    value = float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: must be > 0 Pa")
-    return value
+
+
+def _settings_argument(parser, help: str) -> None:
+    """--set KEY=VALUE (repeatable), read into `settings` (`_scene`)."""
+    parser.add_argument("--set", type=_setting, action="append", default=[], metavar="KEY=VALUE",
+                        dest="settings", help=help)
 
 
 def _restarts_argument(parser, what: str, flag: str = "--restarts") -> None:

@@ -157,9 +157,8 @@ def _normal_law(model: ContactModel):
             kick, law_dt = (g.kick_velocity, dt) if model.swept else (g.velocity, 0.0 * dt)
             f = jkr.at_force_time(g.overlap, dot(kick, g.normal), held, history.net_normal, c,
                                   law_dt, breaks_at)
-            start = jnp.where(held, breaks_at * jkr.critical_overlap(c), 0.0)
-            travel = (dt * window.drift_fraction(g.overlap, dot(g.velocity, g.normal), dt, start)
-                      if model.swept else dt)
+            travel = (dt * window.drift_fraction(g.overlap, dot(g.velocity, g.normal), dt,
+                                                 f.start) if model.swept else dt)
             return f.repulsion, f.adhesion, tangential.radius_stiffness(f.held, f.radius,
                                                                         f.covered, c, travel)
         return held_law

@@ -134,6 +134,7 @@ class JKRForces(NamedTuple):
     repulsion: Any  # 4E*a³/(3r*) + the Tsuji dashpot (N): `ContactForces.normal_force`
     adhesion: Any  # √(8πΔγE*a³) (N): `ContactForces.adhesion`
     held: Any  # the contact is made or held after this evaluation
+    start: Any  # the overlap it acts from: 0, or D_b δ_c for a contact held before (m)
     radius: Any  # contact radius a at the covered part's midpoint (m); a_c(0) where covered = 0
     covered: Any  # the fraction of the kick window the contact acts over
 
@@ -172,4 +173,5 @@ def at_force_time(overlap, predicted_approach, held_before, last_net, c: PairCon
     h = 0.5 * dt / c.m_eff
     static = repulsion - adhesion
     approach = (predicted_approach + h * (last_net - static)) / (1.0 + h * eta)
-    return JKRForces(repulsion + eta * approach, adhesion, overlap > start, radius, covered)
+    return JKRForces(repulsion + eta * approach, adhesion, overlap > start, start, radius,
+                     covered)
