@@ -8,6 +8,7 @@ strict: true
 
 theme:
   name: material
+  font: false
   features:
     - navigation.sections
     - navigation.top
@@ -86,6 +87,9 @@ markdown_extensions:
   - pymdownx.arithmatex:
       generic: true
 
-extra_javascript:
-  - javascripts/mathjax.js
-  - https://cdn.jsdelivr.net/npm/mathjax@3/es5/tex-mml-chtml.js
+# Equations become MathML when the site is built (docs/hooks/mathml.py): the pages need no
+# script and no network to show them. With the theme's web fonts off, nothing is fetched.
+hooks:
+  - docs/hooks/mathml.py
+exclude_docs: |
+  hooks/

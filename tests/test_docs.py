@@ -4,6 +4,7 @@ no tracked file points at material that is not part of the repository."""
 
 import json
 import html.parser
+import importlib.util
 import os
 import re
 import shutil
@@ -88,45 +89,70 @@ def test_site_builds_strictly(tmp_path):
     for page in ("model", "facts", "architecture", "api", "notebooks/01_single_collisions",
                  "notebooks/02_fluidized_bed"):
         assert (site / page / "index.html").is_file(), f"the site lacks {page}/"
-    processed = re.search(r'processHtmlClass:\s*"([^"]+)"',
-                          (ROOT / "docs" / "javascripts" / "mathjax.js").read_text()).group(1)
-    for page in sorted(site.rglob("index.html")):
-        finder = _MathOutside(processed)
-        finder.feed(page.read_text(encoding="utf-8"))
-        assert not finder.found, (f"{page.relative_to(site)}: math MathJax will not process "
-                                  f"(outside class {processed!r}): {finder.found[:3]}")
+    pages = sorted(site.rglob("index.html"))
+    for page in pages:
+        text = page.read_text(encoding="utf-8")
+        finder = _RawMath()
+        finder.feed(text)
+        assert not finder.found, (f"{page.relative_to(site)}: math left as LaTeX, not drawn: "
+                                  f"{finder.found[:3]}")
+        remote = re.findall(r'<(?:script|link|img)\b[^>]*\b(?:src|href)="(https?://[^"]+)"', text)
+        assert not remote, f"{page.relative_to(site)} fetches {remote[:2]}: it would not work offline"
+    for page in ("model", "softening", "notebooks/01_single_collisions",
+                 "notebooks/06_softer_particles"):
+        assert "<math" in (site / page / "index.html").read_text(encoding="utf-8"), \
+            f"{page}/ has no MathML: its equations were not drawn"
 
 
-class _MathOutside(html.parser.HTMLParser):
-    """The text with math delimiters (\\( \\[ $…$) that lies in no element of a class
-    MathJax processes (`processed`, its processHtmlClass), code and scripts left out."""
+def test_math_hook_draws_prose_and_refuses_unreadable_formulas():
+    """The math hook draws prose formulas, leaves code alone, and refuses what it cannot read."""
+    hook = _load_math_hook()
+    page = ('<p><span class="arithmatex">\\(a_b &lt; c\\)</span> $x$</p>'
+            '<div class="jp-RenderedMarkdown"><p>$$\\frac{1}{2}$$ and $v_c$</p>'
+            '<pre><code>$HOME</code></pre></div>')
+    drawn = hook.render_math(page)
+    assert drawn.count("<math") == 3 and 'display="block"' in drawn
+    assert "$x$" in drawn and "$HOME" in drawn  # outside a math element, and code
+    assert "&#x0003C;" in drawn  # the escaped < of the prose is read as the formula's <
+    for unreadable in ("\\frac{1}{", "\\alpah", "{x"):
+        with pytest.raises(ValueError, match="cannot draw the formula"):
+            hook.render_math(f'<span class="arithmatex">\\({unreadable}\\)</span>')
+
+
+def _load_math_hook():
+    spec = importlib.util.spec_from_file_location("mathml_hook", ROOT / "docs/hooks/mathml.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+class _RawMath(html.parser.HTMLParser):
+    """The text with math delimiters (\\( \\[ $…$) left on a page, code and scripts left out:
+    math the build did not draw."""
 
     VOID = {"area", "base", "br", "col", "embed", "hr", "img", "input", "link", "meta",
             "source", "track", "wbr"}
     MATH = re.compile(r"\\\(|\\\[|\$[^$\s][^$]*\$")
 
-    def __init__(self, processed: str):
+    def __init__(self):
         super().__init__()
-        self.processed, self.stack, self.found = re.compile(processed), [], []
+        self.stack, self.found = [], []
 
     def handle_starttag(self, tag, attrs):
         if tag in self.VOID:
             return
-        inside = bool(self.stack) and self.stack[-1][1]
         classes = (dict(attrs).get("class") or "").split()
-        skip = (tag in ("code", "pre", "script", "style", "textarea")
+        skip = (tag in ("code", "pre", "script", "style", "textarea", "title")
                 or "clipboard-copy-txt" in classes  # a code cell's text for the copy button
-                or bool(self.stack) and self.stack[-1][2])
-        self.stack.append((tag, inside or any(self.processed.fullmatch(c) for c in classes),
-                           skip))
+                or bool(self.stack) and self.stack[-1][1])
+        self.stack.append((tag, skip))
 
     def handle_endtag(self, tag):
         while self.stack and self.stack.pop()[0] != tag:
             pass
 
     def handle_data(self, data):
-        if self.stack and not self.stack[-1][1] and not self.stack[-1][2] \
-                and self.MATH.search(data):
+        if not (self.stack and self.stack[-1][1]) and self.MATH.search(data):
             self.found.append(data.strip()[:80])
 
 
