@@ -16,13 +16,6 @@ from pathlib import Path
 
 from jaxbed.restart import FOLDER as RESTARTS  # numpy only: no JAX import
 
-# The cost of a step on this kind of machine (2-core CPU, float64, full model): 350 ns per
-# particle (benchmarks/dem_throughput.py: 280-410 ns in packed beds of 4400-140 000) above a
-# fixed 150 µs per step (the demo's 300 particles take ≈ 250 µs a step), and 3 µs per gas cell
-# and gas step (benchmarks/gas_step.py).
-NS_PER_PARTICLE_STEP = 350.0
-NS_PER_STEP = 150e3
-NS_PER_GAS_CELL_STEP = 3000.0
 EXIT_USAGE, EXIT_RUN, EXIT_INTERRUPTED = 2, 3, 130
 SCENE_FORMAT = """\
 A scene is a TOML file: name, description, initial (optional: a checkpoint to start from) and
@@ -216,32 +209,14 @@ def _scene(args):
     return with_settings(load_scene(args.scene), settings, "--set")
 
 
-def cost_seconds(scene) -> tuple[float, float]:
-    """(Δt, the estimated wall time in s) of a run of `scene` on this machine."""
-    from jaxbed import dem, particles
-
-    n = scene.particles.count if scene.particles else None
-    d_min = scene.particles.min_diameter if scene.particles else particles.DIAMETER_RANGE[0]
-    dt = scene.run.dt or float(dem.impact_timestep(scene.dem, scene.material, 0.5 * d_min,
-                                                   scene.dem.impact_speed,  # a bed at rest
-                                                   scene.wall_material))
-    steps = scene.run.t_end / dt
-    cells = 1 if scene.gas is None else scene.gas.shape[0] * scene.gas.shape[1] * scene.gas.shape[2]
-    gas_steps = 0 if scene.gas is None else scene.run.t_end / scene.gas.dt
-    return dt, 1e-9 * (steps * (NS_PER_STEP + (n or 0) * NS_PER_PARTICLE_STEP)
-                       + cells * gas_steps * NS_PER_GAS_CELL_STEP)
-
-
 def summary(scene, t_end: float | None = None) -> str:
     """What a run of `scene` (to `t_end`, default its own) will do, and about how long it takes
-    on this machine."""
-    import dataclasses
+    on this machine (`jaxbed.cost`)."""
+    from jaxbed import cost
 
-    if t_end is not None:
-        scene = dataclasses.replace(scene, run=dataclasses.replace(scene.run, t_end=t_end))
+    t_end = scene.run.t_end if t_end is None else t_end
     n = scene.particles.count if scene.particles else None
-    dt, seconds = cost_seconds(scene)
-    steps = scene.run.t_end / dt
+    plan = cost.estimate(scene, t_end)
     box = " × ".join(f"{x * 1e3:.3g}" for x in scene.dem.box)
     gas = "no gas" if scene.gas is None else (
         f"gas {' × '.join(map(str, scene.gas.shape))} cells, Δt_f = {scene.gas.dt:g} s")
@@ -251,15 +226,8 @@ def summary(scene, t_end: float | None = None) -> str:
                           f"g = {scene.dem.gravity:g} m/s²"])
     return (f"{n if n is not None else 'the'} particles"
             f"{' of ' + scene.initial if scene.initial else ''}, box {box} mm, {gas}; "
-            f"{switches}; t_end = {scene.run.t_end:g} s at Δt ≈ {dt:.3g} s (≈ {steps:.3g} "
-            f"steps), about {_duration(seconds)} here")
-
-
-def _duration(seconds: float) -> str:
-    for unit, size in (("days", 86400), ("hours", 3600), ("minutes", 60)):
-        if seconds >= 2 * size:
-            return f"{seconds / size:.3g} {unit}"
-    return f"{seconds:.2g} s"
+            f"{switches}; t_end = {t_end:g} s at Δt ≈ {plan.dt:.3g} s (≈ {plan.steps:.3g} "
+            f"steps), about {cost.duration(plan.seconds)} here")
 
 
 def _run(args) -> int:
@@ -387,13 +355,14 @@ def _members(count: int) -> str:
 
 
 def _studies(_args) -> int:
+    from jaxbed import cost
     from jaxbed.study import list_studies, load_study
 
     for name, description in list_studies().items():
         study = load_study(name)
-        seconds = sum(cost_seconds(m.scene)[1] for m in study.members())
+        seconds = sum(cost.estimate(m.scene).seconds for m in study.members())
         print(f"{name}: {_members(len(study.members()))} of {study.scene.name}, "
-              f"{study.t_end:g} s each, about {_duration(seconds)} here\n  {description}")
+              f"{study.t_end:g} s each, about {cost.duration(seconds)} here\n  {description}")
     return 0
 
 
