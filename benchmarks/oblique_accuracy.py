@@ -4,7 +4,8 @@
 A 60 µm Table 1 sphere hits a wall of its own material at 0.1 m/s normal speed, without spin or
 adhesion, at angles from 1° to 89° from the normal. For each angle and N_c it gives the error of
 jaxbed's e_t (the rebound's tangential velocity over the incoming one) and of |ω| r / v_t,in
-against `benchmarks.tangential_reference` at t_c/20000, the worst over four phases of the
+against the continuous-time solution of that model
+(`benchmarks.tangential_reference.event_located_wall_impact`), the worst over four phases of the
 contact's start inside a step, and the fitted order from N_c = 200 to 800.
 
 Usage, from the repository root:
@@ -27,7 +28,6 @@ RADIUS = 30e-6  # m
 ANGLES = (1, 5, 10, 15, 17, 18, 25, 45, 70, 89)  # degrees from the normal
 STEPS_PER_PERIOD = (50, 200, 800)  # N_c
 PHASES = (0.5, 0.75, 1.0, 1.25)  # steps of flight before the contact: one step's phases
-REFERENCE_STEPS = 20000  # per contact
 
 
 def main() -> None:
@@ -35,8 +35,7 @@ def main() -> None:
     rows = []
     for degrees in ANGLES:
         theta = math.radians(degrees)
-        e_ref, spin_ref = tangential_reference.wall_impact(MATERIAL, RADIUS, theta,
-                                                            REFERENCE_STEPS)
+        e_ref, spin_ref = tangential_reference.event_located_wall_impact(MATERIAL, RADIUS, theta)
         v_in = tangential_reference.SPEED * math.tan(theta)
         row = {"degrees": degrees, "e_t_reference": e_ref, "spin_reference": spin_ref}
         for n_c in STEPS_PER_PERIOD:
@@ -56,13 +55,13 @@ def main() -> None:
     columns += [(f"spin_error_{n}", f"|ω| N_c={n}", "+.2%") for n in STEPS_PER_PERIOD]
     columns += [("e_t_order_200_800", "order", ".2f")]
     print(f"60 µm Table 1 sphere on a wall at {tangential_reference.SPEED} m/s, worst of "
-          f"{len(PHASES)} contact phases, against the documented model at t_c/{REFERENCE_STEPS}")
+          f"{len(PHASES)} contact phases, against the documented model in continuous time")
     print(common.format_table(rows, columns))
     common.write_results(NAME, rows, {"radius": RADIUS, "speed": tangential_reference.SPEED,
                                       "angles_degrees": list(ANGLES),
                                       "steps_per_period": list(STEPS_PER_PERIOD),
                                       "phases": list(PHASES),
-                                      "reference_steps_per_contact": REFERENCE_STEPS})
+                                      "reference": "event_located_wall_impact"})
 
 
 if __name__ == "__main__":

@@ -454,11 +454,11 @@ def test_a_wall_material_sets_the_sphere_wall_contact():
 
 # --- the tangential law against its documented algorithm (§5) -----------------------------------
 
-def _documented_wall_impact(theta, steps_per_contact):
+def _documented_wall_impact(theta):
     """e_t of a Table 1 sphere (60 µm) hitting a wall at 0.1 m/s normal speed, `theta` from the
-    normal, by the fixed-step run of docs/model.md §5 written apart from jaxbed
+    normal, by the continuous-time solution of docs/model.md §5 written apart from jaxbed
     (`benchmarks.tangential_reference`)."""
-    return tangential_reference.wall_impact(TABLE1, 30e-6, theta, steps_per_contact)[0]
+    return tangential_reference.event_located_wall_impact(TABLE1, 30e-6, theta)[0]
 
 
 @pytest.mark.parametrize("degrees", [17, 45])
@@ -468,7 +468,7 @@ def test_oblique_wall_impacts_converge_to_the_documented_tangential_model(degree
     got = collision.oblique(TABLE1, 60e-6, None, 0.1, theta, model=NO_ADHESION,
                             steps_per_period=800)
     e_t = float(got.tangential) / (0.1 * np.tan(theta))
-    assert e_t == pytest.approx(_documented_wall_impact(theta, 6400), rel=3e-3)
+    assert e_t == pytest.approx(_documented_wall_impact(theta), rel=3e-3)
 
 
 @pytest.mark.parametrize("degrees", [10, 15, 17])
@@ -485,4 +485,46 @@ def test_sticking_oblique_impacts_are_accurate_at_the_beds_resolution(degrees, s
                             steps_per_period=steps_per_period,
                             lead=0.5 + np.linspace(0, 1, 4, endpoint=False))
     e_t = np.asarray(got.tangential) / (0.1 * np.tan(theta))
-    np.testing.assert_allclose(e_t, _documented_wall_impact(theta, 6400), rtol=tolerance)
+    np.testing.assert_allclose(e_t, _documented_wall_impact(theta), rtol=tolerance)
+
+
+@pytest.mark.parametrize("degrees", [1, 10, 18, 25, 45])
+def test_the_two_references_of_the_tangential_model_agree(degrees):
+    """The event-located continuous-time solution (scipy) and the fixed-step run at t_c/80000,
+    two independent solutions of docs/model.md §5, give the same e_t and spin: near-normal (1°,
+    where the force meets the limit as f_n falls to zero), stick then slip (10°), slip, stick,
+    slip (18°), resets accumulating as sliding stops (25°) and sliding (45°)."""
+    theta = np.radians(degrees)
+    located = tangential_reference.event_located_wall_impact(TABLE1, 30e-6, theta)
+    stepped = tangential_reference.wall_impact(TABLE1, 30e-6, theta, 80000)
+    np.testing.assert_allclose(located, stepped, rtol=5e-4)
+
+
+def test_oblique_impacts_converge_to_the_event_located_reference():
+    """jaxbed's e_t and |ω| at N_c = 50, 200 and 800 against the continuous-time solution, the
+    worst of four contact phases: at the unique angles they converge (the order from N_c = 200
+    to 800 is printed) and are within 0.1 % (e_t) and 0.5 % (|ω|) at N_c = 800. At 1° they are not (about +11 % at
+    every N_c): the force meets the Coulomb limit within the last 0.2 % of the contact, an event
+    the fixed step does not locate, and this test fails when that is fixed."""
+    lead = 0.5 + np.linspace(0, 1, 4, endpoint=False)
+    errors = {}
+    for degrees in (1, 10, 17, 45):
+        theta = np.radians(degrees)
+        v_in = 0.1 * np.tan(theta)
+        truth = np.array(tangential_reference.event_located_wall_impact(TABLE1, 30e-6, theta))
+        for n_c in (50, 200, 800):
+            out = collision.oblique(TABLE1, 60e-6, None, 0.1, theta, model=NO_ADHESION,
+                                    steps_per_period=n_c, lead=lead)
+            got = np.stack([np.asarray(out.tangential) / v_in,
+                            np.linalg.norm(np.asarray(out.final.spin)[:, 0], axis=-1) * 30e-6
+                            / v_in], axis=-1)
+            errors[degrees, n_c] = np.max(np.abs(got / truth - 1), axis=0)
+        order = np.log(errors[degrees, 200] / errors[degrees, 800]) / np.log(4)
+        print(f"{degrees:>2}°: |error| of (e_t, |ω|) at N_c = 50, 200, 800: "
+              + ", ".join(f"({e[0]:.2e}, {e[1]:.2e})" for e in
+                          (errors[degrees, n] for n in (50, 200, 800)))
+              + f"; order 200→800: ({order[0]:.2f}, {order[1]:.2f})")
+    for degrees in (10, 17, 45):
+        assert np.all(errors[degrees, 800] < errors[degrees, 50]), degrees
+        assert np.all(errors[degrees, 800] < [1e-3, 5e-3]), (degrees, errors[degrees, 800])
+    assert errors[1, 800][0] > 0.05  # the known end-of-contact event: see the docstring
