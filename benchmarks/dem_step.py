@@ -27,7 +27,7 @@ import numpy as np
 import jaxbed  # noqa: F401  (float64)
 from benchmarks.common import format_table, machine_info, write_results
 from benchmarks.lammps_peer import SKIN, TABLE1_BOX, packed_bed
-from jaxbed import assembly, dem, materials, neighbors
+from jaxbed import assembly, dem, materials, neighbors, space
 from jaxbed.contact import ContactHistory, ContactModel
 from jaxbed.integrate import Bodies
 from jaxbed.model import make_state
@@ -82,7 +82,7 @@ def time_layouts(positions, radii, repeats=20):
     vel = jnp.asarray(np.random.default_rng(0).normal(0, 1e-3, (n, 3)))
     spin = jnp.asarray(np.random.default_rng(1).normal(0, 10.0, (n, 3)))
     spec = dem.neighbor_spec(config, r, material)
-    displacement = neighbors.periodic_x_displacement(TABLE1_BOX)
+    displacement = space.periodic_x_displacement(TABLE1_BOX)
     pair_forces = assembly.make_pair_forces(config.model, displacement)
     zeros = jnp.zeros_like(pos)
     bodies = Bodies(pos, vel, spin, r, jnp.ones_like(r), zeros, zeros)

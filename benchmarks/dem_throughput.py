@@ -80,7 +80,7 @@ import numpy as np
 import jaxbed  # noqa: F401  (float64)
 from benchmarks.common import RESULTS_DIR, best_time, format_table, machine_info, write_results
 from benchmarks.lammps_peer import SKIN, TABLE1_BOX, run_lammps
-from jaxbed import assembly, dem, io, materials, neighbors, particles
+from jaxbed import assembly, dem, io, materials, neighbors, particles, space
 from jaxbed.driver import run
 from jaxbed.engine import Materials, State, jit
 from jaxbed.model import load_state, make_state, model_for, save_state
@@ -343,7 +343,7 @@ def breakdown(config, state, material, repeats: int = 10) -> list[dict]:
     nudged = b.position.at[0, 2].add(0.5 * (0.5 * spec.skin + spare))  # slots, not candidates
 
     f = jnp.ones((nb.i.shape[0], 3))
-    pair_slots = assembly.make_pair_slots(neighbors.periodic_x_displacement(config.box))
+    pair_slots = assembly.make_pair_slots(space.periodic_x_displacement(config.box))
     geometry, constants = pair_slots(b, nb.i, nb.j, nb.j < n, material, state.dt)
     laws = {friction: jit(make_contact_force(dataclasses.replace(config.model,
                                                                       friction=friction)))

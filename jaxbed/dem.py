@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.ops import segment_sum
 
-from jaxbed import assembly, materials, neighbors, timestep
+from jaxbed import assembly, materials, neighbors, space, timestep
 from jaxbed.contact import ContactHistory, ContactModel
 from jaxbed.contact.normal import hertz_energy
 from jaxbed.integrate import Bodies, half_kick, kinetic_energy, make_velocity_verlet, predicted
@@ -132,7 +132,7 @@ def neighbor_spec(config: DEMConfig, radius, material: Material | None = None,
 
 def _wall_arrays(config: DEMConfig, b: Bodies, nb: neighbors.Neighbors):
     """The wall slots' particles, planes and validity (padding slots hold particle N)."""
-    points, normals = neighbors.wall_planes(config.box)
+    points, normals = space.wall_planes(config.box)
     p = nb.wall_particle
     return p, jnp.asarray(points)[nb.wall], jnp.asarray(normals)[nb.wall], p < b.position.shape[0]
 
@@ -174,7 +174,7 @@ def near_pairs(config: DEMConfig, b: Bodies, nb: neighbors.Neighbors, material: 
     r_max = jnp.max(b.radius)
     reach = config.model.adhesion_model.release_gap(materials.pair_constants(
         jax.lax.stop_gradient(material), r_max, r_max))
-    return (nb.j < b.position.shape[0]) & neighbors.closer_than(
+    return (nb.j < b.position.shape[0]) & space.closer_than(
         config.box, b.position, b.radius, nb.i, nb.j, reach + travel[nb.i] + travel[nb.j])
 
 
@@ -192,7 +192,7 @@ def make_pair_sums(config: DEMConfig, near_only: bool = False):
     this form is for forward runs (jvp and vmap work through it; grad does not: reverse-mode
     runs use all slots)."""
     pair_forces = assembly.make_pair_forces(config.model,
-                                            neighbors.periodic_x_displacement(config.box))
+                                            space.periodic_x_displacement(config.box))
     friction = config.model.friction
 
     def limits(s: assembly.SlotForces):
@@ -291,7 +291,7 @@ def coming_step(config: DEMConfig, state: ParticleState):
     w = ½|v̂_n|Δt a slot's kick window sweeps there, Δt max_k |v̂_k| (the predicted velocities;
     spins move no contact point along n̂; 0 for the point law)."""
     b = half_kick(state.bodies, state.dt)
-    position = neighbors.wrap_x(b.position + state.dt * b.velocity, config.box)
+    position = space.wrap_x(b.position + state.dt * b.velocity, config.box)
     if not config.model.swept:
         return position, 0.0
     velocity, _ = predicted(jax.lax.stop_gradient(b), state.dt)
@@ -340,7 +340,7 @@ def make_advance(config: DEMConfig, near_only: bool = False):
         nb = state.neighbors
 
         def force_fn(b, histories, dt):
-            b = b._replace(position=neighbors.wrap_x(b.position, config.box))
+            b = b._replace(position=space.wrap_x(b.position, config.box))
             force, torque, *histories, extra = forces(b, nb, *histories, material,
                                                       wall_material, dt)
             if external is not None:
@@ -349,7 +349,7 @@ def make_advance(config: DEMConfig, near_only: bool = False):
 
         b, (pair_history, wall_history), (ratio, stiffness) = make_velocity_verlet(force_fn)(
             state.bodies, (state.pair_history, state.wall_history), state.dt)
-        b = b._replace(position=neighbors.wrap_x(b.position, config.box))
+        b = b._replace(position=space.wrap_x(b.position, config.box))
         finite = jnp.isfinite(jnp.sum(b.velocity) + jnp.sum(b.spin))
         state = ParticleState(b, nb, pair_history, wall_history, state.time + state.dt, state.dt,
                               state.step + 1)
@@ -447,7 +447,7 @@ def contacts(config: DEMConfig, state: ParticleState, material: Material,
              wall_material: Material | None = None) -> Contacts:
     """Overlaps δ and pair constants on the lists (§2)."""
     b, nb = state.bodies, state.neighbors
-    pair_slots = assembly.make_pair_slots(neighbors.periodic_x_displacement(config.box))
+    pair_slots = assembly.make_pair_slots(space.periodic_x_displacement(config.box))
     g, pc = pair_slots(b, nb.i, nb.j, nb.j < b.position.shape[0], material, 0.0)
     if config.walls:
         gw, cw = assembly.wall_slots(b, *_wall_arrays(config, b, nb), material, wall_material,
@@ -480,7 +480,7 @@ def contact_list(config: DEMConfig, state: ParticleState, material: Material,
                     pull_off_force=model.adhesion_model.pull_off_force(s.constants)
                     * jnp.ones_like(s.geometry.overlap), touching=s.forces.touching)
 
-    pair_forces = assembly.make_pair_forces(model, neighbors.periodic_x_displacement(config.box))
+    pair_forces = assembly.make_pair_forces(model, space.periodic_x_displacement(config.box))
     parts = [columns(nb.i, nb.j, pair_forces(b, nb.i, nb.j, nb.j < n, state.pair_history,
                                              material, zero_dt))]
     if config.walls:

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxbed import coupled, dem, engine, io, materials, neighbors, particles
+from jaxbed import coupled, dem, engine, io, materials, neighbors, particles, space
 from jaxbed.contact import ContactHistory
 from jaxbed.dem import DEMConfig, ParticleState
 from jaxbed.engine import Materials, State
@@ -181,7 +181,7 @@ def _checked_arrays(config: DEMConfig, position, radius, velocity, spin):
     if len(outside):
         raise ValueError(f"particles {outside[:10].tolist()} have centres outside the box "
                          f"{config.box} in y or z (first at {position[outside[0]]})")
-    return neighbors.wrap_x(position, config.box, np), radius, velocity, spin
+    return space.wrap_x(position, config.box, np), radius, velocity, spin
 
 
 def _check_overlaps(eng: engine.Engine, state: ParticleState, m: Materials):

@@ -49,6 +49,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxbed import space
+
 
 def _import_partition():
     """`jax_md.partition` without running `jax_md/__init__.py`, which imports the whole of
@@ -73,7 +75,6 @@ def _import_partition():
 
 partition = _import_partition()
 
-N_WALLS = 4  # y = 0, y = Ly, z = 0, z = Lz
 DEFAULT_SKIN = 2e-6  # m, of the pair and wall slots
 DEFAULT_LIST_SKIN = 10e-6  # m, of the cell-list candidates (at least the slots' skin)
 # The narrowest partner table: with 15 columns or fewer XLA:CPU fuses the slot forces into
@@ -84,36 +85,6 @@ MIN_PARTNERS = 16
 def candidate_skin(skin: float, list_skin: float | None = None) -> float:
     """The candidates' skin (m): `list_skin`, or max(skin, DEFAULT_LIST_SKIN) when None."""
     return float(max(skin, DEFAULT_LIST_SKIN) if list_skin is None else list_skin)
-
-
-def _period(box):
-    """P = (Lx, 0, 0) and its elementwise inverse (0 where not periodic)."""
-    return np.array([box[0], 0.0, 0.0]), np.array([1.0 / box[0], 0.0, 0.0])
-
-
-def periodic_x_displacement(box) -> Callable:
-    """displacement(Ra, Rb) = Ra − Rb, minimum image along x only: dR − P·round(dR/P) (§1, §2)."""
-    period, inverse = _period(box)
-
-    def displacement(ra, rb, **unused):
-        d = ra - rb
-        return d - period * jnp.round(d * inverse)
-
-    return displacement
-
-
-def wrap_x(position, box, xp=jnp):
-    """Bring x into [0, Lx); y and z are untouched (§1); `xp` = numpy wraps a host array."""
-    period, inverse = _period(box)
-    return position - period * xp.floor(position * inverse)
-
-
-def wall_planes(box):
-    """(points, inward normals) of the walls y = 0, y = Ly, z = 0, z = Lz, each (4, 3)."""
-    _, ly, lz = box
-    points = np.array([[0.0, 0.0, 0.0], [0.0, ly, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, lz]])
-    normals = np.array([[0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]])
-    return points, normals
 
 
 class Capacities(NamedTuple):
@@ -233,12 +204,12 @@ def pair_keys(nb: Neighbors, n: int):
 
 
 def wall_keys(nb: Neighbors):
-    return nb.wall_particle.astype(jnp.int64) * N_WALLS + nb.wall
+    return nb.wall_particle.astype(jnp.int64) * space.N_WALLS + nb.wall
 
 
 def empty_keys(n: int):
     """(pair, wall) keys of padding slots."""
-    return n * (n + 2), N_WALLS * n
+    return n * (n + 2), space.N_WALLS * n
 
 
 def remap(old_keys, new_keys, memory, empty_key):
@@ -307,7 +278,7 @@ def neighbor_functions(spec: NeighborSpec, position, template=None) -> NeighborF
     if key not in _FUNCTIONS:
         if template is None:
             lists = _jax_md_lists(spec.box, spec.cutoff, spec.all_pairs)
-            template = lists.allocate(jnp.asarray(wrap_x(position, spec.box)))
+            template = lists.allocate(jnp.asarray(space.wrap_x(position, spec.box)))
         _FUNCTIONS[key] = _build_functions(spec, n, template)
     return _FUNCTIONS[key]
 
@@ -318,24 +289,16 @@ def _jax_md_lists(box: tuple, cutoff: float, all_pairs: bool):
     if not all_pairs:
         check_cell_list(box, cutoff)
     return partition.neighbor_list(
-        periodic_x_displacement(box), np.asarray(box, dtype=float),
+        space.periodic_x_displacement(box), np.asarray(box, dtype=float),
         r_cutoff=float(cutoff), dr_threshold=0.0,  # Python floats: docs/facts.md (jax-md bug)
         capacity_multiplier=1.0, disable_cell_list=all_pairs,
         format=partition.NeighborListFormat.OrderedSparse)
 
 
-def closer_than(box, position, radius, i, j, gap):
-    """Per pair (i, j) (index arrays): centres closer than r_i + r_j + `gap` (m, a scalar or one
-    per pair), the minimum image along x."""
-    d = periodic_x_displacement(box)(position[i], position[j])
-    reach = radius[i] + radius[j] + gap
-    return jnp.sum(d * d, -1) < reach * reach
-
-
 def _close_pairs(spec: NeighborSpec, position, radius, receiver, sender, margin=None):
     """Of jax-md's candidates, those closer than r_i + r_j + reach + margin (default: skin)."""
     margin = spec.skin if margin is None else margin
-    return (receiver < position.shape[0]) & closer_than(spec.box, position, radius, receiver,
+    return (receiver < position.shape[0]) & space.closer_than(spec.box, position, radius, receiver,
                                                         sender, spec.reach + margin)
 
 
@@ -365,7 +328,7 @@ def _make_candidates(spec: NeighborSpec, template):
 def _make_wall_slots(spec: NeighborSpec, n: int):
     """wall_slots(position, radius, margin) -> (particle, wall, overflow) of the spheres within
     `margin` (and the adhesion reach) of a wall, in particle order."""
-    points, normals = wall_planes(spec.box)
+    points, normals = space.wall_planes(spec.box)
     _, empty_wall = empty_keys(n)
 
     def wall_slots(position, radius, margin):
@@ -376,7 +339,7 @@ def _make_wall_slots(spec: NeighborSpec, n: int):
         near = (gap < margin + spec.reach).reshape(-1)
         (flat,) = jnp.nonzero(near, size=spec.capacities.walls, fill_value=empty_wall)
         flat = flat.astype(jnp.int32)
-        return flat // N_WALLS, flat % N_WALLS, jnp.sum(near) > spec.capacities.walls
+        return flat // space.N_WALLS, flat % space.N_WALLS, jnp.sum(near) > spec.capacities.walls
 
     return wall_slots
 
@@ -413,7 +376,7 @@ def _make_slots(spec: NeighborSpec, n: int):
 
 def _build_functions(spec: NeighborSpec, n: int, template) -> NeighborFns:
     candidates, slots = _make_candidates(spec, template), _make_slots(spec, n)
-    displacement = periodic_x_displacement(spec.box)
+    displacement = space.periodic_x_displacement(spec.box)
 
     def rebuild(nb: Neighbors, position, radius) -> Neighbors:
         """Fresh candidates and slots at `position` (x already wrapped)."""
@@ -465,7 +428,7 @@ def measure(spec: NeighborSpec, position, radius) -> Capacities:
 
 def _measure(spec: NeighborSpec, position, radius):
     lists = _jax_md_lists(spec.box, spec.cutoff, spec.all_pairs)
-    position = wrap_x(np.asarray(position, dtype=float), spec.box, np)
+    position = space.wrap_x(np.asarray(position, dtype=float), spec.box, np)
     radius = np.asarray(radius, dtype=float)
     nl = lists.allocate(jnp.asarray(position))  # capacity multiplier 1: the occupancies themselves
     receiver, sender = (np.asarray(k) for k in nl.idx)
@@ -477,7 +440,7 @@ def _measure(spec: NeighborSpec, position, radius):
     cells = 0 if nl.cell_list_capacity is None else int(nl.cell_list_capacity)
     walls = 0
     if spec.walls:
-        points, normals = wall_planes(spec.box)
+        points, normals = space.wall_planes(spec.box)
         gap = position @ normals.T - np.sum(points * normals, -1) - radius[:, None]
         walls = int(np.sum(gap < spec.skin + spec.reach))
     return Capacities(close, candidates, cells, walls, int(degree.max())), nl
@@ -572,7 +535,7 @@ def allocate_as(spec: NeighborSpec, position, radius, capacities: Capacities,
         return np.full((size,), n, np.int32)
 
     zero = np.zeros((), np.int32)
-    position = wrap_x(np.asarray(position, dtype=float), spec.box, np)
+    position = space.wrap_x(np.asarray(position, dtype=float), spec.box, np)
     empty = Neighbors(filled(caps.pairs), filled(caps.pairs), filled(caps.walls),
                       np.zeros((caps.walls,), np.int32),
                       np.full((n, caps.partners), 2 * caps.pairs, np.int32), position,

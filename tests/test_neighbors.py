@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import jaxbed  # noqa: F401  (float64)
-from jaxbed import neighbors
+from jaxbed import neighbors, space
 
 BOX = (0.36e-3, 0.5e-3, 0.6e-3)
 SKIN = 10e-6
@@ -46,12 +46,12 @@ def _brute_pairs(position, radius, skin=SKIN):
 
 
 def test_minimum_image_and_wrap():
-    disp = neighbors.periodic_x_displacement(BOX)
+    disp = space.periodic_x_displacement(BOX)
     a = jnp.array([0.01e-3, 0.2e-3, 0.3e-3])
     b = jnp.array([0.35e-3, 0.1e-3, 0.1e-3])
     np.testing.assert_allclose(disp(a, b), [0.02e-3, 0.1e-3, 0.2e-3], rtol=1e-12)
     np.testing.assert_allclose(disp(b, a), -np.asarray(disp(a, b)), rtol=0, atol=0)
-    w = neighbors.wrap_x(jnp.array([[-0.01e-3, -1.0, 2.0], [0.37e-3, 0.5, 0.5]]), BOX)
+    w = space.wrap_x(jnp.array([[-0.01e-3, -1.0, 2.0], [0.37e-3, 0.5, 0.5]]), BOX)
     np.testing.assert_allclose(w, [[0.35e-3, -1.0, 2.0], [0.01e-3, 0.5, 0.5]], rtol=1e-12)
 
 
@@ -105,7 +105,7 @@ def test_update_rebuilds_only_beyond_half_the_skin_and_carries_memory(lists):
     same, m1, _ = update(nb, small, radius, memory, wall_memory)
     assert int(same.rebuilds) == int(nb.rebuilds)
     rng = np.random.default_rng(3)
-    moved = neighbors.wrap_x(position + jnp.asarray(rng.normal(0, 3e-6, position.shape)), BOX)
+    moved = space.wrap_x(position + jnp.asarray(rng.normal(0, 3e-6, position.shape)), BOX)
     moved = moved.at[0, 2].add(0.6 * SKIN)
     new, m2, _ = update(nb, moved, radius, memory, wall_memory)
     assert int(new.rebuilds) == int(nb.rebuilds) + 1
@@ -129,7 +129,7 @@ def test_slots_are_rebuilt_from_the_candidates_until_those_are_stale():
     rng = np.random.default_rng(4)
     for shift, cell_list_builds in ((1.5e-6, 0), (4.5e-6, 1)):
         jiggle = jnp.asarray(rng.uniform(-0.2e-6, 0.2e-6, position.shape))
-        moved = neighbors.wrap_x(position + jiggle, BOX).at[0, 2].add(shift)
+        moved = space.wrap_x(position + jiggle, BOX).at[0, 2].add(shift)
         new, *_ = update(nb, moved, radius, *memory)
         assert int(new.rebuilds) == int(nb.rebuilds) + 1
         assert int(new.cell_list_builds) == int(nb.cell_list_builds) + cell_list_builds

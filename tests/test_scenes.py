@@ -13,7 +13,7 @@ import pytest
 from scipy.stats import truncnorm
 
 import jaxbed
-from jaxbed import materials, neighbors, particles
+from jaxbed import materials, neighbors, particles, space
 from jaxbed.gas import grid
 from jaxbed.contact import ContactModel
 from jaxbed.dem import DEMConfig
@@ -103,7 +103,7 @@ def test_wilson2016_is_table_1():
     assert grid.pressure_ghosts(g, 2) == ("even", "odd")
     assert all(bool(np.all(m[(slice(None),) * k + (0,)])) for k, m in enumerate(grid.fixed_faces(g)))
     # particles: walls at the y and z faces, periodic along x
-    _, normals = neighbors.wall_planes(s.dem.box)
+    _, normals = space.wall_planes(s.dem.box)
     assert np.all(normals[:, 0] == 0)
 
 
