@@ -49,7 +49,7 @@ from benchmarks.common import RESULTS_DIR, best_time, format_table, machine_info
 from benchmarks.gas_step import particle_cloud
 from jaxbed import coupled, dem, engine
 from jaxbed.driver import run
-from jaxbed.engine import Materials
+from jaxbed.state import Materials
 from jaxbed.gas import initial_state
 from jaxbed.integrate import Bodies
 from jaxbed.model import build

@@ -82,7 +82,8 @@ from benchmarks.common import RESULTS_DIR, best_time, format_table, machine_info
 from benchmarks.lammps_peer import SKIN, TABLE1_BOX, run_lammps
 from jaxbed import assembly, dem, io, materials, neighbors, particles, space
 from jaxbed.driver import run
-from jaxbed.engine import Materials, State, jit
+from jaxbed.engine import jit
+from jaxbed.state import Materials, State
 from jaxbed.model import load_state, make_state, model_for, save_state
 from jaxbed.contact import ContactModel, make_contact_force
 

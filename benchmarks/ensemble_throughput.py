@@ -34,7 +34,7 @@ def main(argv=None):
 
     import jaxbed
     from jaxbed import ensemble
-    from jaxbed.engine import Materials
+    from jaxbed.state import Materials
     from jaxbed.scenes import load_scene
 
     sizes, repeats, gas_steps = ((1, 2), 1, 2) if args.quick else ((1, 2, 4, 8), 3, 5)

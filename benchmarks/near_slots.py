@@ -35,7 +35,7 @@ import jaxbed  # noqa: F401  (float64)
 from benchmarks.common import format_table, write_results
 from jaxbed import coupled, dem, engine, materials
 from jaxbed.driver import run
-from jaxbed.engine import Materials
+from jaxbed.state import Materials
 from jaxbed.model import State, build, load_state, model_for
 from jaxbed.scenes import load_scene, with_settings
 

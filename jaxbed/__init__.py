@@ -25,7 +25,7 @@ else:  # read by JAX when it is imported
 
 _PUBLIC = {  # name: the module that defines it (a module itself when the name is its own)
     "ContactModel": "jaxbed.contact", "Material": "jaxbed.materials",
-    "Materials": "jaxbed.engine", "State": "jaxbed.engine", "Model": "jaxbed.model",
+    "Materials": "jaxbed.state", "State": "jaxbed.state", "Model": "jaxbed.model",
     "build": "jaxbed.model", "run": "jaxbed.driver", "SimulationError": "jaxbed.guard",
     "Scene": "jaxbed.scenes", "load_scene": "jaxbed.scenes",
     "analysis": None, "calibrate": None, "collision": None, "io": None,

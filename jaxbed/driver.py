@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbed import coupled, guard, io
-from jaxbed.engine import Materials, State, check_inlet_velocity
+from jaxbed.state import Materials, State, check_inlet_velocity
 from jaxbed.guard import (DomainError, GasSolverError, NonFiniteError, SimulationError,
                           StabilityError)
 from jaxbed.model import Model, load_state, save_state

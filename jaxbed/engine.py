@@ -1,8 +1,7 @@
 """The compiled functions of one model: a chunk of steps — particles alone, or gas steps with
 their particle sub-steps — and what the driver reads between chunks (docs/model.md §6–§10).
 
-`State` (particles and gas) and `Materials` (particle and wall material, the dynamic
-parameters) are the pytrees every compiled function takes. The step order lives in
+Every compiled function takes a `State` and `Materials` (`jaxbed.state`). The step order lives in
 `jaxbed.dem` (`make_dem_steps`) and `jaxbed.coupled` (`make_coupled_steps`); a chunk only picks
 which of the two a model needs, so a scene without gas never compiles a gas term.
 """
@@ -18,8 +17,8 @@ import numpy as np
 
 from jaxbed import coupled, dem, neighbors
 from jaxbed.dem import DEMConfig, ParticleState
-from jaxbed.gas import GasConfig, GasState
-from jaxbed.materials import Material
+from jaxbed.gas import GasConfig
+from jaxbed.state import Materials, State
 
 # XLA:CPU compiles the engine's loops with its legacy loop emitters: on the per-slot contact
 # loops they run 10-20 % faster than its new fusion emitters (benchmarks/dem_throughput.py).
@@ -33,42 +32,6 @@ def jit(fn, **kwargs):
     compiled functions use it; so can loops built on the step makers)."""
     options = CPU_COMPILER_OPTIONS if jax.default_backend() == "cpu" else None
     return jax.jit(fn, compiler_options=options, **kwargs)
-
-
-class Materials(NamedTuple):
-    """The dynamic parameters of a bed: jit, vmap and grad act on their fields."""
-
-    particle: Material
-    wall: Material | None = None  # None: the walls are of the particles' material
-    inlet_velocity: Any = None  # superficial inlet velocity U (m/s) in place of the scene's
-    # constant `Inlet.velocity` (a jet keeps its own speed); None: the scene's inlet (§9)
-
-
-def check_inlet_velocity(gas: GasConfig | None, u) -> None:
-    """Refuse a dynamic inlet velocity `u` (`Materials.inlet_velocity`: a value, one per member,
-    or None) the scene cannot take: without a gas, with a ramped inlet (§9), or not finite and
-    >= 0 in every member."""
-    if u is None:
-        return
-    if gas is None:
-        raise ValueError("Materials.inlet_velocity is set, but the scene has no gas")
-    gas.inlet.check_dynamic()
-    values = np.asarray(u, dtype=float)
-    if not np.all(np.isfinite(values) & (values >= 0)):
-        raise ValueError(f"Materials.inlet_velocity = {u!r}: must be finite and >= 0 (m/s; gas "
-                         "flows in)")
-
-
-class State(NamedTuple):
-    """Everything that evolves: the particles and, in a scene with gas, the gas."""
-
-    particles: ParticleState
-    gas: GasState | None = None
-
-    @property
-    def time(self) -> float:
-        """Simulated time (s)."""
-        return float(self.particles.time)
 
 
 class Report(NamedTuple):

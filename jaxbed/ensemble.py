@@ -32,7 +32,8 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxbed import coupled, guard
 from jaxbed.driver import ChunkStats, Counters, ProgressBar, chunk_stats, steps_left
-from jaxbed.engine import MEMBER_AXIS, Engine, Materials, State, check_inlet_velocity
+from jaxbed.engine import MEMBER_AXIS, Engine
+from jaxbed.state import Materials, State, check_inlet_velocity
 from jaxbed.materials import Material
 from jaxbed.model import Model
 

@@ -20,7 +20,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbed import coupled, dem, neighbors
-from jaxbed.engine import Engine, Materials, Report, State
+from jaxbed.engine import Engine, Report
+from jaxbed.state import Materials, State
 
 
 class SimulationError(RuntimeError):

@@ -21,7 +21,7 @@ import numpy as np
 from jaxbed import coupled, dem, engine, io, materials, neighbors, particles, space
 from jaxbed.contact import ContactHistory
 from jaxbed.dem import DEMConfig, ParticleState
-from jaxbed.engine import Materials, State
+from jaxbed.state import Materials, State
 from jaxbed.gas import GasConfig, GasState, grid
 from jaxbed.integrate import Bodies
 from jaxbed.materials import Material

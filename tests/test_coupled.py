@@ -17,7 +17,7 @@ import pytest
 
 from jaxbed import coupled, io, simulate
 from jaxbed.driver import run
-from jaxbed.engine import Materials, check_inlet_velocity
+from jaxbed.state import Materials, check_inlet_velocity
 from jaxbed.guard import GasSolverError
 from jaxbed.model import build, load_state, model_for
 from jaxbed.gas import GasConfig

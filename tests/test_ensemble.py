@@ -15,7 +15,7 @@ import pytest
 
 import jaxbed
 from jaxbed import driver, ensemble
-from jaxbed.engine import Materials
+from jaxbed.state import Materials
 from jaxbed.guard import SimulationError
 from jaxbed.scenes import load_scene
 

@@ -9,7 +9,8 @@ import pytest
 
 import jaxbed  # noqa: F401  (float64)
 from jaxbed import coupled, dem, guard, neighbors
-from jaxbed.engine import Report, State
+from jaxbed.engine import Report
+from jaxbed.state import State
 
 CONFIG = dem.DEMConfig(box=(1e-3, 1e-3, 1e-3))  # N_c = 50, min 10 steps per period
 DT = 1e-7

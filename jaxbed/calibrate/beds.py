@@ -31,7 +31,7 @@ import numpy as np
 import scipy.optimize
 
 from jaxbed import coupled, dem, integrate
-from jaxbed.engine import State, check_inlet_velocity
+from jaxbed.state import State, check_inlet_velocity
 from jaxbed.ensemble import stack
 from jaxbed.gas import GasState
 from jaxbed.model import Model
