@@ -16,16 +16,13 @@ from pathlib import Path
 import numpy as np
 
 from jaxbed import io
-from jaxbed.analysis import (bed_height, bed_weight_per_area, bubbles, bubbling_onset,
-                             minimum_fluidization)
-from jaxbed.analysis.forces import contact_force_ratios
+from jaxbed.analysis import bubbles, bubbling_onset, minimum_fluidization
 from jaxbed.analysis.statistics import block_average, linear_drift, ratio_average
-from jaxbed.contact import adhesion
+from jaxbed.fields import FORCE_RATIO_BINS, export_fields, record_fields
 from jaxbed.study import read_plan
 
 BUBBLE_GATE_CELLS = 3.0  # a bubble's centroid moves less than this many cells between frames
 PDF_BINS = 30
-FORCE_RATIO_BINS = np.linspace(0.0, 1.05, 43)  # |f_t|/(μ F_pull-off): the Coulomb limit is 1
 
 
 def _average(values) -> dict:
@@ -89,31 +86,15 @@ def drifting(measures: dict) -> list[str]:
 def measure_fields(fields: str | os.PathLike, average_from: float = 0.0,
                    threshold: float = 0.8, sample_height: float | None = None) -> dict:
     """`measure` of a run whose record was not kept, from its exported fields
-    (`export_fields`; files exported before 2026-12-18 give no coordination PDF, wall time
-    or force ratios)."""
+    (`jaxbed.fields.export_fields`; files exported by older versions may give no coordination
+    PDF, wall time or force ratios)."""
     with np.load(fields) as data:
         return _measure(dict(data), average_from, threshold, sample_height, str(fields))
 
 
-def export_fields(record: str | os.PathLike, path: str | os.PathLike) -> Path:
-    """A small `.npz` of a coupled run for notebooks, plots and `measure_fields` without the
-    record: the frames' times, gas fractions (frames, nx, ny, nz; float32), bed heights,
-    coordination histograms (frames, contacts + 1) and, for an adhesive run with contacts,
-    force-ratio histograms (frames, FORCE_RATIO_BINS) with their sample counts; the cell size,
-    and the series' times, pressure drops (beside the bed's weight per area), inlet
-    velocities, mean coordination and wall times."""
-    fields = record_fields(record)
-    if "gas_fraction" not in fields:
-        raise ValueError(f"{record}: the frames hold no gas fields")
-    final = Path(record).with_name(f"{Path(record).stem}_final.h5")
-    np.savez_compressed(path, **{**fields, "finished": final.exists(),
-                                 "gas_fraction": fields["gas_fraction"].astype(np.float32)})
-    return Path(path)
-
-
 def export_study(out_dir: str | os.PathLike, to: str | os.PathLike) -> list[Path]:
     """A study folder without its records: `to/study.json` (the plan) and
-    `to/<member>_fields.npz` (`export_fields`) of every member with a recorded chunk, a few
+    `to/<member>_fields.npz` (`jaxbed.fields.export_fields`) of every member with a recorded chunk, a few
     hundred kB each, which `study_report(to)` measures as it would the records. Refuses a
     `to` that holds another study's plan."""
     out_dir, to = Path(out_dir), Path(to)
@@ -128,74 +109,6 @@ def export_study(out_dir: str | os.PathLike, to: str | os.PathLike) -> list[Path
         if record.exists() and "time" in io.read_series(record):
             written.append(export_fields(record, to / f"{name}_fields.npz"))
     return written
-
-
-EARLIER = "_earlier.npz"  # beside a record `<run>.h5` resumed from a restart: what came before
-_PER_FRAME = ("times", "bed_height", "coordination_histogram", "force_ratio_histogram",
-              "force_ratio_samples", "gas_fraction")
-_PER_CHUNK = ("series_time", "mean_coordination", "wall_seconds", "pressure_drop",
-              "inlet_velocity")
-
-
-def record_fields(record: str | os.PathLike, frames: int | None = None,
-                  samples: int | None = None) -> dict:
-    """What the measurements need of a record, as arrays (the keys of `export_fields`): of its
-    first `frames` frames and `samples` chunks (default all), after the fields of the run before
-    it when the record was resumed from a restart (`<run>_earlier.npz` beside it,
-    `jaxbed.restart`)."""
-    fields = _fields(record, frames, samples)
-    earlier = Path(record).with_name(Path(record).stem + EARLIER)
-    if earlier.exists():
-        with np.load(earlier) as data:
-            first = dict(data)
-        fields = first if fields is None else _joined(first, fields)
-    if fields is None:
-        missing = "chunk" if "time" not in io.read_series(record) else "frame"
-        raise ValueError(f"{record}: no {missing} recorded yet")
-    return fields
-
-
-def _joined(first: dict, then: dict) -> dict:
-    """The fields of two consecutive parts of a run as one."""
-    out = dict(then)
-    for key in set(first) & set(then):
-        if key in _PER_FRAME or key in _PER_CHUNK:
-            a, b = np.asarray(first[key]), np.asarray(then[key])
-            if a.ndim == 2 and key.endswith("_histogram"):  # as wide as the wider part
-                width = max(a.shape[1], b.shape[1])
-                a, b = (np.pad(x, ((0, 0), (0, width - x.shape[1]))) for x in (a, b))
-            out[key] = np.concatenate([a, b.astype(a.dtype)])
-    return out
-
-
-def _fields(record: str | os.PathLike, n_frames: int | None, n_samples: int | None):
-    """`record_fields` of the record alone; None before its first chunk and frame."""
-    meta = io.read_metadata(record)["config"]
-    series, times = io.read_series(record), io.frame_times(record)[:n_frames]
-    series = {k: v[:n_samples] for k, v in series.items()}
-    if "time" not in series or not len(times):  # stopped before its first chunk or frame
-        return None
-    frames = [io.read_frame(record, k) for k in range(len(times))]
-    top = max(int(np.max(f["coordination"], initial=0)) for f in frames)
-    out = {"times": times,
-           "bed_height": np.array([bed_height(f["position"], f["radius"]) for f in frames]),
-           "coordination_histogram": np.stack([np.bincount(f["coordination"], minlength=top + 1)
-                                               for f in frames]),
-           "series_time": series["time"], "mean_coordination": series["mean_coordination"],
-           "wall_seconds": series["wall_seconds"]}
-    if "contacts" in frames[-1] and adhesion.get(meta["contact"]["adhesion"]).adhesive:
-        ratios = [contact_force_ratios(f["contacts"], meta["material"]["friction"])
-                  for f in frames]
-        out["force_ratio_histogram"] = np.stack([np.histogram(r, FORCE_RATIO_BINS)[0]
-                                                 for r in ratios])
-        out["force_ratio_samples"] = np.array([r.size for r in ratios])
-    if "pressure_drop" in series:
-        out.update(pressure_drop=series["pressure_drop"], inlet_velocity=series["inlet_velocity"],
-                   weight_per_area=_weight_per_area(meta, frames[0]["radius"]),
-                   gas_fraction=np.stack([f["grid"]["gas_fraction"] for f in frames]),
-                   cell_size=float(np.atleast_1d(frames[0]["grid"]["spacing"])[0]),
-                   periodic_x=bool(meta["gas"].get("periodic_x")))
-    return out
 
 
 def _measure(fields: dict, average_from: float, threshold: float,
@@ -242,13 +155,6 @@ def _measure(fields: dict, average_from: float, threshold: float,
                                 [len(b) for b in found], [len(b) for b in bed],
                                 fields["bed_height"][kept], out["weight_per_area"])
     return out
-
-
-def _weight_per_area(config: dict, radius) -> float:
-    """The bed's weight per cross-section (Pa) of a record's scene and particle radii."""
-    masses = config["material"]["density"] * 4.0 / 3.0 * np.pi * np.asarray(radius) ** 3
-    box = [config["box"][a] for a in ("lx", "ly", "lz")]
-    return bed_weight_per_area(masses, box, config["dem"]["gravity"])
 
 
 def _bubbles(found: list, times, height: float | None = None) -> dict:

@@ -7,7 +7,7 @@ velocity Verlet's next half kick uses), the neighbour lists as ids and the posit
 built at, the memory of the active contact slots only (those with a spring or a net normal
 force: pair ids, springs, last normals, last net normal forces), the gas fields, the clock
 (t, Δt, step), the driver's counters, the run's plan and the measurement fields recorded so
-far (`jaxbed.report.record_fields`). A `header` entry names the format and its version and
+far (`jaxbed.fields.record_fields`). A `header` entry names the format and its version and
 holds a SHA-256 of every other entry, so a truncated, damaged or foreign file is refused with
 one line.
 
@@ -41,7 +41,7 @@ class RestartError(ValueError):
 
 class Restart(NamedTuple):
     """A restart read back: its arrays (the state), `meta` (plan, counters, scene) and the
-    measurement fields recorded before it (`jaxbed.report.record_fields`; empty without)."""
+    measurement fields recorded before it (`jaxbed.fields.record_fields`; empty without)."""
 
     arrays: dict
     meta: dict

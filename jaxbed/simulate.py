@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxbed import io, report, restart
+from jaxbed import fields, io, restart
 from jaxbed.driver import Checkpoints, Counters, Interrupted, StopRequest, run
 from jaxbed.model import Model, build, model_for, save_state
 from jaxbed.scenes import Scene
@@ -99,7 +99,7 @@ def run_scene(scene: Scene, out_dir, t_end: float | None = None, progress: bool 
     chunks since). With `restarts` (a folder), `resume` goes on from
     `restarts/<name>.restart.npz` (`jaxbed.restart`) where that is later than the newest
     checkpoint or there is none: a new record from its time on, the measurement fields before
-    it beside the record (`report.EARLIER`), so `report.record_fields` reads the whole run.
+    it beside the record (`fields.EARLIER`), so `fields.record_fields` reads the whole run.
     `resume` without either starts the run from its beginning; `resume` with a `t_end` other
     than the run's extends it (a finished one too) or ends it sooner. An existing record is
     refused unless `resume` or `overwrite`. SIGINT or SIGTERM stop the run after the chunk
@@ -179,7 +179,7 @@ def run_plan(scene: Scene, model: Model, state, t_end: float | None) -> dict:
 
 
 def _earlier_path(record: Path) -> Path:
-    return record.with_name(record.stem + report.EARLIER)
+    return record.with_name(record.stem + fields.EARLIER)
 
 
 def _restart_after(scene: Scene, folder, latest) -> restart.Restart | None:
@@ -219,17 +219,17 @@ def write_restart(out_dir, name: str, folder) -> Path | None:
         return None
     state, counters, record, plan = latest
     h5_path = out_dir / f"{name}.h5"
-    fields = {}
+    measured = {}
     if record is not None and min(record) > 0 and h5_path.exists():
         try:
-            fields = report.record_fields(h5_path, *record)
+            measured = fields.record_fields(h5_path, *record)
         except OSError as err:  # HDF5's lock: the run is writing its record
             raise OSError(f"{h5_path}: cannot be read while its run writes it "
                           f"({str(err).splitlines()[0]}); stop the run (Ctrl-C or SIGTERM: "
                           "it writes its checkpoint first), then pack") from None
     meta = {"name": name, "time": state.time, "plan": plan,
             "counters": dataclasses.asdict(counters)}
-    return restart.write(restart.path_of(folder, name), state, meta, fields)
+    return restart.write(restart.path_of(folder, name), state, meta, measured)
 
 
 def _plain(data: dict) -> dict:

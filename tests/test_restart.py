@@ -12,7 +12,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from jaxbed import io, report, restart, simulate
+from jaxbed import fields, io, restart, simulate
 from jaxbed.cli import main
 from jaxbed.model import load_state
 from jaxbed.scenes import load_scene, with_settings
@@ -64,7 +64,7 @@ def test_a_run_resumes_in_a_fresh_folder_from_its_restart(runs):
     shutil.copytree(root / "restarts", clone / "restarts")
     resumed = simulate.run_scene(scene, clone / "out", progress=False, resume=True,
                                  restarts=clone / "restarts")
-    a, b = report.record_fields(straight[0]), report.record_fields(resumed[0])
+    a, b = fields.record_fields(straight[0]), fields.record_fields(resumed[0])
     assert a.keys() == b.keys() and len(b["times"]) == len(a["times"]) == 4
     for name in a:
         if name != "wall_seconds":

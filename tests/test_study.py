@@ -9,7 +9,7 @@ import h5py
 import numpy as np
 import pytest
 
-from jaxbed import io, report, restart, simulate
+from jaxbed import fields, io, report, restart, simulate
 from jaxbed.analysis import minimum_fluidization
 from jaxbed.analysis.statistics import block_average, linear_drift, ratio_average
 from jaxbed.model import load_state
@@ -156,7 +156,7 @@ def test_a_study_goes_on_in_a_fresh_folder_from_its_restarts(ran, tmp_path):
     for name, value in final["straight"].items():
         np.testing.assert_allclose(final["resumed"][name], value, rtol=1e-12, atol=1e-300,
                                    err_msg=name)
-    a, b = report.record_fields(out / "tiny-03" / "tiny-03.h5"), report.record_fields(record)
+    a, b = fields.record_fields(out / "tiny-03" / "tiny-03.h5"), fields.record_fields(record)
     assert a.keys() == b.keys()
     for name in set(a) - {"wall_seconds"}:
         np.testing.assert_allclose(b[name], a[name], rtol=1e-12, atol=0, err_msg=name)
@@ -250,11 +250,11 @@ def test_the_report_measures_every_member(ran):
     sampled = report.measure(out / "tiny-00" / "tiny-00.h5", study.average_from,
                              sample_height=1e-3)
     assert sampled["velocity_at_height"]["samples"] == sampled["velocity_at_height_pdf"]["samples"]
-    fields = np.load(report.export_fields(out / "tiny-00" / "tiny-00.h5", out / "fields.npz"))
-    assert fields["gas_fraction"].shape[1:] == (2, 2, 12)
-    assert fields["weight_per_area"] == pytest.approx(rows[0]["measures"]["weight_per_area"])
+    exported = np.load(fields.export_fields(out / "tiny-00" / "tiny-00.h5", out / "fields.npz"))
+    assert exported["gas_fraction"].shape[1:] == (2, 2, 12)
+    assert exported["weight_per_area"] == pytest.approx(rows[0]["measures"]["weight_per_area"])
     series = io.read_series(out / "tiny-00" / "tiny-00.h5")
-    np.testing.assert_array_equal(fields["mean_coordination"], series["mean_coordination"])
+    np.testing.assert_array_equal(exported["mean_coordination"], series["mean_coordination"])
     lines = (out / "summary.csv").read_text().splitlines()
     assert len(lines) == 5 and lines[0].startswith("member,status,t_end,material.youngs_modulus")
     assert lines[0].endswith(",drifting")
