@@ -133,20 +133,8 @@ def run_ensemble(model: Model, state: State, materials: Materials, *, t_end: flo
     called after every kept chunk for the members still running, each with its own materials
     in `model`, its state and its `ChunkStats` (the chunk's wall time is the batch's); their
     return values are ignored, and they are closed at the end."""
-    size = size_of(materials)
-    if observers is not None and len(observers) != size:
-        raise ValueError(f"run_ensemble: {len(observers)} observer lists for {size} members")
-    check_inlet_velocity(model.gas, materials.inlet_velocity)
-    if materials.inlet_velocity is not None and np.shape(materials.inlet_velocity) != (size,):
-        raise ValueError(f"run_ensemble: inlet_velocity has shape "
-                         f"{np.shape(materials.inlet_velocity)}, not one value per member "
-                         f"({size},) (`sweep_materials`)")
-    batched = state if state.particles.bodies.position.ndim == 3 else stack([state] * size)
-    if batched.particles.bodies.position.shape[0] != size:
-        raise ValueError(f"run_ensemble: {batched.particles.bodies.position.shape[0]} states "
-                         f"for {size} members")
+    size, batched = _members_of(model, state, materials, observers)
     over = mesh(devices)
-
     if dt is not None:
         batched = _with_dt_all(batched, model.particle_dt(dt))
     alive, failures, rows = list(range(size)), {}, []
@@ -185,6 +173,23 @@ def run_ensemble(model: Model, state: State, materials: Materials, *, t_end: flo
     if len(live) < len(alive):  # the copies that padded the batch
         batched = jax.tree.map(lambda x: x[np.asarray(live)], batched)
     return EnsembleResult(model, batched, tuple(alive[k] for k in live), series, failures)
+
+
+def _members_of(model: Model, state: State, materials: Materials, observers):
+    """(B, the batched start) of `run_ensemble`'s arguments, checked against each other."""
+    size = size_of(materials)
+    if observers is not None and len(observers) != size:
+        raise ValueError(f"run_ensemble: {len(observers)} observer lists for {size} members")
+    check_inlet_velocity(model.gas, materials.inlet_velocity)
+    if materials.inlet_velocity is not None and np.shape(materials.inlet_velocity) != (size,):
+        raise ValueError(f"run_ensemble: inlet_velocity has shape "
+                         f"{np.shape(materials.inlet_velocity)}, not one value per member "
+                         f"({size},) (`sweep_materials`)")
+    batched = state if state.particles.bodies.position.ndim == 3 else stack([state] * size)
+    if batched.particles.bodies.position.shape[0] != size:
+        raise ValueError(f"run_ensemble: {batched.particles.bodies.position.shape[0]} states "
+                         f"for {size} members")
+    return size, batched
 
 
 def _live(alive: list) -> list[int]:

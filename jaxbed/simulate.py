@@ -105,9 +105,31 @@ def run_scene(scene: Scene, out_dir, t_end: float | None = None, progress: bool 
     refused unless `resume` or `overwrite`. SIGINT or SIGTERM stop the run after the chunk
     under way (`driver.StopRequest`): its checkpoint is written, the record closed, and
     `driver.Interrupted` raised."""
-    out_dir, h5_path = Path(out_dir), scene.record_path(out_dir)
+    out_dir = Path(out_dir)
     if resume and overwrite:
         raise ValueError("run_scene: resume or overwrite, not both")
+    model, state, counters, plan, recorder = _start(scene, out_dir, t_end, progress, resume,
+                                                    overwrite, restarts)
+    checkpoints = Checkpoints(out_dir, scene.name, every_chunks=checkpoint_chunks,
+                              every_seconds=checkpoint_seconds, recorder=recorder, meta=plan)
+    with StopRequest() as stop, recorder:
+        result = run(model, state, t_end=plan["t_end"], dt=scene.run.dt,
+                     chunk_steps=plan["chunk_steps"], recorder=recorder,
+                     record_contacts=scene.run.record_contacts, progress=progress,
+                     counters=counters, observers=(checkpoints, *observers, stop))
+        _stopped(stop, checkpoints, result, f"run {scene.name!r}")
+        checkpoints.save(result.model, result.state, result.counters)  # to extend it later
+    final = save_state(out_dir / f"{scene.name}_final.h5", result.model, result.state,
+                       {"scene": scene.name, "driver": dataclasses.asdict(result.counters)})
+    return [scene.record_path(out_dir), recorder.xdmf_path, final]
+
+
+def _start(scene: Scene, out_dir: Path, t_end, progress: bool, resume: bool, overwrite: bool,
+           restarts):
+    """Where `run_scene` starts: (model, state, counters, plan, recorder) of a compact restart
+    later than the newest checkpoint, of that checkpoint, or of a new run; `t_end` other than
+    the plan's extends the run or ends it sooner."""
+    h5_path = scene.record_path(out_dir)
     latest = _latest_checkpoint(scene, out_dir, scene.name) if resume else None
     packed = _restart_after(scene, restarts, latest) if resume else None
     if packed is not None:
@@ -139,18 +161,7 @@ def run_scene(scene: Scene, out_dir, t_end: float | None = None, progress: bool 
             raise ValueError(f"{scene.name}: t_end = {t_end:g} s, but the run to resume is at "
                              f"t = {state.time:.6g} s already")
         plan = {**plan, "t_end": t_end}
-    checkpoints = Checkpoints(out_dir, scene.name, every_chunks=checkpoint_chunks,
-                              every_seconds=checkpoint_seconds, recorder=recorder, meta=plan)
-    with StopRequest() as stop, recorder:
-        result = run(model, state, t_end=plan["t_end"], dt=scene.run.dt,
-                     chunk_steps=plan["chunk_steps"], recorder=recorder,
-                     record_contacts=scene.run.record_contacts, progress=progress,
-                     counters=counters, observers=(checkpoints, *observers, stop))
-        _stopped(stop, checkpoints, result, f"run {scene.name!r}")
-        checkpoints.save(result.model, result.state, result.counters)  # to extend it later
-    final = save_state(out_dir / f"{scene.name}_final.h5", result.model, result.state,
-                       {"scene": scene.name, "driver": dataclasses.asdict(result.counters)})
-    return [h5_path, recorder.xdmf_path, final]
+    return model, state, counters, plan, recorder
 
 
 def _say(progress: bool, line: str) -> None:

@@ -106,18 +106,10 @@ def minimum_fluidization(u, dp, weight_per_area: float, *, fixed_bed_fraction: f
     chunks of a ramp started from gas at rest lie off the line by up to 0.1 of the weight.
     Raises ValueError for bad input or fewer than 2 fixed-bed points with U > 0.
     """
-    u, dp = _finite("u", u, ndim=1), _finite("dp", dp, ndim=1)
-    if u.shape != dp.shape:
-        raise ValueError(f"u {u.shape} and dp {dp.shape}: need one ΔP per velocity")
-    if np.any(u < 0):
-        raise ValueError("u: superficial velocities must be >= 0 (an upward ramp)")
-    if not (np.isfinite(weight_per_area) and weight_per_area > 0):
-        raise ValueError(f"weight_per_area = {weight_per_area!r}: must be > 0 (Pa)")
+    u, dp = _sorted_ramp(u, dp, weight_per_area)
     if not 0 < fixed_bed_fraction < 1 or plateau_start <= 1 or window < 3:
         raise ValueError(f"need 0 < fixed_bed_fraction < 1, plateau_start > 1, window >= 3 "
                          f"(got {fixed_bed_fraction}, {plateau_start}, {window})")
-    order = np.argsort(u, kind="stable")
-    u, dp = u[order], dp[order]
     above = np.flatnonzero(dp > fixed_bed_fraction * weight_per_area)
     fixed = slice(0, above[0] if above.size else u.size)
     uf, pf = u[fixed], dp[fixed]
@@ -135,19 +127,35 @@ def minimum_fluidization(u, dp, weight_per_area: float, *, fixed_bed_fraction: f
                                np.nan, False)
     u_mf = plateau / slope
     threshold = max(noise_factor * noise, threshold_fraction * plateau)
+    return FluidizationFit(u_mf, plateau, _bubbling(u, dp, u_mf, plateau, threshold, window),
+                           slope, float(weight_per_area), noise, threshold, True)
+
+
+def _sorted_ramp(u, dp, weight_per_area):
+    """The ramp's (U, ΔP) checked and sorted by U."""
+    u, dp = _finite("u", u, ndim=1), _finite("dp", dp, ndim=1)
+    if u.shape != dp.shape:
+        raise ValueError(f"u {u.shape} and dp {dp.shape}: need one ΔP per velocity")
+    if np.any(u < 0):
+        raise ValueError("u: superficial velocities must be >= 0 (an upward ramp)")
+    if not (np.isfinite(weight_per_area) and weight_per_area > 0):
+        raise ValueError(f"weight_per_area = {weight_per_area!r}: must be > 0 (Pa)")
+    order = np.argsort(u, kind="stable")
+    return u[order], dp[order]
+
+
+def _bubbling(u, dp, u_mf, plateau, threshold, window):
+    """The bubbling onset of `minimum_fluidization`: the centre U of the first window past u_mf
+    (and past an overshoot) whose scatter exceeds `threshold`; nan if none."""
     first = int(np.searchsorted(u, u_mf, side="right"))
     # An overshoot past u_mf (a cohesive bed breaking loose) is not bubbling: search from where
     # ΔP has come back down to the plateau.
     back = np.flatnonzero(dp[first:] <= plateau)
     first += int(back[0]) if back.size else u.size - first
-    u_bubbling = np.nan
-    if u.size - first >= window:
-        scatter = _running_scatter(u[first:], dp[first:], window)
-        exceed = np.flatnonzero(scatter > threshold)
-        if exceed.size:
-            u_bubbling = float(u[first + exceed[0] + window // 2])
-    return FluidizationFit(u_mf, plateau, u_bubbling, slope, float(weight_per_area), noise,
-                           threshold, True)
+    if u.size - first < window:
+        return np.nan
+    exceed = np.flatnonzero(_running_scatter(u[first:], dp[first:], window) > threshold)
+    return float(u[first + exceed[0] + window // 2]) if exceed.size else np.nan
 
 
 def bubbling_onset(u, bubble_counts, frames: int = 5) -> float:
