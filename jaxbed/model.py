@@ -161,6 +161,39 @@ def _fresh_particles(nb, position, radius, velocity, spin, material, dt) -> Part
                          jnp.asarray(dt, dtype=jnp.float64), jnp.zeros((), jnp.int64))
 
 
+def state_like(n: int, capacities: neighbors.Capacities) -> ParticleState:
+    """The shapes and dtypes (jax.ShapeDtypeStruct leaves) of a particle state of `n` particles
+    on lists of these buffers: the fresh state's layout (`jax.eval_shape`), e.g. the `like` of
+    `jaxbed.io.load_checkpoint`; `neighbors.capacities_of(...)` gives a state's buffers."""
+    def fresh():
+        zeros = jnp.zeros((n, 3))
+        return _fresh_particles(neighbors.Neighbors.empty(n, capacities), zeros, jnp.ones(n),
+                                zeros, zeros, Material(), 1.0)
+
+    return jax.eval_shape(fresh)
+
+
+def state_to_arrays(state: ParticleState) -> dict:
+    """The particle state as {'bodies/position': np.ndarray, ...}: all a bit-identical restart
+    needs."""
+    return {_name(path): np.asarray(leaf)
+            for path, leaf in jax.tree_util.tree_flatten_with_path(state)[0]}
+
+
+def state_from_arrays(arrays) -> ParticleState:
+    """Inverse of `state_to_arrays` (any mapping of names to arrays), in the layout of
+    `state_like` on the buffers the arrays have."""
+    lists = neighbors.Neighbors(*(arrays[f"neighbors/{f}"] for f in neighbors.Neighbors._fields))
+    like = state_like(len(arrays["bodies/radius"]), neighbors.capacities_of(lists))
+    paths, treedef = jax.tree_util.tree_flatten_with_path(like)
+    return jax.tree_util.tree_unflatten(
+        treedef, [jnp.asarray(np.asarray(arrays[_name(path)])) for path, _ in paths])
+
+
+def _name(path) -> str:
+    return "/".join(key.name for key in path)
+
+
 def _checked_arrays(config: DEMConfig, position, radius, velocity, spin):
     """The arrays as float64 numpy (x wrapped into the box), checked (host side: a new bed's
     checks compile nothing)."""
@@ -265,7 +298,7 @@ def load_state(path) -> State:
     meta = io.read_metadata(path)
     if "particles" not in meta or "capacities" not in meta:
         raise ValueError(f"{path}: not a state checkpoint of jaxbed.model.save_state")
-    like = particles.state_like(meta["particles"], neighbors.Capacities(*meta["capacities"]))
+    like = state_like(meta["particles"], neighbors.Capacities(*meta["capacities"]))
     gas_like = None
     if meta.get("gas"):
         grid_of = GasConfig(shape=tuple(meta["gas"]["shape"]),

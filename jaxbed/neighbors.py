@@ -156,6 +156,19 @@ class Neighbors(NamedTuple):
     cell_list_builds: Any  # int32, candidate (cell-list) builds so far
     cell_capacity: Any  # int32, jax-md's cell-list capacity (kept so a restart rebuilds alike)
 
+    @classmethod
+    def empty(cls, n: int, capacities: Capacities) -> "Neighbors":
+        """Lists of these buffers for `n` particles, every slot zero: their layout (shapes and
+        dtypes), e.g. for `jax.eval_shape`."""
+        def index(*shape):
+            return jnp.zeros(shape, jnp.int32)
+
+        p, w, c = capacities.pairs, capacities.walls, capacities.candidates
+        positions = jnp.zeros((n, 3))
+        return cls(index(p), index(p), index(w), index(w), index(n, capacities.partners),
+                   positions, index(c), index(c), positions, jnp.zeros((), jnp.uint8), index(),
+                   index(), index())
+
 
 def partner_table(i, j, n: int, width: int):
     """Each particle's pair slots as a row of a (N, width) table: slot s where the particle is

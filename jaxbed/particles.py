@@ -1,9 +1,8 @@
-"""Particle sizes, loose packings and the arrays of a particle state (docs/model.md §1).
+"""Particle sizes and loose packings (docs/model.md §1).
 
     radius = 0.5 * truncated_gaussian_diameters(key, n)
     position = initial_packing(key, radius, config.box)
     model, state = jaxbed.model.make_state(config, material, position, radius)
-    arrays = state_to_arrays(state.particles)                     # numpy, by name
 """
 
 from __future__ import annotations
@@ -16,10 +15,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxbed import neighbors
-from jaxbed.contact import ContactHistory
-from jaxbed.dem import ParticleState
-from jaxbed.integrate import Bodies
 
 DIAMETER_MEAN = 60e-6  # m, §1
 DIAMETER_SD = 6e-6
@@ -190,55 +185,3 @@ def random_packing(radius, box, fill_fraction: float, seed: int = 0, tolerance: 
         velocity, pos = new - pos, new
     raise RuntimeError(f"random_packing: overlaps above {tolerance} m after {max_iterations} "
                        f"iterations (fill_fraction {fill_fraction} too high?)")
-
-
-def state_like(n: int, capacities: neighbors.Capacities) -> ParticleState:
-    """The shapes and dtypes (jax.ShapeDtypeStruct leaves) of a state of `n` particles with these
-    buffers, e.g. the `like` of `jaxbed.io.load_checkpoint`; `neighbors.spec_of(...).capacities`
-    gives a state's buffers."""
-    def zeros():
-        f64 = lambda *shape: jnp.zeros(shape)  # noqa: E731
-        i32 = lambda *shape: jnp.zeros(shape, jnp.int32)  # noqa: E731
-        v, p, w, c = f64(n, 3), capacities.pairs, capacities.walls, capacities.candidates
-        nb = neighbors.Neighbors(i32(p), i32(p), i32(w), i32(w), i32(n, capacities.partners), v,
-                                 i32(c), i32(c), v,
-                                 jnp.zeros((), jnp.uint8), i32(), i32(), i32())
-        return ParticleState(Bodies(v, v, v, f64(n), f64(n), v, v), nb,
-                             ContactHistory(f64(p, 3), f64(p, 3), f64(p)),
-                             ContactHistory(f64(w, 3), f64(w, 3), f64(w)), f64(), f64(),
-                             jnp.zeros((), jnp.int64))
-
-    return jax.eval_shape(zeros)
-
-
-def _fields(tree, prefix=""):
-    for name, value in zip(tree._fields, tree):
-        if hasattr(value, "_fields"):
-            yield from _fields(value, f"{prefix}{name}/")
-        else:
-            yield f"{prefix}{name}", value
-
-
-def state_to_arrays(state: ParticleState) -> dict:
-    """The state as {'bodies/position': np.ndarray, ...}: all a bit-identical restart needs."""
-    return {k: np.asarray(v) for k, v in _fields(state)}
-
-
-def state_from_arrays(arrays) -> ParticleState:
-    """Inverse of `state_to_arrays` (any mapping of names to arrays)."""
-    def build(cls, prefix):
-        values = []
-        for name, ann in zip(cls._fields, _FIELD_TYPES[cls]):
-            values.append(build(ann, f"{prefix}{name}/") if ann is not None
-                          else jnp.asarray(np.asarray(arrays[f"{prefix}{name}"])))
-        return cls(*values)
-
-    return build(ParticleState, "")
-
-
-_FIELD_TYPES = {
-    ParticleState: (Bodies, neighbors.Neighbors, ContactHistory, ContactHistory, None, None, None),
-    Bodies: (None,) * len(Bodies._fields),
-    neighbors.Neighbors: (None,) * len(neighbors.Neighbors._fields),
-    ContactHistory: (None,) * len(ContactHistory._fields),
-}

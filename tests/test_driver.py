@@ -75,15 +75,16 @@ def test_history_survives_rebuilding_every_step(pile):
 
 
 def test_restart_from_numpy_arrays_or_a_checkpoint_is_bit_identical(pile, tmp_path):
-    from jaxbed.model import load_state, model_for, save_state
+    from jaxbed.model import (load_state, model_for, save_state, state_from_arrays,
+                              state_to_arrays)
 
     model, _ = pile
     whole = run(*pile, n_steps=600, chunk_steps=300, progress=False).state
     half = run(*pile, n_steps=300, chunk_steps=300, progress=False)
-    arrays = particles.state_to_arrays(half.state.particles)
+    arrays = state_to_arrays(half.state.particles)
     assert all(isinstance(v, np.ndarray) for v in arrays.values())
     save_state(tmp_path / "half.h5", half.model, half.state)
-    restored = half.state._replace(particles=particles.state_from_arrays(arrays))
+    restored = half.state._replace(particles=state_from_arrays(arrays))
     for start in (restored, load_state(tmp_path / "half.h5")):
         resumed = model_for(BED, start.particles, MATERIAL)  # buffers read off the arrays
         assert resumed.capacities == half.model.capacities
