@@ -93,6 +93,7 @@ def beta(law: str, eps, slip, diameter, density, viscosity):
 
 
 
+@functools.lru_cache(maxsize=256)  # a pure function of numbers: each scene's check asks again
 def terminal_velocity(diameter: float, particle_density: float, density: float, viscosity: float,
                       gravity: float, law=wen_yu) -> float:
     """The settling speed (m/s) of a lone sphere under `law` at ε = 1, where its drag

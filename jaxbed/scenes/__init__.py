@@ -25,6 +25,7 @@ contradiction raises one `SceneError` (a ValueError) naming the key and the rule
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import re
 import tomllib
@@ -266,12 +267,18 @@ def _convert(key: str, value: Any, hint: Any) -> Any:
     raise SceneError(f"{key} = {value!r}: must be {_KIND_WORDS[kind]}")
 
 
+@functools.cache
+def _type_hints(cls) -> dict:
+    """The field types of a table's dataclass (evaluated once: they are strings until then)."""
+    return typing.get_type_hints(cls)
+
+
 def _build_table(table: str, data: Any, **derived):
     """The dataclass of `table` from its TOML values and the `derived` fields the scene sets."""
     cls = _TABLES[table]
     if not isinstance(data, dict):
         raise SceneError(f"[{table}] must be a table, got {data!r}")
-    hints = typing.get_type_hints(cls)
+    hints = _type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.name not in derived}
     unknown = sorted(set(data) - set(fields))
     if unknown:
