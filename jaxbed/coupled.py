@@ -67,10 +67,15 @@ def sub_steps(gas: GasConfig, dt: float) -> int:
 
 
 def check_domain(config: dem.DEMConfig, gas: GasConfig) -> None:
-    """The gas grid must tile the particles' box exactly (§1, §9)."""
+    """The gas grid must tile the particles' box exactly, and the gas fall as the particles do
+    (§1, §9)."""
     if not all(math.isclose(a, b, rel_tol=1e-9) for a, b in zip(config.box, gas.lengths)):
         raise ValueError(f"the gas grid {gas.shape} × {gas.cell_size} m spans {gas.lengths} m, "
                          f"but the particles' box is {config.box} m: they must be the same")
+    if tuple(map(float, gas.gravity)) != (0.0, 0.0, -float(config.gravity)):
+        raise ValueError(f"GasConfig.gravity = {tuple(gas.gravity)} m/s², but the particles fall "
+                         f"at DEMConfig.gravity = {config.gravity:g} m/s² along −z: give the gas "
+                         f"(0, 0, {-config.gravity:g})")
 
 
 class GasReport(NamedTuple):
