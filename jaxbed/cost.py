@@ -33,13 +33,16 @@ def estimate(scene, t_end: float | None = None) -> Estimate:
     """The cost of running `scene` to `t_end` (default: its own run.t_end). Δt is the scene's
     fixed run.dt, or §7's for head-on impacts at dem.impact_speed of its smallest particles,
     which is the Δt a run starts from (a bed at rest)."""
+    import numpy as np
+
     from jaxbed import dem, particles
 
     t_end = scene.run.t_end if t_end is None else t_end
     n = scene.particles.count if scene.particles else 0
     d_min = scene.particles.min_diameter if scene.particles else particles.DIAMETER_RANGE[0]
     dt = scene.run.dt or float(dem.impact_timestep(scene.dem, scene.material, 0.5 * d_min,
-                                                   scene.dem.impact_speed, scene.wall_material))
+                                                   scene.dem.impact_speed, scene.wall_material,
+                                                   xp=np))
     steps = t_end / dt
     cells, gas_steps = (0, 0.0) if scene.gas is None else (
         scene.gas.shape[0] * scene.gas.shape[1] * scene.gas.shape[2], t_end / scene.gas.dt)

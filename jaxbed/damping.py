@@ -60,10 +60,11 @@ def _table():
     return np.asarray(data["restitution"]), np.asarray(data["alpha"])
 
 
-def alpha_from_restitution(restitution):
-    """α(e) for e in [MIN_RESTITUTION, 1] (jit, vmap and grad safe; e outside is clipped)."""
+def alpha_from_restitution(restitution, xp=jnp):
+    """α(e) for e in [MIN_RESTITUTION, 1] (jit, vmap and grad safe; e outside is clipped);
+    `xp` = numpy evaluates it on the host, compiling nothing."""
     e_grid, a_grid = _table()
-    return jnp.interp(restitution, jnp.asarray(e_grid), jnp.asarray(a_grid))
+    return xp.interp(restitution, xp.asarray(e_grid), xp.asarray(a_grid))
 
 
 def restitution_from_alpha(alpha):

@@ -532,15 +532,16 @@ def stable_timestep(config: DEMConfig, state: ParticleState, material: Material,
 
 
 def impact_timestep(config: DEMConfig, material: Material, r_min, speed,
-                    wall_material: Material | None = None):
+                    wall_material: Material | None = None, xp=jnp):
     """Δt of §7 for head-on impacts at `speed` (m/s) of spheres of radius `r_min` (m), with each
-    other and, with walls, with a wall: the shortest T(δ_max)/N_c (s)."""
-    impacts = [materials.pair_constants(material, r_min, r_min)]
+    other and, with walls, with a wall: the shortest T(δ_max)/N_c (s). `xp` = numpy computes
+    it on the host, compiling nothing (a run's plan, `jaxbed.cost`)."""
+    impacts = [materials.pair_constants(material, r_min, r_min, xp=xp)]
     if config.walls:
-        impacts.append(materials.wall_constants(material, r_min, wall_material))
-    dt = jnp.inf
+        impacts.append(materials.wall_constants(material, r_min, wall_material, xp=xp))
+    dt = xp.inf
     for k in impacts:
         f_adh = config.model.adhesion_model.pull_off_force(k)
-        dt = jnp.minimum(dt, timestep.collision_timestep(speed, k, f_adh,
-                                                         config.steps_per_period))
+        dt = xp.minimum(dt, timestep.collision_timestep(speed, k, f_adh,
+                                                        config.steps_per_period, xp))
     return dt

@@ -77,11 +77,12 @@ class Material:
     def replace(self, **changes) -> "Material":
         return dataclasses.replace(self, **changes)
 
-    def damping_constant(self):
-        """Tsuji damping constant α (§3): the explicit `alpha`, else α(restitution)."""
+    def damping_constant(self, xp=jnp):
+        """Tsuji damping constant α (§3): the explicit `alpha`, else α(restitution) (`xp` =
+        numpy: on the host)."""
         if self.alpha is not None:
             return self.alpha
-        return damping.alpha_from_restitution(self.restitution)
+        return damping.alpha_from_restitution(self.restitution, xp)
 
     @property
     def shear_modulus(self):
@@ -113,34 +114,38 @@ def _reduced_moduli(mat_i: Material, mat_j: Material):
     return e_eff, g_eff
 
 
-def _constants(mat_i: Material, mat_j: Material, r_eff, m_eff) -> PairConstants:
+def _constants(mat_i: Material, mat_j: Material, r_eff, m_eff, xp) -> PairConstants:
     e_eff, g_eff = _reduced_moduli(mat_i, mat_j)
     return PairConstants(
         r_eff=r_eff,
         m_eff=m_eff,
         e_eff=e_eff,
         g_eff=g_eff,
-        k_n=(4.0 / 3.0) * e_eff * jnp.sqrt(r_eff),
-        alpha=mat_i.damping_constant(),
+        k_n=(4.0 / 3.0) * e_eff * xp.sqrt(r_eff),
+        alpha=mat_i.damping_constant(xp),
         friction=mat_i.friction,
         work_of_adhesion=mat_i.work_of_adhesion,
         equilibrium_distance=mat_i.equilibrium_distance,
     )
 
 
-def pair_constants(material: Material, r_i, r_j, other: Material | None = None) -> PairConstants:
-    """Sphere–sphere constants (§2). Damping, friction and adhesion are taken from `material`."""
+def pair_constants(material: Material, r_i, r_j, other: Material | None = None,
+                   xp=jnp) -> PairConstants:
+    """Sphere–sphere constants (§2). Damping, friction and adhesion are taken from `material`;
+    `xp` = numpy computes them on the host (a plan's Δt, `jaxbed.cost`)."""
     other = material if other is None else other
     m_i, m_j = sphere_mass(material, r_i), sphere_mass(other, r_j)
-    return _constants(material, other, r_i * r_j / (r_i + r_j), m_i * m_j / (m_i + m_j))
+    return _constants(material, other, r_i * r_j / (r_i + r_j), m_i * m_j / (m_i + m_j), xp)
 
 
-def wall_constants(material: Material, r_i, wall: Material | None = None) -> PairConstants:
+def wall_constants(material: Material, r_i, wall: Material | None = None,
+                   xp=jnp) -> PairConstants:
     """Sphere–wall constants (§2): r* = r_i, m* = m_i, E* and G* of the sphere's and the wall's
     E and ν; the contact's damping, friction and adhesion (e, μ_f, Δγ, ε₀) are the wall's, the
-    properties of the sphere–wall contact (default: the particle's)."""
+    properties of the sphere–wall contact (default: the particle's); `xp` as in
+    `pair_constants`."""
     wall = material if wall is None else wall
-    return _constants(wall, material, r_i, sphere_mass(material, r_i))
+    return _constants(wall, material, r_i, sphere_mass(material, r_i), xp)
 
 
 def pull_off_force(c: PairConstants):

@@ -12,29 +12,48 @@ from jaxbed.materials import PairConstants
 DEFAULT_STEPS_PER_PERIOD = 50  # N_c of the bed (§7, the paper); two-body studies use more
 
 
-def contact_period(overlap, c: PairConstants):
-    """T = 2π √(m*/k_eq), k_eq = (4/5) K_n δ^{1/2}: the linear spring storing the same energy."""
-    return 2.0 * math.pi * jnp.sqrt(c.m_eff / (0.8 * c.k_n * jnp.sqrt(overlap)))
+NEWTON_STEPS = 40
+
+
+def contact_period(overlap, c: PairConstants, xp=jnp):
+    """T = 2π √(m*/k_eq), k_eq = (4/5) K_n δ^{1/2}: the linear spring storing the same energy
+    (`xp` = numpy: on the host)."""
+    return 2.0 * math.pi * xp.sqrt(c.m_eff / (0.8 * c.k_n * xp.sqrt(overlap)))
+
+
+def impact_overlap(speed, c: PairConstants, adhesion_force=0.0, xp=jnp):
+    """Largest overlap of a head-on impact at relative `speed` (m/s), damping neglected:
+    (2/5) K_n δ^{5/2} − F_adh δ = ½ m* v². Without adhesion δ = (15 m* v²/(16 E* √r*))^{2/5}.
+    By Newton's method from above; `xp` = numpy runs its steps on the host."""
+    if xp is jnp:
+        return _compiled_impact_overlap(speed, c, adhesion_force)
+    energy = 0.5 * c.m_eff * speed**2
+    d = _impact_guess(energy, c, adhesion_force)
+    for _ in range(NEWTON_STEPS):
+        d = _newton_step(d, energy, c, adhesion_force)
+    return d
+
+
+def _impact_guess(energy, c: PairConstants, adhesion_force):
+    elastic = (2.5 * energy / c.k_n) ** 0.4
+    well = (2.5 * adhesion_force / c.k_n) ** (2.0 / 3.0)  # (2/5)K δ^{3/2} = F_adh
+    return 2.0 * (elastic + well)  # f(guess) > 0; f is convex, so Newton descends to the root
+
+
+def _newton_step(d, energy, c: PairConstants, adhesion_force):
+    f = 0.4 * c.k_n * d**2.5 - adhesion_force * d - energy
+    return d - f / (c.k_n * d**1.5 - adhesion_force)
 
 
 @jax.jit  # compiled once: called eagerly, a fresh loop body would be traced every call
-def impact_overlap(speed, c: PairConstants, adhesion_force=0.0):
-    """Largest overlap of a head-on impact at relative `speed` (m/s), damping neglected:
-    (2/5) K_n δ^{5/2} − F_adh δ = ½ m* v². Without adhesion δ = (15 m* v²/(16 E* √r*))^{2/5}.
-    """
+def _compiled_impact_overlap(speed, c: PairConstants, adhesion_force):
     energy = 0.5 * c.m_eff * speed**2
-    elastic = (2.5 * energy / c.k_n) ** 0.4
-    well = (2.5 * adhesion_force / c.k_n) ** (2.0 / 3.0)  # (2/5)K δ^{3/2} = F_adh
-    guess = 2.0 * (elastic + well)  # f(guess) > 0; f is convex, so Newton descends to the root
-
-    def newton(_, d):
-        f = 0.4 * c.k_n * d**2.5 - adhesion_force * d - energy
-        return d - f / (c.k_n * d**1.5 - adhesion_force)
-
-    return jax.lax.fori_loop(0, 40, newton, guess)
+    return jax.lax.fori_loop(0, NEWTON_STEPS,
+                             lambda _, d: _newton_step(d, energy, c, adhesion_force),
+                             _impact_guess(energy, c, adhesion_force))
 
 
 def collision_timestep(speed, c: PairConstants, adhesion_force=0.0,
-                       steps_per_period=DEFAULT_STEPS_PER_PERIOD):
-    """Δt = T(δ_max)/N_c for a head-on impact at `speed` (s)."""
-    return contact_period(impact_overlap(speed, c, adhesion_force), c) / steps_per_period
+                       steps_per_period=DEFAULT_STEPS_PER_PERIOD, xp=jnp):
+    """Δt = T(δ_max)/N_c for a head-on impact at `speed` (s); `xp` as in `contact_period`."""
+    return contact_period(impact_overlap(speed, c, adhesion_force, xp), c, xp) / steps_per_period

@@ -43,3 +43,29 @@ def test_collision_timestep_resolves_the_impact_with_n_c_steps():
     delta = timestep.impact_overlap(speed, PAIR)
     assert float(timestep.collision_timestep(speed, PAIR, steps_per_period=n_c)) == pytest.approx(
         float(timestep.contact_period(delta, PAIR)) / n_c, rel=1e-14)
+
+
+@pytest.mark.parametrize("adhesion", ["constant", "jkr", "none"])
+def test_the_hosts_timestep_is_the_engines(adhesion):
+    """A run's plan (`jaxbed.cost`) takes §7's Δt on the host, in numpy, compiling nothing; it
+    is the Δt the engine computes in JAX, to the last bit, for pairs and walls, with a wall
+    material of its own, at every modulus."""
+    import dataclasses
+
+    import numpy as np
+
+    from jaxbed import dem
+    from jaxbed.contact import ContactModel
+
+    config = dem.DEMConfig(model=ContactModel(adhesion=adhesion))
+    wall = Material(youngs_modulus=1e9, restitution=0.6)
+    for e in (3.162e6, 3.162e8):
+        material = Material(youngs_modulus=e)
+        for speed, other in ((0.01, None), (1.0, wall)):
+            host = dem.impact_timestep(config, material, 23.8e-6, speed, other, xp=np)
+            engine = dem.impact_timestep(config, material, 23.8e-6, speed, other)
+            assert isinstance(host, np.floating)
+            assert float(host) == float(engine)
+    no_walls = dataclasses.replace(config, walls=False)
+    assert float(dem.impact_timestep(no_walls, Material(), 30e-6, 1.0, xp=np)) == float(
+        dem.impact_timestep(no_walls, Material(), 30e-6, 1.0))
