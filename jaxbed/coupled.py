@@ -89,10 +89,12 @@ class GasReport(NamedTuple):
     inlet_velocity: Any  # mean superficial inlet velocity over the gas steps (m/s)
 
 
-def _make_stages(config: dem.DEMConfig, gas: GasConfig, particle_steps):
+def make_stages(config: dem.DEMConfig, gas: GasConfig, particle_steps):
     """stages(state, gas_state, material, wall_material, n_sub, inlet_velocity) -> (state,
     gas_state, GasInfo, pressure drop, particle info): stages 1–3 above, the particles advanced
-    by `particle_steps(state, material, wall_material, n_sub, external)`."""
+    by `particle_steps(state, material, wall_material, n_sub, external)`. The one place that
+    orders a coupled step's stages: the steps below, and the failure path's replay
+    (`Engine.coupled_probe`), are made from it."""
     check_domain(config, gas)
     update = make_gas_update(gas)
 
@@ -130,7 +132,7 @@ def make_coupled_step(config: dem.DEMConfig, gas: GasConfig, fns, n_sub: int,
         state = jax.lax.scan(lambda s, _: (one_block(s), None), state, None, length=blocks)[0]
         return (steps(state, rest) if rest else state), None
 
-    stages = _make_stages(config, gas, scanned)
+    stages = make_stages(config, gas, scanned)
 
     def step(state: dem.ParticleState, gas_state: GasState, material, wall_material=None,
              inlet_velocity=None):
@@ -188,7 +190,7 @@ def make_coupled_steps(config: dem.DEMConfig, gas: GasConfig, fns, member_axis: 
     differentiable form); `member_axis`: for a batch under `vmap` (`dem.make_refresh`).
     `near_only` (default): the contact law on the near slots only — a bed the gas blows is
     fluidized, and few of its slots touch (docs/facts.md 'Near slots')."""
-    stages = _make_stages(config, gas, dem.make_dem_steps(config, fns, member_axis, near_only))
+    stages = make_stages(config, gas, dem.make_dem_steps(config, fns, member_axis, near_only))
 
     def steps(state: dem.ParticleState, gas_state: GasState, material, wall_material, n,
               inlet_velocity=None):

@@ -54,7 +54,9 @@ class Engine:
     # every member rebuilds its lists when any needs to (`dem.make_refresh`)
     gas_update: Callable | None  # (gas_state, bodies, inlet_velocity=None) -> (gas_state,
     # ExternalForce, GasInfo)
-    probe: Callable  # (particles, Materials, n, length, external) -> per-step trace (failures)
+    probe: Callable  # (particles, Materials, n, length, external) -> (particles, per-step trace)
+    coupled_probe: Callable | None  # (State, Materials, length) -> (State, trace): one gas step,
+    # its `length` particle sub-steps probed (the failure path, `jaxbed.guard.locate`)
     prime: Callable  # (particles, Materials) -> particles with forces at their positions
     timestep: Callable  # (particles, Materials) -> Δt of §7
     measure: Callable  # (particles, Materials) -> dict of scalars (the series)
@@ -116,9 +118,12 @@ def _build(config: DEMConfig, fns, gas: GasConfig | None) -> Engine:
     gas_update = None if gas is None else jax.jit(coupled.make_gas_update(gas))
     batched = jax.vmap(_make_chunk(config, fns, gas, MEMBER_AXIS), in_axes=(0, 0, None),
                        axis_name=MEMBER_AXIS)
+    probe = _make_probe(config, step)
     return Engine(
         config, fns, gas, step, jit(_make_chunk(config, fns, gas)), jit(batched), gas_update,
-        jit(_make_probe(config, step), static_argnames="length"),
+        jit(probe, static_argnames="length"),
+        None if gas is None else jit(_make_coupled_probe(config, gas, probe),
+                                     static_argnames="length"),
         jit(_on_particles(dem.make_prime(config))),
         jax.jit(_on_particles(lambda s, m, w: dem.stable_timestep(config, s, m, w))),
         jax.jit(_on_particles(lambda s, m, w: dem.measurements(config, s, m, w))),
@@ -127,9 +132,9 @@ def _build(config: DEMConfig, fns, gas: GasConfig | None) -> Engine:
 
 
 def _make_probe(config: DEMConfig, step):
-    """probe(particles, Materials, n, length, external=None): the chunk's particle steps rerun
-    one by one, recording per step the worst contact and any non-finite or escaped particle
-    (the failure path only, `jaxbed.guard.locate`)."""
+    """probe(particles, Materials, n, length, external=None) -> (particles, trace): the chunk's
+    particle steps rerun one by one, recording per step the worst contact and any non-finite or
+    escaped particle (the failure path only, `jaxbed.guard.locate`)."""
 
     def worst(state: ParticleState, m: Materials):
         c = dem.contacts(config, state, m.particle, m.wall)
@@ -157,10 +162,25 @@ def _make_probe(config: DEMConfig, step):
                                outside_particle=jnp.argmax(out),
                                outside_position=b.position[jnp.argmax(out)], **worst(state, m))
 
-        return jax.lax.scan(body, state, jnp.arange(length))[1]
+        return jax.lax.scan(body, state, jnp.arange(length))
 
     return probe
 
 
-__all__ = ["CPU_COMPILER_OPTIONS", "Engine", "Materials", "Report", "State", "check_inlet_velocity",
-           "engine", "jit"]
+def _make_coupled_probe(config: DEMConfig, gas: GasConfig, probe):
+    """coupled_probe(State, Materials, length) -> (State, trace): one coupled step, its stages in
+    `coupled.make_stages`' order, the `length` particle sub-steps run by `probe`."""
+
+    def coupled_probe(state: State, m: Materials, length):
+        def particle_steps(particles, material, wall_material, n, external):
+            return probe(particles, Materials(material, wall_material), n, length, external)
+
+        stages = coupled.make_stages(config, gas, particle_steps)
+        particles, gas_state, _, _, trace = stages(state.particles, state.gas, m.particle, m.wall,
+                                                    length, m.inlet_velocity)
+        return State(particles, gas_state), trace
+
+    return coupled_probe
+
+
+__all__ = ["CPU_COMPILER_OPTIONS", "Engine", "Report", "engine", "jit"]

@@ -123,17 +123,16 @@ def combine(verdicts) -> Batch:
 def locate(engine: Engine, start: State, materials: Materials, n: int):
     """Replay the chunk of `n` steps (gas steps with a gas) from `start`; return the error of its
     first failing particle step, or None."""
+    dt = float(start.particles.dt)
     if engine.gas is None:
-        return _locate_particles(engine, start.particles, materials, n)
-    state = start
-    n_sub = coupled.sub_steps(engine.gas, float(start.particles.dt))
-    for _ in range(n):
-        _, external, _ = engine.gas_update(state.gas, state.particles.bodies,
-                                           materials.inlet_velocity)
-        error = _locate_particles(engine, state.particles, materials, n_sub, external)
+        _, trace = engine.probe(start.particles, materials, n, length=n)
+        return _error(engine.config, jax.device_get(trace), n, dt)
+    state, n_sub = start, coupled.sub_steps(engine.gas, dt)
+    for _ in range(n):  # the engine replays each coupled step in its own order of stages
+        state, trace = engine.coupled_probe(state, materials, length=n_sub)
+        error = _error(engine.config, jax.device_get(trace), n_sub, dt)
         if error is not None:
             return error
-        state, _ = engine.chunk(state, materials, 1)
     return None
 
 
@@ -154,9 +153,8 @@ def _first_failure(config, trace, n: int, dt: float):
     return what, first[what]
 
 
-def _locate_particles(engine: Engine, start, materials: Materials, n: int, external=None):
-    trace = jax.device_get(engine.probe(start, materials, n, length=n, external=external))
-    config, dt = engine.config, float(start.dt)
+def _error(config, trace, n: int, dt: float):
+    """The located error of the first failing step of a probe's `trace` of `n` steps, or None."""
     what, k = _first_failure(config, trace, n, dt)
     if what is None:
         return None

@@ -137,6 +137,28 @@ def test_a_coupled_run_restarts_bit_identically(bed):
                                                            + 4 * model.gas.dt)
 
 
+def test_a_failing_coupled_step_is_located_at_its_particle_sub_step(bed):
+    """The top particle thrown at the lid, to reach it half-way through a chunk's second gas
+    step and go too deep into these soft walls within the third: the replay of the chunk's
+    coupled steps (`Engine.coupled_probe`, the stages in `coupled.make_stages`' order) passes
+    the first and names the particle, the wall and a sub-step after it."""
+    from jaxbed.guard import StabilityError
+
+    model, state = _restarted(bed)
+    n_sub = coupled.sub_steps(model.gas, float(state.particles.dt))
+    b = state.particles.bodies
+    top = int(jnp.argmax(b.position[:, 2]))
+    speed = (SCENE.dem.box[2] - float(b.position[top, 2])) / (1.5 * model.gas.dt)
+    thrown = state._replace(particles=state.particles._replace(
+        bodies=b._replace(velocity=b.velocity.at[top].set(jnp.array([0.0, 0.0, speed])))))
+    start = int(thrown.particles.step)
+    with pytest.raises(StabilityError, match=f"particle {top} and wall 3: the particles "
+                                             "interpenetrate") as caught:
+        run(model, thrown, n_steps=3, chunk_steps=3, progress=False)
+    step = int(str(caught.value).split("step ")[1].split()[0])
+    assert start + n_sub < step <= start + 3 * n_sub
+
+
 def test_bad_coupled_set_ups_are_refused_and_a_failing_gas_solve_stops_the_run(bed):
     model, state = _restarted(bed)
     with pytest.raises(ValueError, match="must be the same"):
