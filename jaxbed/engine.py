@@ -9,11 +9,10 @@ which of the two a model needs, so a scene without gas never compiles a gas term
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, NamedTuple
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from jaxbed import coupled, dem, neighbors
 from jaxbed.dem import DEMConfig, ParticleState

@@ -2,7 +2,6 @@
 end the chunk under way, write its checkpoint and close the record, a second signal aborts at
 once, and the run resumed from what is left equals a run that was never stopped."""
 
-import dataclasses
 import os
 import shutil
 import signal
