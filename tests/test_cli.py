@@ -143,6 +143,23 @@ def test_cli_lists_the_builtin_studies(capsys):
     assert "pressure_ramp_narrow_slow: 1 member of bubbling" in out
 
 
+def test_listing_scenes_and_studies_compiles_nothing():
+    """`jaxbed scenes` and `jaxbed studies` check every scene and plan its Δt and cost on the
+    host: no XLA compilation (counted through `jax.monitoring`, in a fresh process)."""
+    program = (
+        "import jax.monitoring, sys\n"
+        "compiled = []\n"
+        "jax.monitoring.register_event_duration_secs_listener(\n"
+        "    lambda name, secs, **kw: compiled.append(name) if 'backend_compile' in name else None)\n"
+        "from jaxbed import cli\n"
+        "assert cli.main(['scenes']) == 0 and cli.main(['studies']) == 0\n"
+        "print('COMPILED', len(compiled))\n")
+    done = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True,
+                          cwd=Path(__file__).resolve().parents[1], timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "COMPILED 0" in done.stdout, done.stdout[-500:]
+
+
 @pytest.mark.parametrize("where", ["before", "after"])
 def test_debug_goes_before_or_after_the_subcommand(where):
     argv = ["run", "--set", "gas.inlet.velocity=1e9"]
