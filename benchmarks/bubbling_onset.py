@@ -52,13 +52,13 @@ def abrahamsen_geldart_u_mb(d_p: float, fines: float = 0.0, rho_g: float = GAS_D
 
 def _members():
     """(study, member, fields path, plan entry) of every exported ramp member."""
-    import json
+    from jaxbed.study import read_plan
 
     for study in STUDIES:
         folder = common.RESULTS_DIR / "studies" / study
-        if not (folder / "study.json").exists():
+        if not folder.is_dir():
             continue
-        plan = json.loads((folder / "study.json").read_text())
+        plan = read_plan(folder)
         for member in plan["members"]:
             path = folder / f"{member['name']}_fields.npz"
             if path.exists():

@@ -14,12 +14,11 @@ Usage, from the repository root:
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 
 from benchmarks import common
 from jaxbed import report
+from jaxbed.study import read_plan
 
 NAME = "reduced_stiffness_bed"
 MEMBERS = (("stiff target, 3.16e8 Pa", "elastic_modulus_narrow", "elastic_modulus_narrow-00"),
@@ -33,7 +32,7 @@ def main() -> None:
     rows, pdfs = [], {}
     for label, study, member in MEMBERS:
         folder = common.RESULTS_DIR / "studies" / study
-        plan = json.loads((folder / "study.json").read_text())
+        plan = read_plan(folder)
         path = folder / f"{member}_fields.npz"
         m = report.measure_fields(path, plan["average_from"])
         with np.load(path) as f:

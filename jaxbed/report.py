@@ -94,12 +94,14 @@ def measure_fields(fields: str | os.PathLike, average_from: float = 0.0,
 
 def export_study(out_dir: str | os.PathLike, to: str | os.PathLike) -> list[Path]:
     """A study folder without its records: `to/study.json` (the plan) and
-    `to/<member>_fields.npz` (`jaxbed.fields.export_fields`) of every member with a recorded chunk, a few
-    hundred kB each, which `study_report(to)` measures as it would the records. Refuses a
-    `to` that holds another study's plan."""
+    `to/<member>_fields.npz` (`jaxbed.fields.export_fields`) of every member with a recorded
+    chunk, a few hundred kB each, which `study_report(to)` measures as it would the records.
+    Once the report is written, `report.json` holds the plan too, so a kept folder needs no
+    `study.json` (`jaxbed.study.read_plan`). Refuses a `to` that holds another study's plan."""
     out_dir, to = Path(out_dir), Path(to)
     plan = read_plan(out_dir)
-    if (to / "study.json").exists() and read_plan(to) != plan:
+    held = any((to / name).exists() for name in ("study.json", "report.json"))
+    if held and read_plan(to) != plan:
         raise ValueError(f"{to}: holds the plan of another study (or other values) than {out_dir}")
     to.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(out_dir / "study.json", to / "study.json")

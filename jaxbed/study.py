@@ -397,8 +397,12 @@ def _first_difference(held, wanted, key: str = ""):
 
 
 def read_plan(out_dir: str | Path) -> dict:
-    """The plan `run_study` wrote into `out_dir` (the study and its members' settings)."""
-    path = Path(out_dir) / "study.json"
-    if not path.is_file():
-        raise FileNotFoundError(f"{out_dir}: no study.json (not a folder of `jaxbed study run`)")
-    return json.loads(path.read_text())
+    """The plan `run_study` wrote into `out_dir` (the study and its members' settings), or, in a
+    kept folder of exported fields without it, the plan its report holds (`report.json`'s
+    "study", `jaxbed.report.study_report`)."""
+    path, report = Path(out_dir) / "study.json", Path(out_dir) / "report.json"
+    if path.is_file():
+        return json.loads(path.read_text())
+    if report.is_file() and "study" in (kept := json.loads(report.read_text())):
+        return kept["study"]
+    raise FileNotFoundError(f"{out_dir}: no study.json (not a folder of `jaxbed study run`)")

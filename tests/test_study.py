@@ -283,6 +283,9 @@ def test_an_exported_study_reports_as_its_records_do(ran, tmp_path):
         full = report.measure(folder / f"tiny-0{k}" / f"tiny-0{k}.h5", study.average_from)
         np.testing.assert_equal(row["measures"], json.loads(json.dumps(full)))
     assert "force_ratio_pdf" in rows[0]["measures"]
+    (tmp_path / "kept" / "study.json").unlink()  # kept with its report alone: the plan is there
+    report.study_report(tmp_path / "kept")
+    assert json.loads((tmp_path / "kept" / "report.json").read_text())["members"] == rows
     plan = json.loads((folder / "study.json").read_text())
     plan["t_end"] *= 2
     (folder / "study.json").write_text(json.dumps(plan))
