@@ -210,9 +210,11 @@ def _scene(args):
 
 
 def summary(scene, t_end: float | None = None) -> str:
-    """What a run of `scene` (to `t_end`, default its own) will do, and about how long it takes
-    on this machine (`jaxbed.cost`)."""
+    """What a run of `scene` (to `t_end`, default its own) will do — its switches, the skins of
+    its pair slots and of their candidates — and about how long it takes on this machine
+    (`jaxbed.cost`)."""
     from jaxbed import cost
+    from jaxbed.neighbors import candidate_skin
 
     t_end = scene.run.t_end if t_end is None else t_end
     n = scene.particles.count if scene.particles else None
@@ -223,7 +225,9 @@ def summary(scene, t_end: float | None = None) -> str:
     model = scene.dem.model
     switches = ", ".join([f"adhesion {model.adhesion}", "friction" if model.friction else
                           "no friction", "walls" if scene.dem.walls else "no walls",
-                          f"g = {scene.dem.gravity:g} m/s²"])
+                          f"g = {scene.dem.gravity:g} m/s²",
+                          f"skins {scene.dem.skin * 1e6:.3g} / "
+                          f"{candidate_skin(scene.dem.skin, scene.dem.list_skin) * 1e6:.3g} µm"])
     return (f"{n if n is not None else 'the'} particles"
             f"{' of ' + scene.initial if scene.initial else ''}, box {box} mm, {gas}; "
             f"{switches}; t_end = {t_end:g} s at Δt ≈ {plan.dt:.3g} s (≈ {plan.steps:.3g} "
