@@ -17,18 +17,24 @@ from jaxbed.materials import Material
 SPEED = 0.1  # m/s, the normal impact speed
 
 
+def _wall_contact(material: Material, radius: float, speed: float):
+    """(K_n, m*, G*, α, μ, r*, I, t_c) of the sphere–wall contact, as floats; t_c is the Hertz
+    contact time at `speed`."""
+    c = materials.wall_constants(material, radius)
+    k, m, g, a, mu, r = (float(x) for x in (c.k_n, c.m_eff, c.g_eff, c.alpha, c.friction,
+                                             c.r_eff))
+    return k, m, g, a, mu, r, 0.4 * m * r * r, 2.87 * (m * m / (k * k * speed)) ** 0.2
+
+
 def wall_impact(material: Material, radius: float, theta: float, steps_per_contact: int,
                 speed: float = SPEED) -> tuple[float, float]:
     """(e_t, |ω| r / v_t,in): the rebound's tangential velocity of the centre and its spin times
     the radius, both over the incoming tangential velocity, of a sphere of `radius` hitting a
     wall of its own material at `speed` and `theta` from the normal, without spin."""
-    c = materials.wall_constants(material, radius)
-    k, m, g, a, mu, r = (float(x) for x in (c.k_n, c.m_eff, c.g_eff, c.alpha, c.friction,
-                                             c.r_eff))
-    inertia = 0.4 * m * r * r
+    k, m, g, a, mu, r, inertia, t_c = _wall_contact(material, radius, speed)
     v_in = speed * math.tan(theta)
     vn, vt, w, delta, xi = speed, v_in, 0.0, 0.0, 0.0
-    dt = 2.87 * (m * m / (k * k * speed)) ** 0.2 / steps_per_contact  # t_c / steps
+    dt = t_c / steps_per_contact
     while True:
         fn = ft = 0.0
         if delta > 0:
@@ -60,12 +66,8 @@ def event_located_wall_impact(material: Material, radius: float, theta: float,
     The contact ends where δ returns to zero."""
     from scipy.integrate import solve_ivp
 
-    c = materials.wall_constants(material, radius)
-    k, m, g, a, mu, r = (float(x) for x in (c.k_n, c.m_eff, c.g_eff, c.alpha, c.friction,
-                                             c.r_eff))
-    inertia = 0.4 * m * r * r
+    k, m, g, a, mu, r, inertia, t_c = _wall_contact(material, radius, speed)
     v_in = speed * math.tan(theta)
-    t_c = 2.87 * (m * m / (k * k * speed)) ** 0.2
     max_step = t_c / 2000  # short enough that no step holds two crossings of an event
 
     def forces(y, sigma):

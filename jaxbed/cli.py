@@ -133,8 +133,6 @@ def _calibrate_parser(commands) -> None:
                       help="also write the result as JSON to FILE")
 
 
-
-
 def _settings_argument(parser, help: str) -> None:
     """--set KEY=VALUE (repeatable), read into `settings` (`_scene`)."""
     parser.add_argument("--set", type=_setting, action="append", default=[], metavar="KEY=VALUE",

@@ -33,7 +33,7 @@ def record_fields(record: str | os.PathLike, frames: int | None = None,
     it when the record was resumed from a restart (`<run>_earlier.npz` beside it,
     `jaxbed.restart`)."""
     fields = _fields(record, frames, samples)
-    earlier = Path(record).with_name(Path(record).stem + EARLIER)
+    earlier = earlier_path(record)
     if earlier.exists():
         with np.load(earlier) as data:
             first = dict(data)
@@ -42,6 +42,11 @@ def record_fields(record: str | os.PathLike, frames: int | None = None,
         missing = "chunk" if "time" not in io.read_series(record) else "frame"
         raise ValueError(f"{record}: no {missing} recorded yet")
     return fields
+
+
+def earlier_path(record: str | os.PathLike) -> Path:
+    """Where the fields of the run before a record's (resumed from a compact restart) lie."""
+    return Path(record).with_name(Path(record).stem + EARLIER)
 
 
 def _joined(first: dict, then: dict) -> dict:
@@ -80,15 +85,16 @@ def _fields(record: str | os.PathLike, n_frames: int | None, n_samples: int | No
         out["force_ratio_samples"] = np.array([r.size for r in ratios])
     if "pressure_drop" in series:
         out.update(pressure_drop=series["pressure_drop"], inlet_velocity=series["inlet_velocity"],
-                   weight_per_area=_weight_per_area(meta, frames[0]["radius"]),
+                   weight_per_area=weight_per_area(meta, frames[0]["radius"]),
                    gas_fraction=np.stack([f["grid"]["gas_fraction"] for f in frames]),
                    cell_size=float(np.atleast_1d(frames[0]["grid"]["spacing"])[0]),
                    periodic_x=bool(meta["gas"].get("periodic_x")))
     return out
 
 
-def _weight_per_area(config: dict, radius) -> float:
-    """The bed's weight per cross-section (Pa) of a record's scene and particle radii."""
+def weight_per_area(config: dict, radius) -> float:
+    """The bed's weight per cross-section (Pa) of a record's scene (`config`, its metadata) and
+    particle radii."""
     masses = config["material"]["density"] * 4.0 / 3.0 * np.pi * np.asarray(radius) ** 3
     box = [config["box"][a] for a in ("lx", "ly", "lz")]
     return bed_weight_per_area(masses, box, config["dem"]["gravity"])

@@ -166,8 +166,8 @@ def state_like(n: int, capacities: neighbors.Capacities) -> ParticleState:
     on lists of these buffers: the fresh state's layout (`jax.eval_shape`), e.g. the `like` of
     `jaxbed.io.load_checkpoint`; `neighbors.capacities_of(...)` gives a state's buffers."""
     def fresh():
-        zeros = jnp.zeros((n, 3))
-        return _fresh_particles(neighbors.Neighbors.empty(n, capacities), zeros, jnp.ones(n),
+        zeros = np.zeros((n, 3))
+        return _fresh_particles(neighbors.Neighbors.empty(n, capacities), zeros, np.ones(n),
                                 zeros, zeros, Material(), 1.0)
 
     return jax.eval_shape(fresh)

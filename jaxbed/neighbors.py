@@ -157,17 +157,21 @@ class Neighbors(NamedTuple):
     cell_capacity: Any  # int32, jax-md's cell-list capacity (kept so a restart rebuilds alike)
 
     @classmethod
-    def empty(cls, n: int, capacities: Capacities) -> "Neighbors":
-        """Lists of these buffers for `n` particles, every slot zero: their layout (shapes and
-        dtypes), e.g. for `jax.eval_shape`."""
-        def index(*shape):
-            return jnp.zeros(shape, jnp.int32)
+    def empty(cls, n: int, capacities: Capacities, position=None) -> "Neighbors":
+        """Lists of these buffers for `n` particles with no slot filled (padding: particle N,
+        partner slot 2P), built at `position` (default the origin), as host arrays, which
+        compile nothing: what `allocate_as` rebuilds, and the lists' layout in a state
+        (`model.state_like`)."""
+        def filled(size):
+            return np.full((size,), n, np.int32)
 
         p, w, c = capacities.pairs, capacities.walls, capacities.candidates
-        positions = jnp.zeros((n, 3))
-        return cls(index(p), index(p), index(w), index(w), index(n, capacities.partners),
-                   positions, index(c), index(c), positions, jnp.zeros((), jnp.uint8), index(),
-                   index(), index())
+        position = np.zeros((n, 3)) if position is None else position
+        zero = np.zeros((), np.int32)
+        return cls(filled(p), filled(p), filled(w), np.zeros((w,), np.int32),
+                   np.full((n, capacities.partners), 2 * p, np.int32), position, filled(c),
+                   filled(c), position, np.zeros((), np.uint8), zero, zero,
+                   np.asarray(capacities.cells, np.int32))
 
 
 def partner_table(i, j, n: int, width: int):
@@ -311,8 +315,8 @@ def _jax_md_lists(box: tuple, cutoff: float, all_pairs: bool):
 def _close_pairs(spec: NeighborSpec, position, radius, receiver, sender, margin=None):
     """Of jax-md's candidates, those closer than r_i + r_j + reach + margin (default: skin)."""
     margin = spec.skin if margin is None else margin
-    return (receiver < position.shape[0]) & space.closer_than(spec.box, position, radius, receiver,
-                                                        sender, spec.reach + margin)
+    return (receiver < position.shape[0]) & space.closer_than(
+        spec.box, position, radius, receiver, sender, spec.reach + margin)
 
 
 _compiled_close_pairs = jax.jit(_close_pairs, static_argnums=0)  # host-side measurements
@@ -544,18 +548,11 @@ def allocate_as(spec: NeighborSpec, position, radius, capacities: Capacities,
     n = int(position.shape[0])
     fns = neighbor_functions(spec, position, template)
 
-    def filled(size):  # host arrays: an empty list compiles nothing
-        return np.full((size,), n, np.int32)
-
-    zero = np.zeros((), np.int32)
     position = space.wrap_x(np.asarray(position, dtype=float), spec.box, np)
-    empty = Neighbors(filled(caps.pairs), filled(caps.pairs), filled(caps.walls),
-                      np.zeros((caps.walls,), np.int32),
-                      np.full((n, caps.partners), 2 * caps.pairs, np.int32), position,
-                      filled(caps.candidates), filled(caps.candidates), position,
-                      np.zeros((), np.uint8), zero, zero, np.asarray(caps.cells, np.int32))
+    empty = Neighbors.empty(n, caps, position)
     nb = jax.jit(fns.rebuild)(empty, position, np.asarray(radius, dtype=float))
-    return fns, nb._replace(rebuilds=jnp.asarray(zero), cell_list_builds=jnp.asarray(zero))
+    return fns, nb._replace(rebuilds=jnp.asarray(empty.rebuilds),
+                            cell_list_builds=jnp.asarray(empty.cell_list_builds))
 
 
 def restored_lists(fns: NeighborFns, nb: Neighbors, radius, pairs, walls, reference,

@@ -11,7 +11,8 @@ from matplotlib.collections import EllipseCollection
 from matplotlib.figure import Figure
 
 from jaxbed import io
-from jaxbed.analysis import FluidizationFit, bed_weight_per_area, coordination_pdf
+from jaxbed.analysis import FluidizationFit, coordination_pdf
+from jaxbed.fields import weight_per_area
 
 
 def _save(fig: Figure, path: Path) -> Path:
@@ -199,10 +200,8 @@ def _pressure_plot(series, last: dict, config: dict, path: Path, scene: str) -> 
         return plot_pressure_drop(u, dp, None, path, f"{scene}: ΔP against the inlet velocity")
     weight = None
     if "radius" in last and {"box", "material", "dem"} <= set(config):  # a scene's record
-        box, gravity = config["box"], config["dem"]["gravity"]
-        mass = config["material"]["density"] * 4.0 / 3.0 * np.pi * last["radius"] ** 3
-        if gravity > 0:
-            weight = bed_weight_per_area(mass, (box["lx"], box["ly"], box["lz"]), gravity)
+        if config["dem"]["gravity"] > 0:
+            weight = weight_per_area(config, last["radius"])
     return plot_pressure_history(series["time"], dp, weight, path,
                                  f"{scene}: U = {u[0] * 1e3:.3g} mm/s")
 

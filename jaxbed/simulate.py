@@ -99,7 +99,7 @@ def run_scene(scene: Scene, out_dir, t_end: float | None = None, progress: bool 
     chunks since). With `restarts` (a folder), `resume` goes on from
     `restarts/<name>.restart.npz` (`jaxbed.restart`) where that is later than the newest
     checkpoint or there is none: a new record from its time on, the measurement fields before
-    it beside the record (`fields.EARLIER`), so `fields.record_fields` reads the whole run.
+    it beside the record (`fields.earlier_path`), so `fields.record_fields` reads the whole run.
     `resume` without either starts the run from its beginning; `resume` with a `t_end` other
     than the run's extends it (a finished one too) or ends it sooner. An existing record is
     refused unless `resume` or `overwrite`. SIGINT or SIGTERM stop the run after the chunk
@@ -176,7 +176,7 @@ def new_record(scene: Scene, out_dir: Path) -> io.Recorder:
     out_dir.mkdir(parents=True, exist_ok=True)
     for stale in Checkpoints.paths(out_dir, scene.name):
         stale.unlink()
-    _earlier_path(scene.record_path(out_dir)).unlink(missing_ok=True)
+    fields.earlier_path(scene.record_path(out_dir)).unlink(missing_ok=True)
     return io.Recorder(scene.record_path(out_dir), scene.name, {"config": scene.as_dict()},
                        overwrite=True)
 
@@ -187,10 +187,6 @@ def run_plan(scene: Scene, model: Model, state, t_end: float | None) -> dict:
     interval = model.gas.dt if model.gas is not None else float(state.particles.dt)
     return {"scene": _plain(scene.as_dict()), "t_end": t_end or scene.run.t_end,
             "chunk_steps": max(1, math.ceil(scene.run.frame_interval / interval - 1e-9))}
-
-
-def _earlier_path(record: Path) -> Path:
-    return record.with_name(record.stem + fields.EARLIER)
 
 
 def _restart_after(scene: Scene, folder, latest) -> restart.Restart | None:
@@ -216,7 +212,7 @@ def _from_restart(scene: Scene, packed: restart.Restart, out_dir: Path):
                          "or remove it")
     model, state = restart.restore(packed, scene)
     if packed.fields:
-        np.savez_compressed(_earlier_path(scene.record_path(out_dir)), **packed.fields)
+        np.savez_compressed(fields.earlier_path(scene.record_path(out_dir)), **packed.fields)
     return model, state, Counters(**packed.meta["counters"]), plan
 
 

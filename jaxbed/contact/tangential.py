@@ -10,6 +10,7 @@ import jax.numpy as jnp
 from jaxbed.contact.vector import cross, dot, safe_divide, safe_norm
 from jaxbed.materials import PairConstants
 
+
 def rotate_spring(spring, old_normal, normal, spin_sum, dt):
     """Carry ξ with a rotating contact (§5 step 1, paper eqs. 11–14), keeping its length."""
     length = safe_norm(spring)

@@ -95,7 +95,6 @@ def beta(law: str, eps, slip, diameter, density, viscosity):
     return (1.0 - eps) * get(law)(eps, slip, diameter, density, viscosity)
 
 
-
 @functools.lru_cache(maxsize=256)  # a pure function of numbers: each scene's check asks again
 def terminal_velocity(diameter: float, particle_density: float, density: float, viscosity: float,
                       gravity: float, law=wen_yu) -> float:
