@@ -81,6 +81,7 @@ import jaxbed  # noqa: F401  (float64)
 from benchmarks.common import RESULTS_DIR, best_time, format_table, machine_info, write_results
 from benchmarks.lammps_peer import SKIN, TABLE1_BOX, run_lammps
 from jaxbed import assembly, dem, io, materials, neighbors, particles, space
+from jaxbed.config import candidate_skin
 from jaxbed.driver import run
 from jaxbed.engine import jit
 from jaxbed.state import Materials, State
@@ -514,7 +515,7 @@ def main(argv=None):
                                    lammps_repeats=args.lammps_repeats,
                                    ranks=None if args.no_lammps else args.ranks,
                                    skin=args.skin, capacity_factor=args.capacity_factor,
-                                   list_skin=neighbors.candidate_skin(args.skin),
+                                   list_skin=candidate_skin(args.skin),
                                    precisions=PRECISIONS, model="full",
                                    bed="packed and relaxed (see beds)"),
                   extra=dict(beds=beds, switches=switches, breakdown=parts, trace=trace,

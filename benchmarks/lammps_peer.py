@@ -65,7 +65,7 @@ if __package__ in (None, ""):  # run as a script: the repository root holds jaxb
 
 from jaxbed import materials, particles  # noqa: E402
 from jaxbed.materials import GRAVITY, Material  # noqa: E402
-from jaxbed.neighbors import DEFAULT_SKIN  # noqa: E402
+from jaxbed.config import DEFAULT_SKIN  # noqa: E402
 
 TABLE1_BOX = (0.36e-3, 3.6e-3, 9e-3)  # m, docs/model.md §1
 SKIN = DEFAULT_SKIN  # neighbour skin (m): that of jaxbed's pair slots

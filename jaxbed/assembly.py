@@ -12,8 +12,9 @@ import jax
 import jax.numpy as jnp
 
 from jaxbed import materials
-from jaxbed.contact import (ContactForces, ContactGeometry, ContactHistory, ContactModel,
-                            make_contact_force, pair_geometry, plane_geometry)
+from jaxbed.config import ContactModel
+from jaxbed.contact.law import (ContactForces, ContactGeometry, ContactHistory, make_contact_force,
+                                pair_geometry, plane_geometry)
 from jaxbed.contact.vector import cross
 from jaxbed.integrate import Bodies, predicted
 from jaxbed.materials import Material, PairConstants

@@ -212,7 +212,7 @@ def summary(scene, t_end: float | None = None) -> str:
     its pair slots and of their candidates — and about how long it takes on this machine
     (`jaxbed.cost`)."""
     from jaxbed import cost
-    from jaxbed.neighbors import candidate_skin
+    from jaxbed.config import candidate_skin
 
     t_end = scene.run.t_end if t_end is None else t_end
     n = scene.particles.count if scene.particles else None

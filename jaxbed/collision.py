@@ -20,7 +20,8 @@ import jax
 import jax.numpy as jnp
 
 from jaxbed import assembly, materials, timestep
-from jaxbed.contact import ContactHistory, ContactModel
+from jaxbed.config import ContactModel
+from jaxbed.contact.law import ContactHistory
 from jaxbed.integrate import Bodies, make_velocity_verlet
 from jaxbed.materials import Material
 

@@ -13,6 +13,8 @@ import dataclasses
 
 import numpy as np
 
+from jaxbed import config, timestep
+
 COMPILE_SECONDS = 12.0  # building the model and compiling its chunk (8-18 s for the scenes)
 # 350 ns per particle-step (benchmarks/dem_throughput.py: 280-410 ns in packed beds of 4400 to
 # 140 000 particles) above a fixed 150 µs per step (the demo's 300 particles take ≈ 250 µs a
@@ -35,14 +37,11 @@ def estimate(scene, t_end: float | None = None) -> Estimate:
     """The cost of running `scene` to `t_end` (default: its own run.t_end). Δt is the scene's
     fixed run.dt, or §7's for head-on impacts at dem.impact_speed of its smallest particles,
     which is the Δt a run starts from (a bed at rest)."""
-    from jaxbed import dem, particles  # JAX: imported only when a plan is made
-
     t_end = scene.run.t_end if t_end is None else t_end
     n = scene.particles.count if scene.particles else 0
-    d_min = scene.particles.min_diameter if scene.particles else particles.DIAMETER_RANGE[0]
-    dt = scene.run.dt or float(dem.impact_timestep(scene.dem, scene.material, 0.5 * d_min,
-                                                   scene.dem.impact_speed, scene.wall_material,
-                                                   xp=np))
+    d_min = scene.particles.min_diameter if scene.particles else config.DIAMETER_RANGE[0]
+    dt = scene.run.dt or float(timestep.impact_timestep(
+        scene.dem, scene.material, 0.5 * d_min, scene.dem.impact_speed, scene.wall_material, xp=np))
     steps = t_end / dt
     cells, gas_steps = (0, 0.0) if scene.gas is None else (
         scene.gas.shape[0] * scene.gas.shape[1] * scene.gas.shape[2], t_end / scene.gas.dt)

@@ -25,7 +25,9 @@ import jax
 import jax.numpy as jnp
 
 from jaxbed import dem
-from jaxbed.gas import GasConfig, GasState, coupling, grid, solver
+from jaxbed.config import DEMConfig, GasConfig
+from jaxbed.gas import coupling, grid, solver
+from jaxbed.gas.grid import GasState
 from jaxbed.integrate import Bodies
 
 
@@ -66,7 +68,7 @@ def sub_steps(gas: GasConfig, dt: float) -> int:
     return max(1, math.ceil(gas.dt / dt - 1e-9))
 
 
-def check_domain(config: dem.DEMConfig, gas: GasConfig) -> None:
+def check_domain(config: DEMConfig, gas: GasConfig) -> None:
     """The gas grid must tile the particles' box exactly, and the gas fall as the particles do
     (§1, §9)."""
     if not all(math.isclose(a, b, rel_tol=1e-9) for a, b in zip(config.box, gas.lengths)):
@@ -89,7 +91,7 @@ class GasReport(NamedTuple):
     inlet_velocity: Any  # mean superficial inlet velocity over the gas steps (m/s)
 
 
-def make_stages(config: dem.DEMConfig, gas: GasConfig, particle_steps):
+def make_stages(config: DEMConfig, gas: GasConfig, particle_steps):
     """stages(state, gas_state, material, wall_material, n_sub, inlet_velocity) -> (state,
     gas_state, GasInfo, pressure drop, particle info): stages 1–3 above, the particles advanced
     by `particle_steps(state, material, wall_material, n_sub, external)`. The one place that
@@ -108,7 +110,7 @@ def make_stages(config: dem.DEMConfig, gas: GasConfig, particle_steps):
     return stages
 
 
-def make_coupled_step(config: dem.DEMConfig, gas: GasConfig, fns, n_sub: int,
+def make_coupled_step(config: DEMConfig, gas: GasConfig, fns, n_sub: int,
                       block: int | None = None):
     """step(state, gas_state, material, wall_material=None, inlet_velocity=None) -> (state,
     gas_state, GasInfo): one gas step of Δt_f and `n_sub` DEM steps of `state.dt`
@@ -146,7 +148,7 @@ def make_coupled_step(config: dem.DEMConfig, gas: GasConfig, fns, n_sub: int,
 REMAT = ("none", "gas_step", "nested")
 
 
-def make_coupled_rollout(config: dem.DEMConfig, gas: GasConfig, fns, n_sub: int, n_gas: int,
+def make_coupled_rollout(config: DEMConfig, gas: GasConfig, fns, n_sub: int, n_gas: int,
                          remat: str = "nested"):
     """rollout(state, gas_state, material, wall_material=None, inlet_velocity=None) -> (state,
     gas_state, converged): `n_gas` gas steps of `make_coupled_step` (each with `n_sub` particle
@@ -182,7 +184,7 @@ def make_coupled_rollout(config: dem.DEMConfig, gas: GasConfig, fns, n_sub: int,
     return rollout
 
 
-def make_coupled_steps(config: dem.DEMConfig, gas: GasConfig, fns, member_axis: str | None = None,
+def make_coupled_steps(config: DEMConfig, gas: GasConfig, fns, member_axis: str | None = None,
                        near_only: bool = True):
     """steps(state, gas_state, material, wall_material, n, inlet_velocity=None) -> (state,
     gas_state, StepInfo, GasReport): `n` (traced) coupled steps, each with its Δt_f/Δt

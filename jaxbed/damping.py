@@ -14,7 +14,7 @@ from __future__ import annotations
 import functools
 import pathlib
 
-import jax.numpy as jnp
+from jaxbed.lazy import jnp
 import numpy as np
 
 MIN_RESTITUTION = 0.01

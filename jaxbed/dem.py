@@ -16,8 +16,6 @@ dynamic argument; without it the term is never traced.
 
 from __future__ import annotations
 
-import dataclasses
-import math
 from typing import Any, NamedTuple
 
 import jax
@@ -26,61 +24,11 @@ import numpy as np
 from jax.ops import segment_sum
 
 from jaxbed import assembly, materials, neighbors, space, timestep
-from jaxbed.contact import ContactHistory, ContactModel
+from jaxbed.config import DEMConfig
+from jaxbed.contact.law import ContactHistory
 from jaxbed.contact.normal import hertz_energy
 from jaxbed.integrate import Bodies, half_kick, kinetic_energy, make_velocity_verlet, predicted
-from jaxbed.materials import GRAVITY, Material
-
-
-@dataclasses.dataclass(frozen=True)
-class DEMConfig:
-    """Static description of a particle scene (hashable; SI units; defaults: docs/model.md §1, §7).
-
-    box: (Lx, Ly, Lz), periodic in x, walls at the y and z faces when `walls`.
-    gravity: g along −z (m/s²); 0 leaves the term out.
-    skin: that of the pair and wall slots the forces run over (m); list_skin: that of the
-    cell-list candidates they are rebuilt from (m, >= skin; None: max(skin, 10 µm)); see
-    `jaxbed.neighbors`. capacity_factor: list buffers hold occupancy × this (+ 2 √occupancy for
-    counts: `neighbors.headroom`).
-    steps_per_period: N_c of §7; impact_speed: the largest relative speed expected before
-    contacts exist (m/s; the paper's Δt corresponds to ≈ 10 m/s between mean-sized particles).
-    min_steps_per_period: a contact resolved by fewer steps per equivalent-spring period is
-    unstable: an error with a fixed Δt; the adaptive rule reruns the chunk with a smaller Δt
-    already below max(min_steps_per_period, N_c/2) (`jaxbed.run`).
-    max_overlap_ratio: δ/r* beyond which the run stops (interpenetration).
-    all_pairs: accept jax-md's all-pairs list when the box is too small for a cell list.
-    """
-
-    box: tuple = (0.36e-3, 3.6e-3, 9e-3)
-    model: ContactModel = ContactModel()
-    walls: bool = True
-    gravity: float = GRAVITY
-    skin: float = neighbors.DEFAULT_SKIN
-    list_skin: float | None = None
-    capacity_factor: float = 1.1
-    steps_per_period: int = timestep.DEFAULT_STEPS_PER_PERIOD
-    impact_speed: float = 1.0
-    min_steps_per_period: float = 10.0
-    max_overlap_ratio: float = 0.75
-    all_pairs: bool = False
-
-    def __post_init__(self):
-        box = tuple(float(x) for x in self.box)
-        if len(box) != 3 or not all(x > 0 and math.isfinite(x) for x in box):
-            raise ValueError(f"DEMConfig.box = {self.box!r}: three lengths > 0 (m)")
-        object.__setattr__(self, "box", box)
-        rules = {"gravity": (self.gravity >= 0, "must be >= 0 m/s² (it points along −z)"),
-                 "skin": (self.skin >= 0, "must be >= 0 m"),
-                 "capacity_factor": (self.capacity_factor >= 1, "must be >= 1"),
-                 "steps_per_period": (self.steps_per_period > 0, "must be > 0"),
-                 "impact_speed": (self.impact_speed > 0, "must be > 0 m/s"),
-                 "min_steps_per_period": (self.min_steps_per_period > 0, "must be > 0"),
-                 "max_overlap_ratio": (self.max_overlap_ratio > 0, "must be > 0")}
-        if self.list_skin is not None:
-            rules["list_skin"] = (self.list_skin >= self.skin, "must be >= skin")
-        for name, (ok, rule) in rules.items():
-            if not ok:
-                raise ValueError(f"DEMConfig.{name} = {getattr(self, name)!r}: {rule}")
+from jaxbed.materials import Material
 
 
 class ParticleState(NamedTuple):
@@ -527,21 +475,5 @@ def stable_timestep(config: DEMConfig, state: ParticleState, material: Material,
         t = timestep.contact_period(jnp.where(touching, overlap, 1.0), k)
         period = jnp.minimum(period, jnp.min(jnp.where(touching, t, jnp.inf), initial=jnp.inf))
     speed = jnp.maximum(config.impact_speed, 2.0 * jnp.sqrt(jnp.max(jnp.sum(b.velocity**2, -1))))
-    impacts = impact_timestep(config, material, jnp.min(b.radius), speed, wall_material)
+    impacts = timestep.impact_timestep(config, material, jnp.min(b.radius), speed, wall_material)
     return jnp.minimum(period / config.steps_per_period, impacts)
-
-
-def impact_timestep(config: DEMConfig, material: Material, r_min, speed,
-                    wall_material: Material | None = None, xp=jnp):
-    """Δt of §7 for head-on impacts at `speed` (m/s) of spheres of radius `r_min` (m), with each
-    other and, with walls, with a wall: the shortest T(δ_max)/N_c (s). `xp` = numpy computes
-    it on the host, compiling nothing (a run's plan, `jaxbed.cost`)."""
-    impacts = [materials.pair_constants(material, r_min, r_min, xp=xp)]
-    if config.walls:
-        impacts.append(materials.wall_constants(material, r_min, wall_material, xp=xp))
-    dt = xp.inf
-    for k in impacts:
-        f_adh = config.model.adhesion_model.pull_off_force(k)
-        dt = xp.minimum(dt, timestep.collision_timestep(speed, k, f_adh,
-                                                        config.steps_per_period, xp))
-    return dt

@@ -15,8 +15,8 @@ import jax
 import jax.numpy as jnp
 
 from jaxbed import coupled, dem, neighbors
-from jaxbed.dem import DEMConfig, ParticleState
-from jaxbed.gas import GasConfig
+from jaxbed.config import DEMConfig, GasConfig
+from jaxbed.dem import ParticleState
 from jaxbed.state import Materials, State
 
 # XLA:CPU compiles the engine's loops with its legacy loop emitters: on the per-slot contact

@@ -2,36 +2,34 @@
 
 `Material` is a pytree whose every field is a leaf, so `jax.vmap` and `jax.grad` act on any field.
 It validates concrete values on construction; traced values (inside `jit`/`vmap`) pass through.
+The module imports no JAX (`jaxbed.lazy`): a scene's materials are read and checked without it,
+and `Material` becomes a pytree once JAX is imported, when the contact law's module is imported
+(every compiled path runs through it) or a `Material` is made (`register_pytree`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any, NamedTuple
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from jaxbed import damping
+from jaxbed.lazy import is_tracer, jax_imported, jnp
 
 GRAVITY = 9.81  # m/s², docs/model.md §1
 
 
-def _is_concrete(x: Any) -> bool:
-    return not isinstance(x, jax.core.Tracer)
-
-
 def _check(name: str, value: Any, ok, requirement: str) -> None:
-    if value is None or not _is_concrete(value):
+    if value is None or is_tracer(value):
         return
     arr = np.asarray(value, dtype=float)
     if not np.all(np.isfinite(arr)) or not np.all(ok(arr)):
         raise ValueError(f"Material.{name} = {value!r}: {requirement}")
 
 
-@jax.tree_util.register_pytree_node_class
 @dataclasses.dataclass(frozen=True)
 class Material:
     """A particle (or wall) material, SI units. Defaults: the paper's Table 1 (docs/model.md §1).
@@ -50,6 +48,8 @@ class Material:
     alpha: Any = None  # Tsuji damping constant α; None: α(restitution)
 
     def __post_init__(self):
+        if jax_imported():
+            register_pytree()
         _check("youngs_modulus", self.youngs_modulus, lambda v: v > 0, "must be > 0 Pa")
         _check("poisson_ratio", self.poisson_ratio, lambda v: (v > -1) & (v < 0.5),
                "must lie in (-1, 0.5)")
@@ -87,6 +87,18 @@ class Material:
     @property
     def shear_modulus(self):
         return self.youngs_modulus / (2.0 * (1.0 + self.poisson_ratio))
+
+
+@functools.cache
+def register_pytree() -> None:
+    """Make `Material` a JAX pytree (once; it imports JAX)."""
+    from jax import tree_util
+
+    tree_util.register_pytree_node_class(Material)
+
+
+if jax_imported():
+    register_pytree()
 
 
 class PairConstants(NamedTuple):

@@ -19,10 +19,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbed import coupled, dem, engine, io, materials, neighbors, particles, space
-from jaxbed.contact import ContactHistory
-from jaxbed.dem import DEMConfig, ParticleState
+from jaxbed.config import DEMConfig, GasConfig
+from jaxbed.contact.law import ContactHistory
+from jaxbed.dem import ParticleState
 from jaxbed.state import Materials, State
-from jaxbed.gas import GasConfig, GasState, grid
+from jaxbed.gas import grid
+from jaxbed.gas.grid import GasState
 from jaxbed.integrate import Bodies
 from jaxbed.materials import Material
 from jaxbed.scenes import Scene

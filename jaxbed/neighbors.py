@@ -50,6 +50,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbed import space
+from jaxbed.config import candidate_skin
 
 
 def _import_partition():
@@ -75,16 +76,9 @@ def _import_partition():
 
 partition = _import_partition()
 
-DEFAULT_SKIN = 2e-6  # m, of the pair and wall slots
-DEFAULT_LIST_SKIN = 10e-6  # m, of the cell-list candidates (at least the slots' skin)
 # The narrowest partner table: with 15 columns or fewer XLA:CPU fuses the slot forces into
 # `particle_sums` and evaluates them once per column (see there).
 MIN_PARTNERS = 16
-
-
-def candidate_skin(skin: float, list_skin: float | None = None) -> float:
-    """The candidates' skin (m): `list_skin`, or max(skin, DEFAULT_LIST_SKIN) when None."""
-    return float(max(skin, DEFAULT_LIST_SKIN) if list_skin is None else list_skin)
 
 
 class Capacities(NamedTuple):

@@ -15,13 +15,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxbed.config import DIAMETER_MEAN, DIAMETER_RANGE, DIAMETER_SD, RANDOM_START_FILL
 
-DIAMETER_MEAN = 60e-6  # m, §1
-DIAMETER_SD = 6e-6
-DIAMETER_RANGE = (47.6e-6, 72.4e-6)
-# the random start of a bed too deep for the loose lattice fills this fraction of its height:
-# far from jamming (≈ 0.62), so the packing converges in seconds and few spheres touch
-RANDOM_START_FILL = 0.5
+
 
 
 def truncated_gaussian_diameters(key, n: int, mean: float = DIAMETER_MEAN,

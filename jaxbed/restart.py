@@ -164,9 +164,8 @@ def restore(restart: Restart, scene):
     import jax.numpy as jnp
 
     from jaxbed import neighbors, space
-    from jaxbed.contact import ContactHistory
-    from jaxbed.gas import GasState
-    from jaxbed.gas.grid import Faces
+    from jaxbed.contact.law import ContactHistory
+    from jaxbed.gas.grid import Faces, GasState
     from jaxbed.model import make_state
 
     a = restart.arrays

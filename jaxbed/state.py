@@ -9,7 +9,8 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from jaxbed.dem import ParticleState
-from jaxbed.gas import GasConfig, GasState
+from jaxbed.config import GasConfig
+from jaxbed.gas.grid import GasState
 from jaxbed.materials import Material
 
 

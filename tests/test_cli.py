@@ -143,21 +143,44 @@ def test_cli_lists_the_builtin_studies(capsys):
     assert "pressure_ramp_narrow_slow: 1 member of bubbling" in out
 
 
-def test_listing_scenes_and_studies_compiles_nothing():
+def _run_python(program: str) -> str:
+    done = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True,
+                          cwd=Path(__file__).resolve().parents[1], timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return done.stdout
+
+
+def test_listing_scenes_and_studies_imports_no_jax():
     """`jaxbed scenes` and `jaxbed studies` check every scene and plan its Δt and cost on the
-    host: no XLA compilation (counted through `jax.monitoring`, in a fresh process)."""
-    program = (
-        "import jax.monitoring, sys\n"
+    host without importing JAX or jax-md (a fresh process), and so do `--help` and
+    `--version`."""
+    out = _run_python(
+        "import contextlib, io, sys\n"
+        "from jaxbed import cli\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        "    assert cli.main(['scenes']) == 0 and cli.main(['studies']) == 0\n"
+        "    for argv in (['--help'], ['--version']):\n"
+        "        try:\n"
+        "            cli.main(argv)\n"
+        "        except SystemExit as done:\n"
+        "            assert done.code in (0, None)\n"
+        "print('IMPORTED', sorted(m for m in ('jax', 'jaxlib', 'jax_md') if m in sys.modules))\n")
+    assert "IMPORTED []" in out, out[-500:]
+
+
+def test_listing_after_jax_is_imported_compiles_nothing():
+    """With JAX already imported (a notebook's case), the listings still plan on the host: no
+    XLA compilation (counted through `jax.monitoring`)."""
+    out = _run_python(
+        "import jax.monitoring, contextlib, io\n"
         "compiled = []\n"
         "jax.monitoring.register_event_duration_secs_listener(\n"
         "    lambda name, secs, **kw: compiled.append(name) if 'backend_compile' in name else None)\n"
         "from jaxbed import cli\n"
-        "assert cli.main(['scenes']) == 0 and cli.main(['studies']) == 0\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        "    assert cli.main(['scenes']) == 0 and cli.main(['studies']) == 0\n"
         "print('COMPILED', len(compiled))\n")
-    done = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True,
-                          cwd=Path(__file__).resolve().parents[1], timeout=120)
-    assert done.returncode == 0, done.stderr[-2000:]
-    assert "COMPILED 0" in done.stdout, done.stdout[-500:]
+    assert "COMPILED 0" in out, out[-500:]
 
 
 @pytest.mark.parametrize("where", ["before", "after"])

@@ -35,7 +35,7 @@ import jaxbed
 from jaxbed.contact import ContactModel
 from jaxbed.dem import DEMConfig
 from jaxbed.gas import GasConfig, Inlet
-from jaxbed.neighbors import candidate_skin
+from jaxbed.config import candidate_skin
 from jaxbed.scenes import Box, Particles, Run, Scene, SceneError, load_scene, scene_from_dict
 
 pytestmark = [
@@ -445,7 +445,7 @@ def test_the_list_skin_below_the_skin(scene, skin, fraction):
 def test_an_impossible_gas_config_names_the_key(scene, mutation):
     key, value = mutation
     if key == "drag" and value in jaxbed.gas.drag.LAWS or key == "kernel" and value in (
-            jaxbed.gas.grid.KERNELS):
+            jaxbed.gas.kernels.KERNELS):
         return
     result = outcome(put(base(scene), "gas", key, value))
     assert_names(result, f"gas.{key}")

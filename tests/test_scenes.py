@@ -13,7 +13,7 @@ import pytest
 from scipy.stats import truncnorm
 
 import jaxbed
-from jaxbed import materials, neighbors, particles, space
+from jaxbed import config, materials, particles, space
 from jaxbed.gas import grid
 from jaxbed.contact import ContactModel
 from jaxbed.dem import DEMConfig
@@ -143,7 +143,7 @@ def test_gas_scenes_of_the_paper():
 def test_builtins_keep_the_jax_md_cell_list(name):
     """docs/facts.md: jax-md uses its cell list only with >= 3 cells of cutoff + skin on every axis."""
     s = load_scene(name)
-    cell = s.particles.max_diameter + neighbors.candidate_skin(s.dem.skin, s.dem.list_skin)
+    cell = s.particles.max_diameter + config.candidate_skin(s.dem.skin, s.dem.list_skin)
     assert min(math.floor(length / cell) for length in s.dem.box) >= 3
 
 

@@ -62,10 +62,10 @@ def test_the_hosts_timestep_is_the_engines(adhesion):
     for e in (3.162e6, 3.162e8):
         material = Material(youngs_modulus=e)
         for speed, other in ((0.01, None), (1.0, wall)):
-            host = dem.impact_timestep(config, material, 23.8e-6, speed, other, xp=np)
-            engine = dem.impact_timestep(config, material, 23.8e-6, speed, other)
+            host = timestep.impact_timestep(config, material, 23.8e-6, speed, other, xp=np)
+            engine = timestep.impact_timestep(config, material, 23.8e-6, speed, other)
             assert isinstance(host, np.floating)
             assert float(host) == float(engine)
     no_walls = dataclasses.replace(config, walls=False)
-    assert float(dem.impact_timestep(no_walls, Material(), 30e-6, 1.0, xp=np)) == float(
-        dem.impact_timestep(no_walls, Material(), 30e-6, 1.0))
+    assert float(timestep.impact_timestep(no_walls, Material(), 30e-6, 1.0, xp=np)) == float(
+        timestep.impact_timestep(no_walls, Material(), 30e-6, 1.0))

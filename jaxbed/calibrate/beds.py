@@ -33,7 +33,7 @@ import scipy.optimize
 from jaxbed import coupled, dem, integrate
 from jaxbed.state import State, check_inlet_velocity
 from jaxbed.ensemble import stack
-from jaxbed.gas import GasState
+from jaxbed.gas.grid import GasState
 from jaxbed.model import Model
 
 FIELDS = ("alpha", "work_of_adhesion", "friction")  # the contact parameters a bed fit adjusts

@@ -34,7 +34,7 @@ import numpy as np
 
 from jaxbed import collision, materials
 from jaxbed.calibrate.two_body import minimize
-from jaxbed.contact import ContactModel
+from jaxbed.config import ContactModel
 from jaxbed.materials import Material
 
 FITTED = ("alpha", "work_of_adhesion", "friction")  # the soft material's free parameters

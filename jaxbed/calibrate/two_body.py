@@ -29,7 +29,7 @@ import numpy as np
 import optax
 
 from jaxbed import collision
-from jaxbed.contact import ContactModel
+from jaxbed.config import ContactModel
 from jaxbed.materials import Material
 
 NO_ADHESION = ContactModel(adhesion="none", friction=False)  # head-on: friction never acts

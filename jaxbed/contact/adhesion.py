@@ -12,7 +12,7 @@ import math
 import pathlib
 from typing import Callable
 
-import jax.numpy as jnp
+from jaxbed.lazy import jnp
 import numpy as np
 
 from jaxbed import materials

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from typing import Any, NamedTuple
 
-import jax.numpy as jnp
+from jaxbed.lazy import jnp
 
 from jaxbed.contact.window import half_width
 from jaxbed.materials import PairConstants

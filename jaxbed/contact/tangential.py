@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Callable, NamedTuple
 
-import jax.numpy as jnp
+from jaxbed.lazy import jnp
 
 from jaxbed.contact.vector import cross, dot, safe_divide, safe_norm
 from jaxbed.materials import PairConstants

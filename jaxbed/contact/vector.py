@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import jax.numpy as jnp
+from jaxbed.lazy import jnp
 
 
 def dot(a, b):

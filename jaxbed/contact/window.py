@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-import jax.numpy as jnp
+from jaxbed.lazy import jnp
 
 
 class SweptPowers(NamedTuple):

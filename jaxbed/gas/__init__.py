@@ -6,12 +6,33 @@ drag laws, and the pressure-projection gas step.
     step = make_gas_step(config)
     state, info = step(state, positions, velocities, volumes, diameters)
     forces = particle_forces(config, state, positions, velocities, volumes, diameters)
+
+`GasConfig` and `Inlet` live with the scene's other records in `jaxbed.config`. The names below
+are imported when first used, so that a scene's checks (the drag laws' terminal velocity) import
+no JAX.
 """
 
-from jaxbed.gas import coupling, drag, grid, solver
-from jaxbed.gas.coupling import GasForces, particle_forces
-from jaxbed.gas.grid import Faces, GasConfig, GasState, Inlet
-from jaxbed.gas.solver import GasInfo, initial_state, make_gas_step
+import importlib as _importlib
 
-__all__ = ["Faces", "GasConfig", "GasForces", "GasInfo", "GasState", "Inlet", "coupling", "drag",
-           "grid", "initial_state", "make_gas_step", "particle_forces", "solver"]
+_MODULES = ("coupling", "drag", "grid", "kernels", "solver")
+_PUBLIC = {"GasConfig": "jaxbed.config", "Inlet": "jaxbed.config",
+           "Faces": "jaxbed.gas.grid", "GasState": "jaxbed.gas.grid",
+           "GasForces": "jaxbed.gas.coupling", "particle_forces": "jaxbed.gas.coupling",
+           "GasInfo": "jaxbed.gas.solver", "initial_state": "jaxbed.gas.solver",
+           "make_gas_step": "jaxbed.gas.solver"}
+__all__ = sorted({*_PUBLIC, *_MODULES})
+
+
+def __getattr__(name: str):
+    if name in _MODULES:
+        value = _importlib.import_module(f"jaxbed.gas.{name}")
+    elif name in _PUBLIC:
+        value = getattr(_importlib.import_module(_PUBLIC[name]), name)
+    else:
+        raise AttributeError(f"module 'jaxbed.gas' has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return list(__all__)

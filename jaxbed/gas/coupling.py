@@ -22,7 +22,8 @@ import jax.numpy as jnp
 from jaxbed.contact.vector import safe_norm
 from jaxbed.gas import drag as drag_laws
 from jaxbed.gas import grid, kernels
-from jaxbed.gas.grid import Faces, GasConfig, GasState
+from jaxbed.config import GasConfig
+from jaxbed.gas.grid import Faces, GasState
 
 
 class Stencil(NamedTuple):

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import functools
 
-import jax.numpy as jnp
+from jaxbed.lazy import jnp
 import numpy as np
 
 LAWS = ("wen_yu", "gidaspow", "beetstra", "syamlal_obrien")

@@ -1,5 +1,5 @@
 """The gas-phase grid: a MAC (staggered) grid of cubic cells, its boundary conditions and
-configuration (docs/model.md §1, §9).
+configuration, `jaxbed.config.GasConfig` (docs/model.md §1, §9).
 
 Cells are cubes of side h, `shape` = (nx, ny, nz). Pressure and the gas fraction ε live at cell
 centres, shape (nx, ny, nz). Each velocity component lives on the faces normal to it:
@@ -17,119 +17,13 @@ beyond the boundary: "even" (ghost = the value inside: free-slip, zero gradient,
 
 from __future__ import annotations
 
-import dataclasses
-import math
 from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from jaxbed.gas import drag as drag_laws
-from jaxbed.gas.kernels import KERNELS
-
-
-def _require(ok: bool, name: str, rule: str, value: Any) -> None:
-    if not ok:
-        raise ValueError(f"{name} = {value!r}: {rule}")
-
-
-@dataclasses.dataclass(frozen=True)
-class Inlet:
-    """Inlet at z = 0 (§9): superficial velocity `velocity` (m/s) everywhere, or U(t) given by
-    `ramp_times` (s) and `ramp_velocities` (m/s), linear in between and held at the ends; with
-    `jet_velocity` set, the middle `jet_width` (m) of y blows at that superficial speed and the
-    rest at U (the background). Gas enters each inlet cell at u_z = U/ε."""
-
-    velocity: float = 0.02
-    jet_velocity: float | None = None
-    jet_width: float = 0.9e-3
-    ramp_times: tuple[float, ...] = ()
-    ramp_velocities: tuple[float, ...] = ()
-
-    def __post_init__(self):
-        _require(math.isfinite(self.velocity) and self.velocity >= 0, "Inlet.velocity",
-                 "must be finite and >= 0 (m/s; gas flows in)", self.velocity)
-        _require(self.jet_velocity is None or (math.isfinite(self.jet_velocity)
-                                               and self.jet_velocity >= 0),
-                 "Inlet.jet_velocity", "must be finite and >= 0 (m/s), or None", self.jet_velocity)
-        _require(self.jet_width > 0, "Inlet.jet_width", "must be > 0 m", self.jet_width)
-        _require(len(self.ramp_times) == len(self.ramp_velocities), "Inlet.ramp_velocities",
-                 "needs one velocity per ramp time", self.ramp_velocities)
-        _require(all(b > a for a, b in zip(self.ramp_times, self.ramp_times[1:])),
-                 "Inlet.ramp_times", "must increase strictly", self.ramp_times)
-        _require(all(math.isfinite(v) and v >= 0 for v in self.ramp_velocities),
-                 "Inlet.ramp_velocities", "must be finite and >= 0 (m/s)", self.ramp_velocities)
-
-    def check_dynamic(self) -> None:
-        """Refuse a dynamic U (`Materials.inlet_velocity`) for a ramped inlet: it replaces the
-        constant `velocity`, and which of a ramp's points would one value move?"""
-        if self.ramp_times:
-            raise ValueError("a dynamic inlet velocity (Materials.inlet_velocity) replaces the "
-                             f"constant Inlet.velocity; this inlet is ramped (ramp_times = "
-                             f"{self.ramp_times}): give the ramp in the scene, or no ramp")
-
-    def background(self, time):
-        """U(t), the superficial velocity outside the jet (m/s)."""
-        if not self.ramp_times:
-            return jnp.full(jnp.shape(time), float(self.velocity))
-        return jnp.interp(time, jnp.asarray(self.ramp_times), jnp.asarray(self.ramp_velocities))
-
-
-@dataclasses.dataclass(frozen=True)
-class GasConfig:
-    """Static description of the gas phase (hashable). Defaults: the paper's Table 1 (§1).
-
-    `drag`: "wen_yu" (§8 default) | "gidaspow" | "beetstra" | "syamlal_obrien". `kernel`: the
-    particle–grid kernel, "cic" (trilinear cloud-in-cell) or "tsc" (quadratic B-spline over 3
-    cells, smoother).
-    `pressure_tol`: the continuity residual |∇·(εu) + ∂ε/∂t| the pressure solve reaches in every
-    cell (1/s). `momentum_rtol`: relative residual of the implicit momentum predictor.
-    """
-
-    shape: tuple[int, int, int] = (2, 20, 50)
-    cell_size: float = 0.18e-3  # h (m)
-    density: float = 0.7118  # ρ_f (kg/m³)
-    viscosity: float = 25.04e-6  # μ_g (Pa s)
-    dt: float = 2e-4  # Δt_f (s)
-    gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)  # m/s²
-    inlet: Inlet = Inlet()
-    periodic_x: bool = False
-    eps_min: float = 0.25
-    drag: str = "wen_yu"
-    kernel: str = "cic"
-    pressure_tol: float = 1e-6  # 1/s
-    momentum_rtol: float = 1e-12
-    max_iterations: int = 2000
-
-    def __post_init__(self):
-        _require(len(self.shape) == 3 and all(isinstance(n, int) and n >= 1 for n in self.shape),
-                 "GasConfig.shape", "must be three positive integers (nx, ny, nz)", self.shape)
-        _require(self.shape[2] >= 2, "GasConfig.shape", "needs nz >= 2", self.shape)
-        for name in ("cell_size", "density", "viscosity", "dt", "pressure_tol", "momentum_rtol"):
-            value = getattr(self, name)
-            _require(math.isfinite(value) and value > 0, f"GasConfig.{name}", "must be > 0", value)
-        _require(0 < self.eps_min < 1, "GasConfig.eps_min", "must lie in (0, 1)", self.eps_min)
-        _require(len(self.gravity) == 3, "GasConfig.gravity", "must be a 3-vector (m/s²)",
-                 self.gravity)
-        _require(self.drag in drag_laws.LAWS, "GasConfig.drag", f"choose one of {drag_laws.LAWS}",
-                 self.drag)
-        _require(self.kernel in KERNELS, "GasConfig.kernel", f"choose one of {KERNELS}",
-                 self.kernel)
-        _require(self.max_iterations >= 1, "GasConfig.max_iterations", "must be >= 1",
-                 self.max_iterations)
-        if self.inlet.jet_velocity is not None:
-            _require(self.inlet.jet_width <= self.lengths[1], "Inlet.jet_width",
-                     f"must not exceed Ly = {self.lengths[1]} m", self.inlet.jet_width)
-
-    @property
-    def lengths(self) -> tuple[float, float, float]:
-        """(Lx, Ly, Lz) in m."""
-        return tuple(n * self.cell_size for n in self.shape)
-
-    @property
-    def cell_volume(self) -> float:
-        return self.cell_size**3
+from jaxbed.config import GasConfig
 
 
 class Faces(NamedTuple):

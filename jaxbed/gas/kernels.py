@@ -8,7 +8,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Callable
 
-import jax.numpy as jnp
+from jaxbed.lazy import jnp
 
 
 @dataclasses.dataclass(frozen=True)
@@ -30,8 +30,16 @@ def _quadratic(f):
     return jnp.stack([0.5 * (0.5 - f) ** 2, 0.75 - f**2, 0.5 * (0.5 + f) ** 2], axis=-1)
 
 
-_KERNELS = {k.name: k for k in (Kernel("cic", jnp.floor, (0, 1), _linear),
-                                Kernel("tsc", jnp.round, (-1, 0, 1), _quadratic))}
+def _below(s):
+    return jnp.floor(s)
+
+
+def _nearest(s):
+    return jnp.round(s)
+
+
+_KERNELS = {k.name: k for k in (Kernel("cic", _below, (0, 1), _linear),
+                                Kernel("tsc", _nearest, (-1, 0, 1), _quadratic))}
 KERNELS = tuple(_KERNELS)
 
 

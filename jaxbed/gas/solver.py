@@ -33,7 +33,8 @@ import jax
 import jax.numpy as jnp
 
 from jaxbed.gas import coupling, grid
-from jaxbed.gas.grid import Faces, GasConfig, GasState
+from jaxbed.config import GasConfig
+from jaxbed.gas.grid import Faces, GasState
 
 _tree_map = jax.tree_util.tree_map
 

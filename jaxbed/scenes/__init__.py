@@ -9,13 +9,13 @@ library's:
                   Δγ, ε₀ of those contacts); each key not given takes [material]'s value
     [particles]   `Particles`: count and truncated-Gaussian diameters (optional with `initial`)
     [box]         lx, ly, lz: x thin and periodic, y between the side walls, z up
-    [contact]     `jaxbed.ContactModel`: adhesion, friction, coulomb, swept, precision
-    [dem]         `jaxbed.dem.DEMConfig`: walls, gravity (m/s², 0: none), skin, list_skin,
+    [contact]     `jaxbed.config.ContactModel`: adhesion, friction, coulomb, swept, precision
+    [dem]         `jaxbed.config.DEMConfig`: walls, gravity (m/s², 0: none), skin, list_skin,
                   steps_per_period, capacity_factor, impact_speed, ...
     [run]         `Run`: t_end, frame_interval, dt (a fixed particle Δt), seed, record_contacts
-    [gas]         `jaxbed.gas.GasConfig`: cell_size, density, viscosity, dt, periodic_x, drag, ...;
+    [gas]         `jaxbed.config.GasConfig`: cell_size, density, viscosity, dt, periodic_x, drag, ...;
                   a scene has a gas phase exactly when it has this table; its cells tile the box
-    [gas.inlet]   `jaxbed.gas.Inlet`: velocity, jet_velocity, jet_width, ramp_times,
+    [gas.inlet]   `jaxbed.config.Inlet`: velocity, jet_velocity, jet_width, ramp_times,
                   ramp_velocities
 Built-in scenes are the *.toml files beside this module; `load_scene` also reads any TOML path.
 Every value is checked on load: an unknown key, a wrong type, an out-of-range value or a
@@ -38,13 +38,10 @@ from typing import Any
 
 import numpy as np
 
-from jaxbed import particles
-from jaxbed.contact import ContactModel
-from jaxbed.dem import DEMConfig
-from jaxbed.gas import GasConfig, Inlet
+from jaxbed import config
+from jaxbed.config import ContactModel, DEMConfig, GasConfig, Inlet, candidate_skin
 from jaxbed.gas.drag import terminal_velocity
 from jaxbed.materials import Material
-from jaxbed.neighbors import candidate_skin
 
 RANDOM_CLOSE_PACKING = 0.64  # the densest random packing of spheres; a box needs more room
 MIN_CELLS = 3  # jax-md uses its cell list only with >= 3 cells per axis (docs/facts.md)
@@ -70,10 +67,10 @@ class Particles:
     """Particle count and the truncated-Gaussian diameter distribution (§1), diameters in m."""
 
     count: int
-    mean_diameter: float = particles.DIAMETER_MEAN
-    sd_diameter: float = particles.DIAMETER_SD
-    min_diameter: float = particles.DIAMETER_RANGE[0]
-    max_diameter: float = particles.DIAMETER_RANGE[1]
+    mean_diameter: float = config.DIAMETER_MEAN
+    sd_diameter: float = config.DIAMETER_SD
+    min_diameter: float = config.DIAMETER_RANGE[0]
+    max_diameter: float = config.DIAMETER_RANGE[1]
 
     def __post_init__(self):
         _check("particles.count", self.count, self.count >= 1, "must be >= 1")
@@ -163,7 +160,7 @@ class Scene:
             raise SceneError("[wall_material] is given, but dem.walls = false: a scene without "
                              "walls has no sphere–wall contacts")
         lx, ly, lz = self.dem.box
-        d_max = self.particles.max_diameter if self.particles else particles.DIAMETER_RANGE[1]
+        d_max = self.particles.max_diameter if self.particles else config.DIAMETER_RANGE[1]
         cutoff = d_max + candidate_skin(self.dem.skin, self.dem.list_skin)
         _check("box.lx", lx, lx >= 2 * cutoff, f"must be >= 2 × (max_diameter + list skin) = "
                f"{2 * cutoff:.4g} m for the periodic minimum image")
@@ -179,7 +176,7 @@ class Scene:
         if self.particles is not None:
             fill = self.particles.count * self.particles.mean_volume() / (lx * ly * lz)
             limit, what = ((RANDOM_CLOSE_PACKING, "random close packing") if self.initial else
-                           (particles.RANDOM_START_FILL, "a new bed starts from "
+                           (config.RANDOM_START_FILL, "a new bed starts from "
                             "(`particles.initial_packing`)"))
             _check("particles.count", self.particles.count, fill <= limit,
                    f"the particles would fill {fill:.2f} of the box, more than {what} "
