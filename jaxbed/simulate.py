@@ -16,7 +16,7 @@ import numpy as np
 from jaxbed import fields, io, restart
 from jaxbed.driver import Checkpoints, Counters, Interrupted, StopRequest, run
 from jaxbed.model import Model, build, model_for, save_state
-from jaxbed.scenes import Scene
+from jaxbed.scenes import Scene, same_setup
 
 
 def settle(model: Model, state, *, duration: float, kinetic_energy_per_particle: float = 0.0,
@@ -60,13 +60,13 @@ def settled_bed(scene: Scene, path, kinetic_energy_per_particle: float, progress
     a checkpoint already there of the same scene is kept, one of another is refused. While it
     settles, `<stem>-settling.checkpoint-*.h5` beside it every `checkpoint_seconds` of wall time
     let an interrupted settling resume where it stopped; they are removed at the end."""
-    path, plan = Path(path), _plain(scene.as_dict())
+    path = Path(path)
     if path.exists():
-        if io.read_metadata(path).get("scene") != plan:
+        if not same_setup(io.read_metadata(path).get("scene") or {}, scene):
             raise ValueError(f"{path}: a bed settled with another set-up; remove it or use "
                              "another folder")
         return path
-    name = f"{path.stem}-settling"
+    plan, name = _plain(scene.as_dict()), f"{path.stem}-settling"
     latest = _latest_checkpoint(scene, path.parent, name)
     if latest is None:
         (model, state), counters = build(scene), None
@@ -205,8 +205,7 @@ def _from_restart(scene: Scene, packed: restart.Restart, out_dir: Path):
     may have come from another folder: `initial` is not compared), and its earlier fields
     written beside the record."""
     plan = packed.meta["plan"]
-    here = _plain(scene.as_dict())
-    if {**plan["scene"], "initial": None} != {**here, "initial": None}:
+    if not same_setup(plan["scene"], scene, bed=False):
         raise ValueError(f"the restart of {scene.name!r} is of another set-up than scene "
                          f"{scene.name!r} (other values, or other --set): resume with the same, "
                          "or remove it")
@@ -251,7 +250,7 @@ def _latest_checkpoint(scene: Scene, folder: Path, name: str):
     if latest is None:
         return None
     state, counters, record, plan = latest
-    if plan.get("scene") != _plain(scene.as_dict()):
+    if not same_setup(plan.get("scene") or {}, scene):
         raise ValueError(f"{folder}: the checkpoint of {name!r} is of another set-up than scene "
                          f"{scene.name!r} (other values, or other --set): resume with the same, "
                          "or remove it")

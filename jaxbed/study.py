@@ -15,7 +15,8 @@ from importlib import resources
 from pathlib import Path
 
 from jaxbed.materials import Material
-from jaxbed.scenes import Scene, SceneError, load_scene, scene_from_dict, with_settings
+from jaxbed.scenes import (Scene, SceneError, load_scene, scene_from_dict, upgraded,
+                           with_settings)
 
 _KEYS = ("name", "description", "scene", "settle", "t_end", "average_from", "sample_height", "set",
          "vary")
@@ -348,15 +349,10 @@ def _has_checkpoint(folder: Path, name: str) -> bool:
     return bool(Checkpoints.paths(folder, name))
 
 
-# Scene keys added after studies were first recorded, each with the value the code ran as
-# before it existed: a plan written without one ran with that value (docs/studies.md).
-ADDED_LATER = {("contact", "swept"): False, ("contact", "precision"): "float64"}
-
-
 def write_plan(study: Study, out_dir: Path) -> None:
     """`out_dir/study.json`: the study and its members' settings; a folder holding another
     study's runs is refused, naming the first value that differs. A plan written before a
-    key of `ADDED_LATER` existed is read with that key at the value the code then ran as."""
+    key of `scenes.ADDED_LATER` existed is read with that key at the value the code then ran as."""
     plan = json.loads(json.dumps({**study.as_dict(), "members": [
         {"name": m.name, "settings": m.settings} for m in study.members()]}))
     path = out_dir / "study.json"
@@ -371,12 +367,8 @@ def write_plan(study: Study, out_dir: Path) -> None:
 
 
 def _upgraded(plan: dict) -> dict:
-    """`plan` with the keys of `ADDED_LATER` it lacks at the values its runs had."""
-    scene = plan.get("scene", {})
-    for (table, key), value in ADDED_LATER.items():
-        if table in scene:
-            scene[table].setdefault(key, value)
-    return plan
+    """`plan` with its scene `upgraded` (the keys added since, at the values its runs had)."""
+    return {**plan, "scene": upgraded(plan["scene"])} if "scene" in plan else plan
 
 
 def _first_difference(held, wanted, key: str = ""):

@@ -508,3 +508,23 @@ def test_scenes_are_frozen():
 
 
 # --- command line ---------------------------------------------------------------------------
+
+
+def test_a_recorded_scene_is_compared_with_the_keys_added_since_at_the_values_it_ran_with():
+    """A checkpoint's scene written before `contact.precision` existed ran in float64, and one
+    written before `contact.swept` existed ran the point law (`scenes.ADDED_LATER`)."""
+    from jaxbed.scenes import same_setup
+
+    scene = load_scene("demo")
+    recorded = scene.as_dict()
+    assert same_setup(recorded, scene)
+    del recorded["contact"]["precision"]
+    assert same_setup(recorded, scene)
+    assert not same_setup(recorded, with_settings(scene, {"contact.precision": "mixed"}))
+    del recorded["contact"]["swept"]
+    assert not same_setup(recorded, scene)
+    assert same_setup(recorded, with_settings(scene, {"contact.swept": False}))
+    moved = with_settings(scene, {"material.friction": 0.2})
+    assert not same_setup(scene.as_dict(), moved)
+    assert same_setup({**scene.as_dict(), "initial": "elsewhere.h5"}, scene, bed=False)
+    assert not same_setup({**scene.as_dict(), "initial": "elsewhere.h5"}, scene)

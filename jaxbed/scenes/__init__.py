@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import math
 import re
 import tomllib
@@ -427,10 +428,36 @@ def load_scene(name_or_path: str | Path) -> Scene:
                      f"({', '.join(sorted(builtins))})")
 
 
+# Scene keys added after runs were first recorded, each with the value the code ran as before
+# it existed: a scene recorded without one ran with that value (docs/studies.md).
+ADDED_LATER = {("contact", "swept"): False, ("contact", "precision"): "float64"}
+
+
+def upgraded(recorded: dict) -> dict:
+    """`recorded`, a scene's `as_dict` as a file holds it, with the keys of `ADDED_LATER` it
+    lacks at the values its run had."""
+    data = json.loads(json.dumps(recorded))
+    for (table, key), value in ADDED_LATER.items():
+        if table in data:
+            data[table].setdefault(key, value)
+    return data
+
+
+def same_setup(recorded: dict, scene: Scene, bed: bool = True) -> bool:
+    """Whether `recorded`, a scene's `as_dict` as a checkpoint or a restart holds it, is the
+    set-up of `scene`: the same values, `upgraded`, and the same bed (`initial`) unless `bed`
+    is False."""
+    here, then = json.loads(json.dumps(scene.as_dict())), upgraded(recorded)
+    if not bed:
+        here.pop("initial", None), then.pop("initial", None)
+    return here == then
+
+
 def list_scenes() -> dict[str, str]:
     """Built-in scene names and their descriptions."""
     return {name: load_scene(name).description for name in sorted(_builtin_files())}
 
 
 __all__ = ["Box", "Particles", "Run", "Scene", "SceneError", "list_scenes", "load_scene",
-           "scene_from_dict", "with_settings"]
+           "same_setup", "scene_from_dict", "upgraded",
+           "with_settings"]
