@@ -91,10 +91,27 @@ def _tangential_damping_ratio(material: Material) -> float:
     return math.sqrt(6.0 * float(c.g_eff) / float(c.e_eff))
 
 
-def _granular_model(material: Material, friction: bool, jkr: bool = False) -> str:
+def _linear_model(material: Material, friction: bool) -> str:
+    """The linear law of §3 as LAMMPS' `hooke` with `coeff_restitution` damping, whose η_n is
+    jaxbed's α √(m* k_n) with α = 2ζ(e), and `linear_history` with jaxbed's k_t = (4 G*/E*) k_n
+    and x_γt = η_t/η_n = √(k_t/k_n), which makes η_t = α √(m* k_t) (§5)."""
+    c = materials.pair_constants(material, 1.0, 1.0)
+    k_n = float(material.stiffness)
+    k_t = 4.0 * float(c.g_eff) / float(c.e_eff) * k_n
+    tangential = (f"tangential linear_history {k_t!r} {math.sqrt(k_t / k_n)!r} "
+                  f"{float(material.friction)!r}" if friction
+                  else "tangential linear_nohistory 0.0 0.0")
+    return (f"hooke {k_n!r} {float(material.restitution)!r} damping coeff_restitution "
+            f"{tangential} rolling none twisting none")
+
+
+def _granular_model(material: Material, friction: bool, jkr: bool = False,
+                    linear: bool = False) -> str:
     """The `pair granular` / `fix wall/gran granular` model words for §3 and §5; `jkr`: the JKR
     normal law of §4 without damping and without friction (LAMMPS refuses its cohesive laws with
-    the Tsuji-form damping; its surface energy γ is Δγ/2)."""
+    the Tsuji-form damping; its surface energy γ is Δγ/2); `linear`: the linear law of §3."""
+    if linear:
+        return _linear_model(material, friction)
     if jkr:
         return (f"jkr {float(material.youngs_modulus)!r} 0.0 {float(material.poisson_ratio)!r} "
                 f"{0.5 * float(material.work_of_adhesion)!r} damping viscoelastic "
@@ -119,11 +136,12 @@ def _adhesion_energy(material: Material) -> str:
 
 
 def _model_commands(material, box, max_radius, adhesion, friction, gravity, dt,
-                    jkr: bool = False) -> list[str]:
+                    jkr: bool = False, linear: bool = False) -> list[str]:
     """Pair styles, walls, gravity and integrator of jaxbed's full model (§3–§6); `jkr`: the
-    undamped JKR law of §4 instead of §3 and the constant adhesion."""
+    undamped JKR law of §4 instead of §3 and the constant adhesion; `linear`: the linear normal
+    law of §3 instead of Hertz–Tsuji."""
     lx, ly, lz = (float(b) for b in box)
-    model = _granular_model(material, friction, jkr)
+    model = _granular_model(material, friction, jkr, linear)
     adhesion = adhesion and not jkr
     cut = 2.0 * float(max_radius)
     lines = []
@@ -275,11 +293,12 @@ def run_lammps(positions, radii, box, material: Material = Material(), steps: in
 
 
 def final_atoms(material, positions, radii, box, fields, *, velocities=None, steps=0, dt=1e-9,
-                 adhesion=False, jkr=False) -> np.ndarray:
+                 adhesion=False, jkr=False, linear=False) -> np.ndarray:
     """Per-atom `fields` (LAMMPS dump names) after `steps` steps without gravity, (N, len(fields));
-    `jkr`: the undamped, frictionless JKR law (`_granular_model`)."""
+    `jkr`: the undamped, frictionless JKR law; `linear`: the linear law (`_granular_model`)."""
     cmds = _header() + _model_commands(
-        material, box, radii.max(), adhesion, friction=not jkr, gravity=False, dt=dt, jkr=jkr)
+        material, box, radii.max(), adhesion, friction=not jkr, gravity=False, dt=dt, jkr=jkr,
+        linear=linear)
     cmds += [f"run {steps}",
              f"write_dump all custom final.dump id {' '.join(fields)} modify sort id format float %.17e"]
     data = dict(positions=positions, radii=radii, box=box, density=float(material.density),

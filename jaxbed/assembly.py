@@ -15,6 +15,7 @@ from jaxbed import materials
 from jaxbed.config import ContactModel
 from jaxbed.contact.law import (ContactForces, ContactGeometry, ContactHistory, make_contact_force,
                                 pair_geometry, plane_geometry)
+from jaxbed.contact.normal import HERTZ, NormalLaw
 from jaxbed.contact.vector import cross
 from jaxbed.integrate import Bodies, predicted
 from jaxbed.materials import Material, PairConstants
@@ -55,12 +56,12 @@ def _law_velocities(b: Bodies, dt, dtype):
     return in_dtype((b.velocity, b.spin, *predicted(b, dt)), dtype)
 
 
-def make_pair_slots(displacement: Callable, dtype=None):
+def make_pair_slots(displacement: Callable, dtype=None, law: NormalLaw = HERTZ):
     """pair_slots(bodies, i, j, valid, material, dt) -> (ContactGeometry, PairConstants) of the
     sphere pairs (i, j) (index arrays), with the velocities predicted at the force time of a
     step of `dt` (§6); `displacement(x_j, x_i)` is x_j − x_i (the minimum image in a periodic
     box); slots where `valid` is False never touch (§2). With a `dtype` (the law's) everything
-    after n̂ and δ is in it."""
+    after n̂ and δ is in it; the constants are those of the normal `law` (§3)."""
 
     def pair_slots(b: Bodies, i, j, valid, material: Material, dt):
         separation = displacement(b.position[j], b.position[i])
@@ -69,15 +70,15 @@ def make_pair_slots(displacement: Callable, dtype=None):
         g = pair_geometry(separation, v[i], v[j], w[i], w[j], r_i, r_j, valid,
                           (v_hat[i], v_hat[j], w_hat[i], w_hat[j]), dtype)
         r_i, r_j = in_dtype((r_i, r_j), dtype)
-        return g, materials.pair_constants(in_dtype(material, dtype), r_i, r_j)
+        return g, materials.pair_constants(in_dtype(material, dtype), r_i, r_j, law=law)
 
     return pair_slots
 
 
 def wall_slots(b: Bodies, p, point, inward_normal, valid, material: Material,
-               wall_material: Material | None, dt, dtype=None):
+               wall_material: Material | None, dt, dtype=None, law: NormalLaw = HERTZ):
     """(ContactGeometry, PairConstants) of spheres p (index array) against the planes through
-    `point` with `inward_normal` (per slot), velocities predicted and `dtype` as in
+    `point` with `inward_normal` (per slot), velocities predicted, `dtype` and `law` as in
     `make_pair_slots`; slots where `valid` is False never touch (§2)."""
     r = b.radius[p]
     v, w, v_hat, w_hat = _law_velocities(b, dt, dtype)
@@ -85,7 +86,7 @@ def wall_slots(b: Bodies, p, point, inward_normal, valid, material: Material,
                        dtype)
     g = g._replace(overlap=jnp.where(valid, g.overlap, -1.0))
     return g, materials.wall_constants(in_dtype(material, dtype), in_dtype(r, dtype),
-                                       in_dtype(wall_material, dtype))
+                                       in_dtype(wall_material, dtype), law=law)
 
 
 def _in_state_dtype(history: ContactHistory, like: ContactHistory) -> ContactHistory:
@@ -96,7 +97,8 @@ def make_pair_forces(model: ContactModel, displacement: Callable):
     """pair_forces(bodies, i, j, valid, history, material, dt) -> SlotForces: the contact law
     (§3–§5) on `make_pair_slots`, in `model.law_dtype` (its springs returned in the state's)."""
     dtype = model.law_dtype
-    pair_slots, contact_force = make_pair_slots(displacement, dtype), make_contact_force(model)
+    pair_slots = make_pair_slots(displacement, dtype, model.normal_law)
+    contact_force = make_contact_force(model)
 
     def pair_forces(b: Bodies, i, j, valid, history: ContactHistory, material: Material, dt):
         g, c = pair_slots(b, i, j, valid, material, dt)
@@ -114,7 +116,8 @@ def make_wall_forces(model: ContactModel):
 
     def wall_forces(b: Bodies, p, point, inward_normal, valid, history: ContactHistory,
                     material: Material, wall_material: Material | None, dt):
-        g, c = wall_slots(b, p, point, inward_normal, valid, material, wall_material, dt, dtype)
+        g, c = wall_slots(b, p, point, inward_normal, valid, material, wall_material, dt, dtype,
+                          model.normal_law)
         f = contact_force(c, g, in_dtype(history, dtype), in_dtype(dt, dtype))
         return SlotForces(f._replace(history=_in_state_dtype(f.history, history)), g, c)
 

@@ -51,15 +51,16 @@ def _setup(material, d1, d2, speed, angle, wall_material, model, steps_per_perio
     r1 = 0.5 * d1
     start = model.adhesion_model.interaction_start(materials.wall_constants(material, r1))
     rel = jnp.stack([speed * jnp.tan(angle), 0.0 * speed, -speed])
+    law = model.normal_law
     if d2 is None:
-        c = materials.wall_constants(material, r1, wall_material)
+        c = materials.wall_constants(material, r1, wall_material, law=law)
         radius = jnp.reshape(r1, (1,))
         mass = jnp.reshape(materials.sphere_mass(material, r1), (1,))
         velocity = rel[None]
         position = jnp.zeros((1, 3))
     else:
         r2 = 0.5 * d2
-        c = materials.pair_constants(material, r1, r2)
+        c = materials.pair_constants(material, r1, r2, law=law)
         radius = jnp.stack([r1, r2])
         mass = materials.sphere_mass(material, radius)
         share = jnp.stack([mass[1], -mass[0]]) / (mass[0] + mass[1])
@@ -68,7 +69,7 @@ def _setup(material, d1, d2, speed, angle, wall_material, model, steps_per_perio
         position = jnp.stack([jnp.zeros(3), jnp.stack([0.0 * gap, 0.0 * gap, -gap])])
     if dt is None:
         f_adh = model.adhesion_model.pull_off_force(c)
-        dt = timestep.collision_timestep(speed, c, f_adh, steps_per_period)
+        dt = timestep.collision_timestep(speed, c, f_adh, steps_per_period, law=law)
     position = position.at[0, 2].add(lead * speed * dt)  # the interaction starts `lead` steps in
     zeros = jnp.zeros_like(position)
     bodies = Bodies(position, velocity, zeros, radius, mass, zeros, zeros)

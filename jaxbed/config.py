@@ -12,7 +12,7 @@ import math
 from typing import Any
 
 from jaxbed import timestep
-from jaxbed.contact import adhesion, tangential
+from jaxbed.contact import adhesion, normal, tangential
 from jaxbed.gas import drag as drag_laws
 from jaxbed.gas.kernels import KERNELS
 from jaxbed.lazy import jnp
@@ -50,9 +50,16 @@ class ContactModel:
     # "float64": the whole step in float64; "mixed": positions and the contact geometry
     # (separation, distance, n̂, δ) in float64, the contact law after it in float32 (§6)
     precision: str = "float64"
+    # "hertz" (Hertz–Tsuji, the paper's) | "linear" (spring–dashpot, k_n = Material.stiffness)
+    normal: str = "hertz"  # (§3)
 
     def __post_init__(self):
         adhesion.get(self.adhesion)  # raise for an unknown name
+        normal.get(self.normal)
+        if self.normal != "hertz" and self.adhesion_model.breaks_at is not None:
+            raise ValueError(f"adhesion={self.adhesion!r} is a normal law of its own (JKR, §4): "
+                             f"it cannot be combined with normal={self.normal!r}; use "
+                             "normal='hertz', or adhesion 'constant', 'dmt' or 'none'")
         tangential.coulomb(self.coulomb)
         if self.precision not in PRECISIONS:
             raise ValueError(f"precision={self.precision!r}: choose one of {PRECISIONS}")
@@ -61,6 +68,11 @@ class ContactModel:
     def adhesion_model(self) -> adhesion.Adhesion:
         """The adhesion sub-model: its force, range and pull-off force (§4)."""
         return adhesion.get(self.adhesion)
+
+    @property
+    def normal_law(self) -> normal.NormalLaw:
+        """The normal law: its k and α, forces, energy, §7 spring and tangential spring (§3)."""
+        return normal.get(self.normal)
 
     @property
     def coulomb_model(self) -> tangential.Coulomb:

@@ -1,4 +1,5 @@
-"""The Tsuji damping constant α and the restitution it gives (docs/model.md §3).
+"""The damping constant α and the restitution it gives (docs/model.md §3): Tsuji's for Hertz,
+from a table, and the linear spring–dashpot's in closed form (`linear_alpha`).
 
 Scaling δ by L = (m* v²/K_n)^{2/5} and time by √(m*/K_n) L^{-1/4} turns a head-on Hertz–Tsuji
 collision without adhesion into x'' + α x^{1/4} x' + x^{3/2} = 0, x(0) = 0, x'(0) = 1, so the
@@ -12,10 +13,12 @@ by gradient descent through the library's own collision.
 from __future__ import annotations
 
 import functools
+import math
 import pathlib
 
-from jaxbed.lazy import jnp
 import numpy as np
+
+from jaxbed.lazy import jnp
 
 MIN_RESTITUTION = 0.01
 TABLE_PATH = pathlib.Path(__file__).parent / "data" / "tsuji_restitution.npz"
@@ -65,6 +68,13 @@ def alpha_from_restitution(restitution, xp=jnp):
     `xp` = numpy evaluates it on the host, compiling nothing."""
     e_grid, a_grid = _table()
     return xp.interp(restitution, xp.asarray(e_grid), xp.asarray(a_grid))
+
+
+def linear_alpha(restitution, xp=jnp):
+    """α = 2ζ of the linear spring–dashpot, whose dashpot η_n = α √(m* k_n) gives the
+    restitution e exactly: ζ = −ln e / √(π² + ln² e) (§3 'Linear spring–dashpot')."""
+    log_e = xp.log(restitution)
+    return -2.0 * log_e / xp.sqrt(math.pi**2 + log_e**2)
 
 
 def restitution_from_alpha(alpha):

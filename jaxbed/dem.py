@@ -26,7 +26,7 @@ from jax.ops import segment_sum
 from jaxbed import assembly, materials, neighbors, space, timestep
 from jaxbed.config import DEMConfig
 from jaxbed.contact.law import ContactHistory
-from jaxbed.contact.normal import hertz_energy
+from jaxbed.contact.normal import elastic_energy
 from jaxbed.integrate import Bodies, half_kick, kinetic_energy, make_velocity_verlet, predicted
 from jaxbed.materials import Material
 
@@ -395,14 +395,16 @@ def contacts(config: DEMConfig, state: ParticleState, material: Material,
              wall_material: Material | None = None) -> Contacts:
     """Overlaps δ and pair constants on the lists (§2)."""
     b, nb = state.bodies, state.neighbors
-    pair_slots = assembly.make_pair_slots(space.periodic_x_displacement(config.box))
+    law = config.model.normal_law
+    pair_slots = assembly.make_pair_slots(space.periodic_x_displacement(config.box), law=law)
     g, pc = pair_slots(b, nb.i, nb.j, nb.j < b.position.shape[0], material, 0.0)
     if config.walls:
         gw, cw = assembly.wall_slots(b, *_wall_arrays(config, b, nb), material, wall_material,
-                                     0.0)
+                                     0.0, law=law)
         return Contacts(g.overlap, pc, gw.overlap, cw)
     empty = jnp.zeros((0,))
-    return Contacts(g.overlap, pc, empty, materials.wall_constants(material, empty, wall_material))
+    return Contacts(g.overlap, pc, empty,
+                    materials.wall_constants(material, empty, wall_material, law=law))
 
 
 def coordination(state: ParticleState, c: Contacts):
@@ -452,13 +454,13 @@ def measurements(config: DEMConfig, state: ParticleState, material: Material,
 
 def energy(config: DEMConfig, state: ParticleState, material: Material,
            wall_material: Material | None = None) -> dict:
-    """Kinetic, Hertz elastic (pairs and walls) and gravitational energy (J); conserved without
-    damping, friction and adhesion (§3, §6)."""
-    c = contacts(config, state, material, wall_material)
+    """Kinetic, elastic (the normal law's springs, pairs and walls) and gravitational energy
+    (J); conserved without damping, friction and adhesion (§3, §6)."""
+    c, law = contacts(config, state, material, wall_material), config.model.normal_law
     b = state.bodies
     return dict(kinetic=kinetic_energy(b),
-                elastic=jnp.sum(hertz_energy(c.pair_overlap, c.pair_constants))
-                + jnp.sum(hertz_energy(c.wall_overlap, c.wall_constants)),
+                elastic=jnp.sum(elastic_energy(c.pair_overlap, c.pair_constants, law))
+                + jnp.sum(elastic_energy(c.wall_overlap, c.wall_constants, law)),
                 gravitational=config.gravity * jnp.sum(b.mass * b.position[:, 2]))
 
 
@@ -472,7 +474,8 @@ def stable_timestep(config: DEMConfig, state: ParticleState, material: Material,
     period = jnp.inf
     for overlap, k in ((c.pair_overlap, c.pair_constants), (c.wall_overlap, c.wall_constants)):
         touching = overlap > 0
-        t = timestep.contact_period(jnp.where(touching, overlap, 1.0), k)
+        t = timestep.contact_period(jnp.where(touching, overlap, 1.0), k,
+                                    law=config.model.normal_law)
         period = jnp.minimum(period, jnp.min(jnp.where(touching, t, jnp.inf), initial=jnp.inf))
     speed = jnp.maximum(config.impact_speed, 2.0 * jnp.sqrt(jnp.max(jnp.sum(b.velocity**2, -1))))
     impacts = timestep.impact_timestep(config, material, jnp.min(b.radius), speed, wall_material)

@@ -17,6 +17,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from jaxbed import damping
+from jaxbed.contact.normal import HERTZ, NormalLaw
 from jaxbed.lazy import is_tracer, jax_imported, jnp
 
 GRAVITY = 9.81  # m/s², docs/model.md §1
@@ -34,8 +35,9 @@ def _check(name: str, value: Any, ok, requirement: str) -> None:
 class Material:
     """A particle (or wall) material, SI units. Defaults: the paper's Table 1 (docs/model.md §1).
 
-    `alpha` (the Tsuji damping constant of §3) is derived from `restitution` unless given
-    explicitly, which is what calibration does.
+    `alpha` (the damping constant of the normal law's dashpot, §3) is derived from
+    `restitution` unless given explicitly, which is what calibration does. `stiffness` is the
+    linear law's k_n (`ContactModel(normal="linear")`); Hertz ignores it.
     """
 
     youngs_modulus: Any = 3.162e7  # Pa
@@ -45,7 +47,8 @@ class Material:
     friction: Any = 0.35
     work_of_adhesion: Any = 5e-5  # J/m²
     equilibrium_distance: Any = 5e-10  # m
-    alpha: Any = None  # Tsuji damping constant α; None: α(restitution)
+    alpha: Any = None  # damping constant α of the normal law's dashpot; None: α(restitution)
+    stiffness: Any = None  # k_n of the linear normal law (N/m, §3); Hertz takes E and ν
 
     def __post_init__(self):
         if jax_imported():
@@ -63,6 +66,7 @@ class Material:
         _check("equilibrium_distance", self.equilibrium_distance, lambda v: v > 0,
                "must be > 0 m")
         _check("alpha", self.alpha, lambda v: v >= 0, "must be >= 0")
+        _check("stiffness", self.stiffness, lambda v: v > 0, "must be > 0 N/m")
 
     def tree_flatten(self):
         return tuple(getattr(self, f.name) for f in dataclasses.fields(self)), None
@@ -108,8 +112,8 @@ class PairConstants(NamedTuple):
     m_eff: Any  # m* (kg)
     e_eff: Any  # E* (Pa)
     g_eff: Any  # G* (Pa)
-    k_n: Any  # Hertz stiffness K_n = 4/3 E* √r* (N/m^1.5)
-    alpha: Any  # Tsuji damping constant
+    k_n: Any  # the normal law's k (§3): Hertz's K_n = 4/3 E* √r* (N/m^1.5), or the linear k_n (N/m)
+    alpha: Any  # the damping constant of its dashpot α √(m* k) (Tsuji's for Hertz)
     friction: Any  # μ_f
     work_of_adhesion: Any  # Δγ (J/m²)
     equilibrium_distance: Any  # ε₀ (m)
@@ -126,15 +130,15 @@ def _reduced_moduli(mat_i: Material, mat_j: Material):
     return e_eff, g_eff
 
 
-def _constants(mat_i: Material, mat_j: Material, r_eff, m_eff, xp) -> PairConstants:
+def _constants(mat_i: Material, mat_j: Material, r_eff, m_eff, xp, law) -> PairConstants:
     e_eff, g_eff = _reduced_moduli(mat_i, mat_j)
     return PairConstants(
         r_eff=r_eff,
         m_eff=m_eff,
         e_eff=e_eff,
         g_eff=g_eff,
-        k_n=(4.0 / 3.0) * e_eff * xp.sqrt(r_eff),
-        alpha=mat_i.damping_constant(xp),
+        k_n=law.stiffness(mat_i, e_eff, r_eff, xp),
+        alpha=law.damping(mat_i, xp),
         friction=mat_i.friction,
         work_of_adhesion=mat_i.work_of_adhesion,
         equilibrium_distance=mat_i.equilibrium_distance,
@@ -142,22 +146,24 @@ def _constants(mat_i: Material, mat_j: Material, r_eff, m_eff, xp) -> PairConsta
 
 
 def pair_constants(material: Material, r_i, r_j, other: Material | None = None,
-                   xp=jnp) -> PairConstants:
-    """Sphere–sphere constants (§2). Damping, friction and adhesion are taken from `material`;
-    `xp` = numpy computes them on the host (a plan's Δt, `jaxbed.cost`)."""
+                   xp=jnp, law: NormalLaw = HERTZ) -> PairConstants:
+    """Sphere–sphere constants (§2) under the normal `law` (its k and α, §3). Damping,
+    friction, adhesion and the linear law's stiffness are taken from `material`; `xp` = numpy
+    computes them on the host (a plan's Δt, `jaxbed.cost`)."""
     other = material if other is None else other
     m_i, m_j = sphere_mass(material, r_i), sphere_mass(other, r_j)
-    return _constants(material, other, r_i * r_j / (r_i + r_j), m_i * m_j / (m_i + m_j), xp)
+    return _constants(material, other, r_i * r_j / (r_i + r_j), m_i * m_j / (m_i + m_j), xp,
+                      law)
 
 
 def wall_constants(material: Material, r_i, wall: Material | None = None,
-                   xp=jnp) -> PairConstants:
+                   xp=jnp, law: NormalLaw = HERTZ) -> PairConstants:
     """Sphere–wall constants (§2): r* = r_i, m* = m_i, E* and G* of the sphere's and the wall's
-    E and ν; the contact's damping, friction and adhesion (e, μ_f, Δγ, ε₀) are the wall's, the
-    properties of the sphere–wall contact (default: the particle's); `xp` as in
-    `pair_constants`."""
+    E and ν; the contact's damping, friction, adhesion and linear stiffness (e, μ_f, Δγ, ε₀,
+    k_n) are the wall's, the properties of the sphere–wall contact (default: the particle's);
+    `xp` and `law` as in `pair_constants`."""
     wall = material if wall is None else wall
-    return _constants(wall, material, r_i, sphere_mass(material, r_i), xp)
+    return _constants(wall, material, r_i, sphere_mass(material, r_i), xp, law)
 
 
 def pull_off_force(c: PairConstants):

@@ -404,7 +404,7 @@ def test_the_dashpot_solve_is_the_implicit_half_kick_of_a_lone_pair():
     h = 0.5 * dt / PAIR.m_eff
     predicted = drift - h * last_net
     f_n, f_adh, _ = normal.at_force_time(overlap, predicted, last_net, PAIR, dt,
-                                         adhesion.constant)
+                                         adhesion.constant, normal.HERTZ)
     net = f_n - f_adh
     powers = window.swept_powers(overlap, window.half_width(predicted, dt))
     static = PAIR.k_n * powers.three_halves - f_adh

@@ -202,14 +202,19 @@ def _assert_same(tree, other):
             np.testing.assert_allclose(c, a, rtol=0, atol=1e-14 * scale)
 
 
-def test_hertz_static_overlap_on_the_floor():
-    """Spheres released touching the floor settle at δ = (m g / K_n)^{2/3} (§3, damping at rest
-    is zero), each with its own radius."""
-    bed = make_state(FLOOR, MATERIAL, _floor_positions(), R_FLOOR)
+@pytest.mark.parametrize("law", ["hertz", "linear"])
+def test_static_overlap_on_the_floor(law):
+    """Spheres released touching the floor settle where the spring carries their weight, each
+    with its own radius (§3; the dashpot at rest is zero): δ = (m g / K_n)^{2/3} for Hertz,
+    m g / k_n for the linear law."""
+    config = dataclasses.replace(FLOOR, model=dataclasses.replace(FLOOR.model, normal=law))
+    material = MATERIAL.replace(stiffness=50.0)
+    bed = make_state(config, material, _floor_positions(), R_FLOOR)
     out = run(*bed, t_end=3e-3, dt=5e-7, chunk_steps=1000, progress=False).state.particles
     r = np.asarray(R_FLOOR)
-    c = materials.wall_constants(MATERIAL, R_FLOOR)
-    expected = (np.asarray(out.bodies.mass) * FLOOR.gravity / np.asarray(c.k_n)) ** (2.0 / 3.0)
+    c = materials.wall_constants(material, R_FLOOR, law=config.model.normal_law)
+    weight = np.asarray(out.bodies.mass) * FLOOR.gravity / np.asarray(c.k_n)
+    expected = weight ** (2.0 / 3.0) if law == "hertz" else weight
     overlap = r - np.asarray(out.bodies.position[:, 2])
     np.testing.assert_allclose(overlap, expected, rtol=2e-3)
     assert np.max(np.abs(np.asarray(out.bodies.velocity))) < 1e-7

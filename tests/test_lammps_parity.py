@@ -140,3 +140,44 @@ def test_jkr_impacts_rebound_as_jaxbed_with_lammps_break():
                              n_steps=steps)
     assert rebound == pytest.approx(float(pair.rebound), rel=1e-7)
     assert rebound == pytest.approx(math.sqrt(speed**2 - 2 * loss / float(pc.m_eff)), rel=1e-4)
+
+
+# --- the linear law (§3): LAMMPS `hooke` with coeff_restitution and `linear_history` ---
+
+LINEAR_MATERIAL = MATERIAL.replace(stiffness=50.0, restitution=0.7)
+
+
+def test_linear_impacts_rebound_as_jaxbed():
+    """Head-on, pair and wall, at the same Δt with the point law: the same rebound to 1e-9,
+    and that rebound is e (LAMMPS' coeff_restitution and jaxbed's α = 2ζ(e) agree)."""
+    model = ContactModel(normal="linear", adhesion="none", swept=False)
+    share = RADII[::-1] ** 3 / np.sum(RADII**3)
+    out = _atoms([[C, C, C], [C + (R1 + R2) * (1 + 1e-12), C, C]], ("vx",),
+                 material=LINEAR_MATERIAL, steps=STEPS, dt=DT, linear=True,
+                 velocities=np.array([[share[0] * V, 0, 0], [-share[1] * V, 0, 0]]))
+    pair = collision.head_on(LINEAR_MATERIAL, 2 * R1, 2 * R2, V, model=model, **POINT)
+    assert out[1, 0] - out[0, 0] == pytest.approx(float(pair.rebound), rel=1e-9)
+    assert float(pair.rebound) / V == pytest.approx(0.7, rel=2e-3)
+    wall = _atoms([[C, C, R1]], ("vz",), material=LINEAR_MATERIAL, steps=STEPS, dt=DT,
+                  velocities=np.array([[0, 0, -V]]), linear=True)
+    ref = collision.head_on(LINEAR_MATERIAL, 2 * R1, None, V, model=model, **POINT)
+    assert wall[0, 0] == pytest.approx(float(ref.rebound), rel=1e-9)
+
+
+@pytest.mark.parametrize("material, degrees", [
+    (LINEAR_MATERIAL.replace(restitution=1.0), 40.0),
+    (LINEAR_MATERIAL.replace(restitution=1.0, friction=100.0), 5.0)],
+    ids=["elastic-40deg-slips", "elastic-mu100-5deg-sticks"])
+def test_linear_oblique_wall_impacts_match_jaxbed(material, degrees):
+    """Normal rebound, tangential velocity and spin equal jaxbed's point law at the same Δt to
+    1e-9 where their slip rules agree (no damping: e = 1)."""
+    angle = math.radians(degrees)
+    vx, vz, spin_y = _atoms([[C, C, R1]], ("vx", "vz", "omegay"), material=material,
+                            velocities=np.array([[V * math.tan(angle), 0.0, -V]]), steps=STEPS,
+                            dt=DT, linear=True)[0]
+    ref = collision.oblique(material, 2 * R1, None, V, angle,
+                            model=ContactModel(normal="linear", adhesion="none", swept=False),
+                            **POINT)
+    assert vz == pytest.approx(float(ref.rebound), rel=1e-9)
+    assert vx == pytest.approx(float(ref.tangential), rel=1e-9)
+    assert vx - R1 * spin_y == pytest.approx(float(ref.tangential_contact), rel=1e-9)

@@ -12,12 +12,12 @@ import math
 import pathlib
 from typing import Callable
 
-from jaxbed.lazy import jnp
 import numpy as np
 
 from jaxbed import materials
 from jaxbed.contact import jkr
 from jaxbed.contact.window import swept_powers
+from jaxbed.lazy import jnp
 from jaxbed.materials import PairConstants
 
 DMT_RANGE = 50.0  # DMT attraction is cut where the gap exceeds DMT_RANGE ε₀ (Φ < 6e-4 there)

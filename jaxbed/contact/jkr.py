@@ -18,9 +18,8 @@ from __future__ import annotations
 import math
 from typing import Any, NamedTuple
 
-from jaxbed.lazy import jnp
-
 from jaxbed.contact.window import half_width
+from jaxbed.lazy import jnp
 from jaxbed.materials import PairConstants
 
 

@@ -124,21 +124,22 @@ def _normal_law(model: ContactModel):
                                                                         f.covered, c, travel)
         return held_law
 
-    adhesion_force = model.adhesion_model.force
+    adhesion_force, law = model.adhesion_model.force, model.normal_law
 
-    def hertz_law(c: PairConstants, g: ContactGeometry, history: ContactHistory, dt):
+    def elastic_law(c: PairConstants, g: ContactGeometry, history: ContactHistory, dt):
         if model.swept:
             f_n, f_adh, powers = normal.at_force_time(g.overlap, dot(g.kick_velocity, g.normal),
-                                                      history.net_normal, c, dt, adhesion_force)
+                                                      history.net_normal, c, dt, adhesion_force,
+                                                      law)
         else:
             powers = None
-            f_n = normal.hertz_tsuji(g.overlap, dot(g.velocity, g.normal), c)
+            f_n = normal.point_force(g.overlap, dot(g.velocity, g.normal), c, law)
             f_adh = adhesion_force(g.overlap, c, 0.0)
         travel = (dt * window.drift_fraction(g.overlap, dot(g.velocity, g.normal), dt)
                   if model.swept else None)
-        return f_n, f_adh, tangential.hertz_stiffness(g.overlap, c, dt, powers, travel)
+        return f_n, f_adh, law.tangential(g.overlap, c, dt, powers, travel)
 
-    return hertz_law
+    return elastic_law
 
 
 def make_contact_force(model: ContactModel):

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, NamedTuple
-
-from jaxbed.lazy import jnp
+from typing import TYPE_CHECKING, Any, Callable, NamedTuple
 
 from jaxbed.contact.vector import cross, dot, safe_divide, safe_norm
-from jaxbed.materials import PairConstants
+from jaxbed.lazy import jnp
+
+if TYPE_CHECKING:
+    from jaxbed.materials import PairConstants
 
 
 def rotate_spring(spring, old_normal, normal, spin_sum, dt):
@@ -60,8 +61,9 @@ class Stiffness(NamedTuple):
 
     touching: Any  # the contact exists after this evaluation: it keeps a spring
     acting: Any  # the kick window reaches the contact: the dashpot acts (touching or not)
-    k_t: Any  # Mindlin's spring 8 G* a at contact radius a (N/m); zero out of contact
-    eta_t: Any  # the dashpot α √(m* 8 G* a), as a mean over the kick window (N s/m)
+    k_t: Any  # the spring (N/m): Mindlin's 8 G* a at contact radius a, or the linear law's
+    # (4 G*/E*) k_n; zero out of contact
+    eta_t: Any  # the dashpot α √(m* k_t), as a mean over the kick window (N s/m)
     travel: Any  # the time the spring grows over in this step: Δt times the part in contact
 
 
@@ -80,6 +82,20 @@ def hertz_stiffness(overlap, c: PairConstants, dt, swept=None, travel=None) -> S
     if swept is None:
         return Stiffness(touching, touching, k_t, c.alpha * jnp.sqrt(c.m_eff * k_t), dt)
     eta_t = c.alpha * jnp.sqrt(8.0 * c.m_eff * c.g_eff * jnp.sqrt(c.r_eff)) * swept.quarter
+    return Stiffness(touching, swept.step > 0, k_t, eta_t, dt if travel is None else travel)
+
+
+def linear_stiffness(overlap, c: PairConstants, dt, swept=None, travel=None) -> Stiffness:
+    """The linear law's k_t = (4 G*/E*) k_n, which is Mindlin's ratio of k_t to the normal
+    stiffness dF_n/dδ (2 (1 − ν)/(2 − ν) for like materials), and its dashpot α √(m* k_t),
+    weighted by the part of the kick window in contact and grown over `travel`, as
+    `hertz_stiffness` weights and grows Hertz's (§3 'Linear spring–dashpot', §6)."""
+    touching = overlap > 0
+    spring = 4.0 * c.g_eff / c.e_eff * c.k_n
+    k_t = jnp.where(touching, spring, 0.0)
+    if swept is None:
+        return Stiffness(touching, touching, k_t, c.alpha * jnp.sqrt(c.m_eff * k_t), dt)
+    eta_t = c.alpha * jnp.sqrt(c.m_eff * spring) * swept.step
     return Stiffness(touching, swept.step > 0, k_t, eta_t, dt if travel is None else travel)
 
 

@@ -19,11 +19,12 @@ from jaxbed.lazy import jnp
 
 
 class SweptPowers(NamedTuple):
-    """Means of δ₊^p over [δ − w, δ + w] for the three powers of the normal force."""
+    """Means of δ₊^p over [δ − w, δ + w] for the powers of the normal laws' forces."""
 
-    step: Any  # p = 0: the fraction of the window in contact (constant adhesion)
+    step: Any  # p = 0: the fraction of the window in contact (constant adhesion, linear dashpot)
     quarter: Any  # p = 1/4 (Tsuji damping)
     three_halves: Any  # p = 3/2 (Hertz)
+    one: Any  # p = 1 (the linear spring)
 
 
 def half_width(approach_speed, dt):
@@ -52,7 +53,8 @@ def swept_powers(overlap, width) -> SweptPowers:
     (s⁵ − t⁵)/(s⁴ − t⁴) = (s⁴ + s³t + s²t² + st³ + t⁴)/(s³ + s²t + st² + t³) and
     (u⁵ − v⁵)/(u² − v²) = (u⁴ + u³v + u²v² + uv³ + v⁴)/(u + v), exact and finite at w = 0.
     Where it straddles the contact's start (b <= 0 < a) the mean is a^{p+1}/((p+1)·2w); beyond
-    it (a <= 0) zero. Four square roots in all; finite gradients everywhere.
+    it (a <= 0) zero; for p = 1 the mean inside is δ itself. Four square roots in all; finite
+    gradients everywhere.
     """
     overlap = jnp.asarray(overlap)
     a, b = overlap + width, overlap - width
@@ -72,4 +74,5 @@ def swept_powers(overlap, width) -> SweptPowers:
         return jnp.where(inside, inner, jnp.where(started, edge, 0.0))
 
     return SweptPowers(pick(1.0, a_ / span), pick(quarter_inside, quarter_edge),
-                       pick(three_halves_inside, three_halves_edge))
+                       pick(three_halves_inside, three_halves_edge),
+                       pick(overlap, 0.5 * a_ * a_ / span))

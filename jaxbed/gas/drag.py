@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import functools
 
-from jaxbed.lazy import jnp
 import numpy as np
+
+from jaxbed.lazy import jnp
 
 LAWS = ("wen_yu", "gidaspow", "beetstra", "syamlal_obrien")
 WEN_YU_SWITCH = 1000.0  # ε Re where C_d becomes 0.44 (§8)

@@ -160,6 +160,12 @@ class Scene:
         if self.wall_material is not None and not self.dem.walls:
             raise SceneError("[wall_material] is given, but dem.walls = false: a scene without "
                              "walls has no sphere–wall contacts")
+        if self.dem.model.normal == "linear":
+            for table, material in (("material", self.material),
+                                    ("wall_material", self.wall_material)):
+                _check(f"{table}.stiffness", None, material is None or
+                       material.stiffness is not None,
+                       "the linear normal law (contact.normal = 'linear') needs k_n (N/m)")
         lx, ly, lz = self.dem.box
         d_max = self.particles.max_diameter if self.particles else config.DIAMETER_RANGE[1]
         cutoff = d_max + candidate_skin(self.dem.skin, self.dem.list_skin)
@@ -430,7 +436,8 @@ def load_scene(name_or_path: str | Path) -> Scene:
 
 # Scene keys added after runs were first recorded, each with the value the code ran as before
 # it existed: a scene recorded without one ran with that value (docs/studies.md).
-ADDED_LATER = {("contact", "swept"): False, ("contact", "precision"): "float64"}
+ADDED_LATER = {("contact", "swept"): False, ("contact", "precision"): "float64",
+               ("contact", "normal"): "hertz"}
 
 
 def upgraded(recorded: dict) -> dict:
