@@ -26,7 +26,7 @@ from jax.ops import segment_sum
 from jaxbed import assembly, materials, neighbors, space, timestep
 from jaxbed.config import DEMConfig
 from jaxbed.contact.law import ContactHistory
-from jaxbed.contact.normal import elastic_energy
+from jaxbed.contact.normal import NormalLaw, elastic_energy
 from jaxbed.integrate import Bodies, half_kick, kinetic_energy, make_velocity_verlet, predicted
 from jaxbed.materials import Material
 
@@ -85,11 +85,12 @@ def _wall_arrays(config: DEMConfig, b: Bodies, nb: neighbors.Neighbors):
     return p, jnp.asarray(points)[nb.wall], jnp.asarray(normals)[nb.wall], p < b.position.shape[0]
 
 
-def omega_squared(overlap, c: materials.PairConstants):
-    """ω² = k_eq/m* = 0.8 K_n √δ / m* of the equivalent linear spring (§7); 0 out of contact."""
+def omega_squared(overlap, c: materials.PairConstants, law: NormalLaw):
+    """ω² = k_eq/m* of the equivalent linear spring (§7: 0.8 K_n √δ / m* for Hertz, k_n/m* for
+    the linear law); 0 out of contact."""
     touching = overlap > 0
-    return jnp.where(touching, 0.8 * c.k_n * jnp.sqrt(jnp.where(touching, overlap, 1.0))
-                     / c.m_eff, 0.0)
+    return jnp.where(touching, law.spring(jnp.where(touching, overlap, 1.0), c, jnp) / c.m_eff,
+                     0.0)
 
 
 def _max(x):
@@ -145,7 +146,7 @@ def make_pair_sums(config: DEMConfig, near_only: bool = False):
 
     def limits(s: assembly.SlotForces):
         return (_max(s.geometry.overlap / s.constants.r_eff),
-                _max(omega_squared(s.geometry.overlap, s.constants)))
+                _max(omega_squared(s.geometry.overlap, s.constants, config.model.normal_law)))
 
     def all_slots(b: Bodies, nb, history: ContactHistory, material, dt):
         s = pair_forces(b, nb.i, nb.j, nb.j < b.position.shape[0], history, material, dt)
@@ -222,8 +223,8 @@ def make_forces(config: DEMConfig, near_only: bool = False):
                 torque = torque + segment_sum(b.radius[p][:, None] * w.torque_arm, p, n,
                                               indices_are_sorted=True)
             ratio = jnp.maximum(ratio, _max(w.geometry.overlap / b.radius[p]))
-            stiffness = jnp.maximum(stiffness, _max(omega_squared(w.geometry.overlap,
-                                                                  w.constants)))
+            stiffness = jnp.maximum(stiffness, _max(omega_squared(
+                w.geometry.overlap, w.constants, config.model.normal_law)))
             wall_history = w.forces.history
         if config.gravity:
             force = force + b.mass[:, None] * weight

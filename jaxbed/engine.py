@@ -139,11 +139,13 @@ def _make_probe(config: DEMConfig, step):
         c = dem.contacts(config, state, m.particle, m.wall)
         nb = state.neighbors
         ratio = c.pair_overlap / c.pair_constants.r_eff
-        stiff = dem.omega_squared(c.pair_overlap, c.pair_constants)
+        law = config.model.normal_law
+        stiff = dem.omega_squared(c.pair_overlap, c.pair_constants, law)
         pair_ids = jnp.stack([nb.i, nb.j], -1)
         if config.walls:  # walls appear as particle −1 − wall index
             ratio = jnp.concatenate([ratio, c.wall_overlap / c.wall_constants.r_eff])
-            stiff = jnp.concatenate([stiff, dem.omega_squared(c.wall_overlap, c.wall_constants)])
+            stiff = jnp.concatenate([stiff, dem.omega_squared(c.wall_overlap, c.wall_constants,
+                                                              law)])
             pair_ids = jnp.concatenate([pair_ids, jnp.stack([nb.wall_particle, -1 - nb.wall], -1)])
         k, s = jnp.argmax(ratio), jnp.argmax(stiff)
         return dict(ratio=ratio[k], ratio_pair=pair_ids[k], stiffness=stiff[s],

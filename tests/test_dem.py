@@ -220,6 +220,18 @@ def test_static_overlap_on_the_floor(law):
     assert np.max(np.abs(np.asarray(out.bodies.velocity))) < 1e-7
 
 
+def test_the_linear_law_at_too_coarse_a_fixed_dt_is_an_error():
+    """The guard measures the linear law's own stiffness k_n/m* (§7): spheres resting on the
+    floor at Δt = T/5 of their wall contact stop the run (≥ 10 steps per period)."""
+    config = dataclasses.replace(FLOOR, model=dataclasses.replace(FLOOR.model, normal="linear"))
+    material = MATERIAL.replace(stiffness=50.0)
+    c = materials.wall_constants(material, R_FLOOR, law=config.model.normal_law)
+    period = float(np.min(2 * np.pi * np.sqrt(np.asarray(c.m_eff) / np.asarray(c.k_n))))
+    bed = make_state(config, material, _floor_positions(), R_FLOOR)
+    with pytest.raises(StabilityError, match="stability limit"):
+        run(*bed, n_steps=200, dt=period / 5, chunk_steps=200, progress=False)
+
+
 @pytest.fixture(scope="module")
 def bouncing():
     """Loose spheres thrown around the FLOOR box, elastic (e = 1), frictionless."""
