@@ -345,7 +345,7 @@ def breakdown(config, state, material, repeats: int = 10) -> list[dict]:
     nudged = b.position.at[0, 2].add(0.5 * (0.5 * spec.skin + spare))  # slots, not candidates
 
     f = jnp.ones((nb.i.shape[0], 3))
-    pair_slots = assembly.make_pair_slots(space.periodic_x_displacement(config.box))
+    pair_slots = assembly.make_pair_slots(space.minimum_image(config.box))
     geometry, constants = pair_slots(b, nb.i, nb.j, nb.j < n, material, state.dt)
     laws = {friction: jit(make_contact_force(dataclasses.replace(config.model,
                                                                       friction=friction)))

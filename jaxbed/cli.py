@@ -221,8 +221,11 @@ def summary(scene, t_end: float | None = None) -> str:
     gas = "no gas" if scene.gas is None else (
         f"gas {' × '.join(map(str, scene.gas.shape))} cells, Δt_f = {scene.gas.dt:g} s")
     model = scene.dem.model
-    switches = ", ".join([f"adhesion {model.adhesion}", "friction" if model.friction else
-                          "no friction", "walls" if scene.dem.walls else "no walls",
+    wrapped = "".join(axis for axis, p in zip("xyz", scene.dem.periodic) if p)
+    faces = (("walls on every face" if not wrapped else f"walls, {wrapped} periodic")
+             if scene.dem.walls else "no walls")
+    switches = ", ".join([f"{model.normal} law", f"adhesion {model.adhesion}",
+                          "friction" if model.friction else "no friction", faces,
                           f"g = {scene.dem.gravity:g} m/s²",
                           f"skins {scene.dem.skin * 1e6:.3g} / "
                           f"{candidate_skin(scene.dem.skin, scene.dem.list_skin) * 1e6:.3g} µm"])

@@ -17,6 +17,7 @@ from jaxbed.gas import drag as drag_laws
 from jaxbed.gas.kernels import KERNELS
 from jaxbed.lazy import jnp
 from jaxbed.materials import GRAVITY
+from jaxbed.space import PERIODIC_X
 
 # The paper's size distribution (Table 1, §1): a Gaussian truncated to [47.6, 72.4] µm.
 DIAMETER_MEAN = 60e-6  # m
@@ -95,7 +96,8 @@ class ContactModel:
 class DEMConfig:
     """Static description of a particle scene (hashable; SI units; defaults: docs/model.md §1, §7).
 
-    box: (Lx, Ly, Lz), periodic in x, walls at the y and z faces when `walls`.
+    box: (Lx, Ly, Lz); periodic: per axis, periodic or bounded (default: periodic in x, the
+    paper's); with `walls`, a wall on each face of every bounded axis.
     gravity: g along −z (m/s²); 0 leaves the term out.
     skin: that of the pair and wall slots the forces run over (m); list_skin: that of the
     cell-list candidates they are rebuilt from (m, >= skin; None: max(skin, 10 µm)); see
@@ -122,8 +124,13 @@ class DEMConfig:
     min_steps_per_period: float = 10.0
     max_overlap_ratio: float = 0.75
     all_pairs: bool = False
+    periodic: tuple[bool, bool, bool] = PERIODIC_X
 
     def __post_init__(self):
+        periodic = tuple(self.periodic)
+        if len(periodic) != 3 or not all(isinstance(p, bool) for p in periodic):
+            raise ValueError(f"DEMConfig.periodic = {self.periodic!r}: three booleans (x, y, z)")
+        object.__setattr__(self, "periodic", periodic)
         box = tuple(float(x) for x in self.box)
         if len(box) != 3 or not all(x > 0 and math.isfinite(x) for x in box):
             raise ValueError(f"DEMConfig.box = {self.box!r}: three lengths > 0 (m)")

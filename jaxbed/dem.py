@@ -75,12 +75,12 @@ def neighbor_spec(config: DEMConfig, radius, material: Material | None = None,
     return neighbors.NeighborSpec(
         box=config.box, contact_distance=2.0 * r_max + reach, reach=reach,
         skin=float(config.skin), walls=config.walls, capacities=capacities,
-        all_pairs=config.all_pairs, list_skin=config.list_skin)
+        all_pairs=config.all_pairs, list_skin=config.list_skin, periodic=config.periodic)
 
 
 def _wall_arrays(config: DEMConfig, b: Bodies, nb: neighbors.Neighbors):
     """The wall slots' particles, planes and validity (padding slots hold particle N)."""
-    points, normals = space.wall_planes(config.box)
+    points, normals = space.wall_planes(config.box, config.periodic)
     p = nb.wall_particle
     return p, jnp.asarray(points)[nb.wall], jnp.asarray(normals)[nb.wall], p < b.position.shape[0]
 
@@ -98,11 +98,9 @@ def _max(x):
 
 
 def outside(config: DEMConfig, position, xp=jnp):
-    """Per particle: centre beyond a y or z face of the box, or not finite (§1); `xp` = numpy
+    """Per particle: centre beyond a bounded face of the box, or not finite (§1); `xp` = numpy
     checks a host array without compiling."""
-    _, ly, lz = config.box
-    y, z = position[:, 1], position[:, 2]
-    return (y < 0) | (y > ly) | (z < 0) | (z > lz) | ~xp.all(xp.isfinite(position), -1)
+    return space.outside(config.box, config.periodic, position, xp)
 
 
 # Pair slots per pass of the near-slot loop (`make_pair_sums`), and the fewest slots it runs on:
@@ -124,7 +122,8 @@ def near_pairs(config: DEMConfig, b: Bodies, nb: neighbors.Neighbors, material: 
     reach = config.model.adhesion_model.release_gap(materials.pair_constants(
         jax.lax.stop_gradient(material), r_max, r_max))
     return (nb.j < b.position.shape[0]) & space.closer_than(
-        config.box, b.position, b.radius, nb.i, nb.j, reach + travel[nb.i] + travel[nb.j])
+        config.box, config.periodic, b.position, b.radius, nb.i, nb.j,
+        reach + travel[nb.i] + travel[nb.j])
 
 
 def make_pair_sums(config: DEMConfig, near_only: bool = False):
@@ -141,7 +140,7 @@ def make_pair_sums(config: DEMConfig, near_only: bool = False):
     this form is for forward runs (jvp and vmap work through it; grad does not: reverse-mode
     runs use all slots)."""
     pair_forces = assembly.make_pair_forces(config.model,
-                                            space.periodic_x_displacement(config.box))
+                                            space.minimum_image(config.box, config.periodic))
     friction = config.model.friction
 
     def limits(s: assembly.SlotForces):
@@ -240,7 +239,7 @@ def coming_step(config: DEMConfig, state: ParticleState):
     w = ½|v̂_n|Δt a slot's kick window sweeps there, Δt max_k |v̂_k| (the predicted velocities;
     spins move no contact point along n̂; 0 for the point law)."""
     b = half_kick(state.bodies, state.dt)
-    position = space.wrap_x(b.position + state.dt * b.velocity, config.box)
+    position = space.wrap(b.position + state.dt * b.velocity, config.box, config.periodic)
     if not config.model.swept:
         return position, 0.0
     velocity, _ = predicted(jax.lax.stop_gradient(b), state.dt)
@@ -289,7 +288,7 @@ def make_advance(config: DEMConfig, near_only: bool = False):
         nb = state.neighbors
 
         def force_fn(b, histories, dt):
-            b = b._replace(position=space.wrap_x(b.position, config.box))
+            b = b._replace(position=space.wrap(b.position, config.box, config.periodic))
             force, torque, *histories, extra = forces(b, nb, *histories, material,
                                                       wall_material, dt)
             if external is not None:
@@ -298,7 +297,7 @@ def make_advance(config: DEMConfig, near_only: bool = False):
 
         b, (pair_history, wall_history), (ratio, stiffness) = make_velocity_verlet(force_fn)(
             state.bodies, (state.pair_history, state.wall_history), state.dt)
-        b = b._replace(position=space.wrap_x(b.position, config.box))
+        b = b._replace(position=space.wrap(b.position, config.box, config.periodic))
         finite = jnp.isfinite(jnp.sum(b.velocity) + jnp.sum(b.spin))
         state = ParticleState(b, nb, pair_history, wall_history, state.time + state.dt, state.dt,
                               state.step + 1)
@@ -397,7 +396,7 @@ def contacts(config: DEMConfig, state: ParticleState, material: Material,
     """Overlaps δ and pair constants on the lists (§2)."""
     b, nb = state.bodies, state.neighbors
     law = config.model.normal_law
-    pair_slots = assembly.make_pair_slots(space.periodic_x_displacement(config.box), law=law)
+    pair_slots = assembly.make_pair_slots(space.minimum_image(config.box, config.periodic), law=law)
     g, pc = pair_slots(b, nb.i, nb.j, nb.j < b.position.shape[0], material, 0.0)
     if config.walls:
         gw, cw = assembly.wall_slots(b, *_wall_arrays(config, b, nb), material, wall_material,
@@ -431,7 +430,7 @@ def contact_list(config: DEMConfig, state: ParticleState, material: Material,
                     pull_off_force=model.adhesion_model.pull_off_force(s.constants)
                     * jnp.ones_like(s.geometry.overlap), touching=s.forces.touching)
 
-    pair_forces = assembly.make_pair_forces(model, space.periodic_x_displacement(config.box))
+    pair_forces = assembly.make_pair_forces(model, space.minimum_image(config.box, config.periodic))
     parts = [columns(nb.i, nb.j, pair_forces(b, nb.i, nb.j, nb.j < n, state.pair_history,
                                              material, zero_dt))]
     if config.walls:

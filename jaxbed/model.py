@@ -216,7 +216,7 @@ def _checked_arrays(config: DEMConfig, position, radius, velocity, spin):
     if len(outside):
         raise ValueError(f"particles {outside[:10].tolist()} have centres outside the box "
                          f"{config.box} in y or z (first at {position[outside[0]]})")
-    return space.wrap_x(position, config.box, np), radius, velocity, spin
+    return space.wrap(position, config.box, config.periodic, np), radius, velocity, spin
 
 
 def _check_overlaps(eng: engine.Engine, state: ParticleState, m: Materials):
@@ -247,7 +247,7 @@ def build(scene: Scene) -> tuple[Model, State]:
     diameter = particles.truncated_gaussian_diameters(
         size_key, p.count, p.mean_diameter, p.sd_diameter, (p.min_diameter, p.max_diameter))
     radius = 0.5 * diameter
-    position = particles.initial_packing(pack_key, radius, scene.dem.box)
+    position = particles.initial_packing(pack_key, radius, scene.dem.box, scene.dem.periodic[0])
     return make_state(scene.dem, scene.material, position, radius, dt=scene.run.dt,
                       gas=scene.gas, wall_material=scene.wall_material)
 

@@ -117,6 +117,7 @@ class NeighborSpec:
     capacities: Capacities = Capacities()
     all_pairs: bool = False
     list_skin: float | None = None
+    periodic: tuple = space.PERIODIC_X  # per axis: periodic, or bounded (walled with `walls`)
 
     def __post_init__(self):
         if not 0 <= self.skin <= self.candidate_skin:
@@ -215,12 +216,12 @@ def pair_keys(nb: Neighbors, n: int):
 
 
 def wall_keys(nb: Neighbors):
-    return nb.wall_particle.astype(jnp.int64) * space.N_WALLS + nb.wall
+    return nb.wall_particle.astype(jnp.int64) * space.MAX_WALLS + nb.wall
 
 
 def empty_keys(n: int):
     """(pair, wall) keys of padding slots."""
-    return n * (n + 2), space.N_WALLS * n
+    return n * (n + 2), space.MAX_WALLS * n
 
 
 def remap(old_keys, new_keys, memory, empty_key):
@@ -288,19 +289,19 @@ def neighbor_functions(spec: NeighborSpec, position, template=None) -> NeighborF
     key = (spec, n)
     if key not in _FUNCTIONS:
         if template is None:
-            lists = _jax_md_lists(spec.box, spec.cutoff, spec.all_pairs)
-            template = lists.allocate(jnp.asarray(space.wrap_x(position, spec.box)))
+            lists = _jax_md_lists(spec.box, spec.periodic, spec.cutoff, spec.all_pairs)
+            template = lists.allocate(jnp.asarray(space.wrap(position, spec.box, spec.periodic)))
         _FUNCTIONS[key] = _build_functions(spec, n, template)
     return _FUNCTIONS[key]
 
 
 @functools.lru_cache(maxsize=None)
-def _jax_md_lists(box: tuple, cutoff: float, all_pairs: bool):
+def _jax_md_lists(box: tuple, periodic: tuple, cutoff: float, all_pairs: bool):
     """jax-md's list functions (cached: their inner jits compile once per geometry)."""
     if not all_pairs:
         check_cell_list(box, cutoff)
     return partition.neighbor_list(
-        space.periodic_x_displacement(box), np.asarray(box, dtype=float),
+        space.minimum_image(box, periodic), np.asarray(box, dtype=float),
         r_cutoff=float(cutoff), dr_threshold=0.0,  # Python floats: docs/facts.md (jax-md bug)
         capacity_multiplier=1.0, disable_cell_list=all_pairs,
         format=partition.NeighborListFormat.OrderedSparse)
@@ -310,7 +311,7 @@ def _close_pairs(spec: NeighborSpec, position, radius, receiver, sender, margin=
     """Of jax-md's candidates, those closer than r_i + r_j + reach + margin (default: skin)."""
     margin = spec.skin if margin is None else margin
     return (receiver < position.shape[0]) & space.closer_than(
-        spec.box, position, radius, receiver, sender, spec.reach + margin)
+        spec.box, spec.periodic, position, radius, receiver, sender, spec.reach + margin)
 
 
 _compiled_close_pairs = jax.jit(_close_pairs, static_argnums=0)  # host-side measurements
@@ -318,7 +319,7 @@ _compiled_close_pairs = jax.jit(_close_pairs, static_argnums=0)  # host-side mea
 
 def _make_candidates(spec: NeighborSpec, template):
     """candidates(nb, position) -> nb with jax-md's list rebuilt at `position` (x wrapped)."""
-    lists = _jax_md_lists(spec.box, spec.cutoff, spec.all_pairs)
+    lists = _jax_md_lists(spec.box, spec.periodic, spec.cutoff, spec.all_pairs)
     if not spec.all_pairs and template.cell_list_fn is None:
         raise RuntimeError("jax-md fell back to an all-pairs neighbour list; see check_cell_list")
     template = dataclasses.replace(
@@ -339,8 +340,8 @@ def _make_candidates(spec: NeighborSpec, template):
 def _make_wall_slots(spec: NeighborSpec, n: int):
     """wall_slots(position, radius, margin) -> (particle, wall, overflow) of the spheres within
     `margin` (and the adhesion reach) of a wall, in particle order."""
-    points, normals = space.wall_planes(spec.box)
-    _, empty_wall = empty_keys(n)
+    points, normals = space.wall_planes(spec.box, spec.periodic)
+    walls = len(points)
 
     def wall_slots(position, radius, margin):
         if not spec.walls:
@@ -348,9 +349,9 @@ def _make_wall_slots(spec: NeighborSpec, n: int):
         gap = (jnp.einsum("nk,wk->nw", position, normals) - jnp.sum(points * normals, -1)
                - radius[:, None])
         near = (gap < margin + spec.reach).reshape(-1)
-        (flat,) = jnp.nonzero(near, size=spec.capacities.walls, fill_value=empty_wall)
-        flat = flat.astype(jnp.int32)
-        return flat // space.N_WALLS, flat % space.N_WALLS, jnp.sum(near) > spec.capacities.walls
+        (flat,) = jnp.nonzero(near, size=spec.capacities.walls, fill_value=walls * n)
+        flat = flat.astype(jnp.int32)  # padding: particle n, wall 0
+        return flat // walls, flat % walls, jnp.sum(near) > spec.capacities.walls
 
     return wall_slots
 
@@ -387,7 +388,7 @@ def _make_slots(spec: NeighborSpec, n: int):
 
 def _build_functions(spec: NeighborSpec, n: int, template) -> NeighborFns:
     candidates, slots = _make_candidates(spec, template), _make_slots(spec, n)
-    displacement = space.periodic_x_displacement(spec.box)
+    displacement = space.minimum_image(spec.box, spec.periodic)
 
     def rebuild(nb: Neighbors, position, radius) -> Neighbors:
         """Fresh candidates and slots at `position` (x already wrapped)."""
@@ -438,8 +439,8 @@ def measure(spec: NeighborSpec, position, radius) -> Capacities:
 
 
 def _measure(spec: NeighborSpec, position, radius):
-    lists = _jax_md_lists(spec.box, spec.cutoff, spec.all_pairs)
-    position = space.wrap_x(np.asarray(position, dtype=float), spec.box, np)
+    lists = _jax_md_lists(spec.box, spec.periodic, spec.cutoff, spec.all_pairs)
+    position = space.wrap(np.asarray(position, dtype=float), spec.box, spec.periodic, np)
     radius = np.asarray(radius, dtype=float)
     nl = lists.allocate(jnp.asarray(position))  # capacity multiplier 1: the occupancies themselves
     receiver, sender = (np.asarray(k) for k in nl.idx)
@@ -451,7 +452,7 @@ def _measure(spec: NeighborSpec, position, radius):
     cells = 0 if nl.cell_list_capacity is None else int(nl.cell_list_capacity)
     walls = 0
     if spec.walls:
-        points, normals = space.wall_planes(spec.box)
+        points, normals = space.wall_planes(spec.box, spec.periodic)
         gap = position @ normals.T - np.sum(points * normals, -1) - radius[:, None]
         walls = int(np.sum(gap < spec.skin + spec.reach))
     return Capacities(close, candidates, cells, walls, int(degree.max())), nl
@@ -480,9 +481,10 @@ def packed_capacities(spec: NeighborSpec, radius, packing_fraction: float = 0.64
         return int(math.ceil(0.5 * n * density * 4.0 / 3.0 * math.pi * (distance**3 - core)))
 
     cell = math.prod(length / max(1, math.floor(length / spec.cutoff)) for length in spec.box)
-    lx, ly, lz = spec.box
     layer = float(np.mean(radius)) + spec.skin  # centres this close to a wall are candidates
-    walls = min(n, density * layer * 2 * lx * (ly + lz)) if spec.walls else 0
+    faces = sum(2 * math.prod(spec.box) / length  # the walls' area
+                for length, wrapped in zip(spec.box, spec.periodic) if not wrapped)
+    walls = min(n, density * layer * faces) if spec.walls else 0
     close = 2 * float(np.mean(radius)) + spec.reach + spec.skin
     per_cell = density * cell
     partners = 2.0 * pairs(close) / max(n, 1)
@@ -542,7 +544,7 @@ def allocate_as(spec: NeighborSpec, position, radius, capacities: Capacities,
     n = int(position.shape[0])
     fns = neighbor_functions(spec, position, template)
 
-    position = space.wrap_x(np.asarray(position, dtype=float), spec.box, np)
+    position = space.wrap(np.asarray(position, dtype=float), spec.box, spec.periodic, np)
     empty = Neighbors.empty(n, caps, position)
     nb = jax.jit(fns.rebuild)(empty, position, np.asarray(radius, dtype=float))
     return fns, nb._replace(rebuilds=jnp.asarray(empty.rebuilds),

@@ -101,19 +101,21 @@ def lattice_packing(key, radius, box, *, gap: float = 0.1, bottom: float = 0.0):
     return _jittered_sites(key, (n, g.nx, g.ny, g.layers), g.ax, g.a, g.y0, g.z0, g.jitter)
 
 
-def initial_packing(key, radius, box):
+def initial_packing(key, radius, box, periodic_x: bool = True):
     """A scene's bed before it settles (§1): `lattice_packing` where its layers fit in the box,
     else, for a deep bed (the paper's 34 952 particles need 15.5 mm of lattice in its 9 mm box:
     the lattice fills ≈ 0.23 of its volume), a `random_packing` filling RANDOM_START_FILL of
     its height, seeded from `key`; both without overlaps (the random one to 10 nm) and at rest.
     Equal spheres always start from the random packing: a lattice of them settles into a
-    crystal, not a powder's random pack."""
+    crystal, not a powder's random pack. The lattice keeps every sphere inside x faces too; the
+    random packing does with `periodic_x` False (a box walled in x)."""
     n = np.shape(radius)[0]
     equal = float(np.min(radius)) == float(np.max(radius))
     if not equal and _lattice(n, 2.0 * float(np.max(radius)), box, 0.1, 0.0).fits(float(box[2])):
         return lattice_packing(key, radius, box)
     seed = int(jax.random.randint(key, (), 0, np.iinfo(np.int32).max))
-    return jnp.asarray(random_packing(np.asarray(radius), box, RANDOM_START_FILL, seed=seed))
+    return jnp.asarray(random_packing(np.asarray(radius), box, RANDOM_START_FILL, seed=seed,
+                                      periodic_x=periodic_x))
 
 
 @functools.partial(jax.jit, static_argnums=1)
@@ -130,8 +132,9 @@ def _jittered_sites(key, counts, ax, a, y0, z0, jitter):
 
 
 def random_packing(radius, box, fill_fraction: float, seed: int = 0, tolerance: float = 1e-8,
-                   max_iterations: int = 6000):
-    """A random dense packing in the x-periodic box (§1, host side, numpy): centres uniform in the cross-section and
+                   max_iterations: int = 6000, periodic_x: bool = True):
+    """A random dense packing in the x-periodic box, or between x walls with `periodic_x`
+    False (§1, host side, numpy): centres uniform in the cross-section and
     in z up to the height H where the spheres fill `fill_fraction` of [0, H] (at least two
     layers of the largest), then every
     overlapping pair pushed apart by its overlap (half to each; heavy-ball momentum 0.9 for speed)
@@ -151,28 +154,31 @@ def random_packing(radius, box, fill_fraction: float, seed: int = 0, tolerance: 
         raise ValueError(f"{n} particles at fill fraction {fill_fraction} need H = {height:.4g} m "
                          f"> Lz = {lz} m")
     rng = np.random.default_rng(seed)
-    pos = np.column_stack([rng.uniform(0, lx, n), rng.uniform(radius, ly - radius),
+    x_low, x_high = (0.0, lx) if periodic_x else (radius, lx - radius)
+    pos = np.column_stack([rng.uniform(x_low, x_high, n), rng.uniform(radius, ly - radius),
                            rng.uniform(radius, height - radius)])
-    lo = np.column_stack([np.full(n, -np.inf), radius, radius])
-    hi = np.column_stack([np.full(n, np.inf), ly - radius, height - radius])
+    lo = np.column_stack([np.full(n, -np.inf) if periodic_x else radius, radius, radius])
+    hi = np.column_stack([np.full(n, np.inf) if periodic_x else lx - radius, ly - radius,
+                          height - radius])
     skin = 0.4 * radius.max()
-    size = np.array([lx, 4 * ly, 4 * lz])  # periodic in x only
+    period = lx if periodic_x else 0.0
+    size = np.array([lx if periodic_x else 4 * lx, 4 * ly, 4 * lz])  # periodic in x at most
     velocity = np.zeros_like(pos)
     reference = None
     for _ in range(max_iterations):
         if reference is None or np.max(np.sum((pos - reference) ** 2, 1)) > (0.45 * skin) ** 2:
             reference = pos.copy()
             wrapped = pos.copy()
-            wrapped[:, 0] %= lx
+            wrapped[:, 0] %= lx if periodic_x else 4 * lx
             i, j = cKDTree(wrapped, boxsize=size).query_pairs(
                 2 * radius.max() + skin, output_type="ndarray").T
             contact = radius[i] + radius[j]
         sep = pos[j] - pos[i]
-        sep[:, 0] -= lx * np.round(sep[:, 0] / lx)
+        sep[:, 0] -= period * np.round(sep[:, 0] / lx)
         dist = np.sqrt(np.einsum("pk,pk->p", sep, sep))
         excess = contact - dist
         if excess.max(initial=0.0) < tolerance:
-            pos[:, 0] %= lx
+            pos[:, 0] %= lx if periodic_x else 4 * lx
             return pos
         push = (np.where(excess > 0, 0.5 * excess / dist, 0.0)[:, None] * sep)
         step = np.stack([np.bincount(j, push[:, k], n) - np.bincount(i, push[:, k], n)

@@ -188,7 +188,7 @@ def restore(restart: Restart, scene):
     empty_pair, empty_wall = neighbors.empty_keys(n)
     pair_keys = (jnp.asarray(a["pair_first"], jnp.int64) * (n + 1)
                  + jnp.asarray(a["pair_second"], jnp.int64))
-    wall_keys = (jnp.asarray(a["wall_first"], jnp.int64) * space.N_WALLS
+    wall_keys = (jnp.asarray(a["wall_first"], jnp.int64) * space.MAX_WALLS
                  + jnp.asarray(a["wall_second"], jnp.int64))
     pair_history = neighbors.remap(pair_keys, neighbors.pair_keys(nb, n), saved["pair"],
                                    empty_pair)

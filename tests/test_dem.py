@@ -220,6 +220,41 @@ def test_static_overlap_on_the_floor(law):
     assert np.max(np.abs(np.asarray(out.bodies.velocity))) < 1e-7
 
 
+BOXED = dataclasses.replace(FLOOR, gravity=0.0, periodic=(False, False, False))
+
+
+def test_a_box_walled_on_every_face_keeps_its_spheres_and_their_energy():
+    """Elastic, frictionless spheres thrown around a box with walls on all six faces (§1, §2):
+    the energy is kept, no sphere leaves or wraps, and the x walls reverse x momentum that the
+    periodic box would keep."""
+    key = jax.random.PRNGKey(3)
+    position = particles.lattice_packing(key, R_FLOOR, BOXED.box, gap=0.3)
+    velocity = jax.random.normal(key, (N_FLOOR, 3)) * 0.2
+    model, state = make_state(BOXED, ELASTIC, position, R_FLOOR, velocity)
+    energy = jax.jit(lambda s: dem.energy(BOXED, s, ELASTIC))
+    result = run(model, state, n_steps=6000, chunk_steps=2000, progress=False)
+    start, end = state.particles, result.state.particles
+    e0, e1 = jax.device_get(energy(start)), jax.device_get(energy(end))
+    assert abs(sum(e1.values()) - sum(e0.values())) < 1e-4 * e0["kinetic"]
+    x = np.asarray(end.bodies.position[:, 0])
+    r = np.asarray(R_FLOOR)
+    assert np.all(x > 0.5 * r) and np.all(x < BOXED.box[0] - 0.5 * r)
+    p0, p1 = _momentum(start), _momentum(end)
+    scale = np.sum(np.asarray(start.bodies.mass)
+                   * np.linalg.norm(np.asarray(start.bodies.velocity), axis=1))
+    assert abs(p1[0] - p0[0]) > 1e-3 * scale
+
+
+def test_a_sphere_thrown_at_an_x_wall_rebounds_at_e():
+    """Head-on into the wall x = Lx of a box walled in x: rebound e·v (§3), as on the floor."""
+    k = 21  # in the grid's last column: nothing between it and the wall
+    position = _floor_positions(height=20e-6).at[k, 0].set(BOXED.box[0] - R_FLOOR[k] - 2e-6)
+    velocity = jnp.zeros((N_FLOOR, 3)).at[k, 0].set(1.0)
+    model, state = make_state(BOXED, MATERIAL, position, R_FLOOR, velocity)
+    out = run(model, state, t_end=30e-6, chunk_steps=200, progress=False).state.particles
+    assert float(out.bodies.velocity[k, 0]) == pytest.approx(-0.85, rel=2e-3)
+
+
 def test_the_linear_law_at_too_coarse_a_fixed_dt_is_an_error():
     """The guard measures the linear law's own stiffness k_n/m* (§7): spheres resting on the
     floor at Δt = T/5 of their wall contact stop the run (≥ 10 steps per period)."""

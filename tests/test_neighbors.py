@@ -46,12 +46,12 @@ def _brute_pairs(position, radius, skin=SKIN):
 
 
 def test_minimum_image_and_wrap():
-    disp = space.periodic_x_displacement(BOX)
+    disp = space.minimum_image(BOX)
     a = jnp.array([0.01e-3, 0.2e-3, 0.3e-3])
     b = jnp.array([0.35e-3, 0.1e-3, 0.1e-3])
     np.testing.assert_allclose(disp(a, b), [0.02e-3, 0.1e-3, 0.2e-3], rtol=1e-12)
     np.testing.assert_allclose(disp(b, a), -np.asarray(disp(a, b)), rtol=0, atol=0)
-    w = space.wrap_x(jnp.array([[-0.01e-3, -1.0, 2.0], [0.37e-3, 0.5, 0.5]]), BOX)
+    w = space.wrap(jnp.array([[-0.01e-3, -1.0, 2.0], [0.37e-3, 0.5, 0.5]]), BOX)
     np.testing.assert_allclose(w, [[0.35e-3, -1.0, 2.0], [0.01e-3, 0.5, 0.5]], rtol=1e-12)
 
 
@@ -105,7 +105,7 @@ def test_update_rebuilds_only_beyond_half_the_skin_and_carries_memory(lists):
     same, m1, _ = update(nb, small, radius, memory, wall_memory)
     assert int(same.rebuilds) == int(nb.rebuilds)
     rng = np.random.default_rng(3)
-    moved = space.wrap_x(position + jnp.asarray(rng.normal(0, 3e-6, position.shape)), BOX)
+    moved = space.wrap(position + jnp.asarray(rng.normal(0, 3e-6, position.shape)), BOX)
     moved = moved.at[0, 2].add(0.6 * SKIN)
     new, m2, _ = update(nb, moved, radius, memory, wall_memory)
     assert int(new.rebuilds) == int(nb.rebuilds) + 1
@@ -129,7 +129,7 @@ def test_slots_are_rebuilt_from_the_candidates_until_those_are_stale():
     rng = np.random.default_rng(4)
     for shift, cell_list_builds in ((1.5e-6, 0), (4.5e-6, 1)):
         jiggle = jnp.asarray(rng.uniform(-0.2e-6, 0.2e-6, position.shape))
-        moved = space.wrap_x(position + jiggle, BOX).at[0, 2].add(shift)
+        moved = space.wrap(position + jiggle, BOX).at[0, 2].add(shift)
         new, *_ = update(nb, moved, radius, *memory)
         assert int(new.rebuilds) == int(nb.rebuilds) + 1
         assert int(new.cell_list_builds) == int(nb.cell_list_builds) + cell_list_builds
@@ -197,3 +197,31 @@ def test_jax_md_stays_usable_after_the_light_import():
     assert jax_md.partition is neighbors.partition
     assert jax_md.space.periodic is not None  # a submodule jaxbed never imported itself
     assert not hasattr(jax_md, "no_such_module")
+
+
+def test_each_axis_is_periodic_or_bounded():
+    """The minimum image acts on the periodic axes only, positions wrap along them only, and
+    every bounded axis has a wall on each face (x = 0, Lx, y = 0, Ly, z = 0, Lz in that order)."""
+    a = jnp.array([0.01e-3, 0.05e-3, 0.3e-3])
+    b = jnp.array([0.35e-3, 0.70e-3, 0.1e-3])
+    lx, ly, _ = BOX
+    np.testing.assert_allclose(space.minimum_image(BOX, (False, True, False))(a, b),
+                               [0.01e-3 - 0.35e-3, 0.05e-3 - 0.70e-3 + ly, 0.2e-3], rtol=1e-12)
+    np.testing.assert_allclose(space.minimum_image(BOX, (True, True, True))(a, b),
+                               [0.01e-3 - 0.35e-3 + lx, 0.05e-3 - 0.70e-3 + ly, 0.2e-3],
+                               rtol=1e-12)
+    outside = jnp.array([[-0.01e-3, -1e-6, 0.1e-3]])
+    np.testing.assert_allclose(space.wrap(outside, BOX, (False, True, False)),
+                               [[-0.01e-3, ly - 1e-6, 0.1e-3]], rtol=1e-12)
+    assert np.asarray(space.outside(BOX, (False, True, False), outside)).tolist() == [True]
+    assert np.asarray(space.outside(BOX, (True, True, False), outside)).tolist() == [False]
+    for periodic, count in (((True, False, False), 4), ((False, False, False), 6),
+                            ((True, True, False), 2), ((True, True, True), 0)):
+        points, normals = space.wall_planes(BOX, periodic)
+        assert len(points) == len(normals) == count == space.wall_count(periodic)
+        # each inward normal points into the box from its face
+        inside = np.asarray(BOX) / 2
+        assert np.all(np.sum((inside - points) * normals, -1) > 0)
+    points, normals = space.wall_planes(BOX, (False, False, False))
+    np.testing.assert_array_equal(normals[:2], [[1, 0, 0], [-1, 0, 0]])
+    assert points[1, 0] == lx

@@ -57,9 +57,12 @@ TOP_KEYS = ("name", "description", "initial", *TABLES)
 REQUIRED_TABLES = ("particles", "box", "run")  # [particles] only without `initial`
 
 
+FLAGS = "three booleans"  # the kind of DEMConfig.periodic: [x, y, z] as true or false
+
+
 def _kind(hint):
-    if typing.get_origin(hint) is tuple:
-        return tuple  # an array of numbers (Inlet.ramp_times, ramp_velocities)
+    if typing.get_origin(hint) is tuple:  # an array of numbers (Inlet.ramp_times, ...)
+        return tuple if Ellipsis in typing.get_args(hint) else FLAGS
     kinds = [k for k in typing.get_args(hint) or (hint,) if k is not type(None)]
     return float if kinds[0] is typing.Any else kinds[0]  # Material's fields are numbers
 
@@ -206,6 +209,7 @@ SCALARS = {
     str: _text,
     datetime.date: _dates,
     tuple: st.lists(st.one_of(st.floats(), _int64), max_size=4),  # an array of numbers
+    FLAGS: st.lists(st.booleans(), min_size=3, max_size=3),
 }
 TOML_VALUES = st.recursive(st.one_of(*SCALARS.values()),
                            lambda inner: st.lists(inner, max_size=3)
@@ -225,6 +229,8 @@ def wrong_type(kind):
     if kind is tuple:
         lists = st.lists(TOML_VALUES, min_size=1, max_size=3).filter(
             lambda v: not all(_is_number(x) for x in v))
+    if kind is FLAGS:
+        lists = lists.filter(lambda v: not (len(v) == 3 and all(isinstance(x, bool) for x in v)))
     return st.one_of(*others, lists, st.dictionaries(_text, TOML_VALUES, max_size=3))
 
 

@@ -529,3 +529,24 @@ def test_a_recorded_scene_is_compared_with_the_keys_added_since_at_the_values_it
     assert not same_setup(scene.as_dict(), moved)
     assert same_setup({**scene.as_dict(), "initial": "elsewhere.h5"}, scene, bed=False)
     assert not same_setup({**scene.as_dict(), "initial": "elsewhere.h5"}, scene)
+
+
+def test_each_axis_of_a_scene_is_periodic_or_walled():
+    """[dem] periodic = [x, y, z]: a box walled on every face loads (no minimum-image rule on
+    its x length), a malformed value names the key, and a gas needs z bounded."""
+    demo = load_scene("demo")
+    boxed = with_settings(demo, {"dem.periodic": [False, False, False]})
+    assert boxed.dem.periodic == (False, False, False)
+    assert scene_from_dict(boxed.as_dict()) == boxed
+    with pytest.raises(SceneError, match=r"dem.periodic = \[True\]: must be an array of 3 × true "
+                                         r"or false"):
+        with_settings(demo, {"dem.periodic": [True]})
+    with pytest.raises(SceneError, match=r"dem.periodic\[1\] = 1: must be true or false"):
+        with_settings(demo, {"dem.periodic": [True, 1, False]})
+    with pytest.raises(SceneError, match="z must be bounded with a gas"):
+        with_settings(demo, {"dem.periodic": [True, False, True]})
+    settle = load_scene("settle")  # no gas: any box
+    with pytest.raises(SceneError, match="box.lx = 0.00015: must be >= 2 ×"):
+        with_settings(settle, {"box.lx": 0.15e-3})
+    narrow = with_settings(settle, {"box.lx": 0.15e-3, "dem.periodic": [False, False, False]})
+    assert narrow.dem.box[0] == 0.15e-3  # below 2 × (d_max + list skin): fine without an image

@@ -8,10 +8,10 @@ library's:
     [wall_material]  `jaxbed.Material` of the sphere–wall contacts (E and ν of the walls; e, μ,
                   Δγ, ε₀ of those contacts); each key not given takes [material]'s value
     [particles]   `Particles`: count and truncated-Gaussian diameters (optional with `initial`)
-    [box]         lx, ly, lz: x thin and periodic, y between the side walls, z up
+    [box]         lx, ly, lz: x thin, y the width, z up
     [contact]     `jaxbed.config.ContactModel`: adhesion, friction, coulomb, swept, precision
     [dem]         `jaxbed.config.DEMConfig`: walls, gravity (m/s², 0: none), skin, list_skin,
-                  steps_per_period, capacity_factor, impact_speed, ...
+                  steps_per_period, capacity_factor, impact_speed, periodic, ...
     [run]         `Run`: t_end, frame_interval, dt (a fixed particle Δt), seed, record_contacts
     [gas]         `jaxbed.config.GasConfig`: cell_size, density, viscosity, dt, periodic_x, drag, ...;
                   a scene has a gas phase exactly when it has this table; its cells tile the box
@@ -105,7 +105,7 @@ class Particles:
 
 @dataclasses.dataclass(frozen=True)
 class Box:
-    """Domain lengths (§1), m: x thin and periodic, y between the side walls, z up."""
+    """Domain lengths (§1), m: x thin, y the width, z up (each periodic or walled: dem.periodic)."""
 
     lx: float
     ly: float
@@ -169,12 +169,16 @@ class Scene:
         lx, ly, lz = self.dem.box
         d_max = self.particles.max_diameter if self.particles else config.DIAMETER_RANGE[1]
         cutoff = d_max + candidate_skin(self.dem.skin, self.dem.list_skin)
-        _check("box.lx", lx, lx >= 2 * cutoff, f"must be >= 2 × (max_diameter + list skin) = "
-               f"{2 * cutoff:.4g} m for the periodic minimum image")
-        for axis, length in (("ly", ly), ("lz", lz)):
-            _check(f"box.{axis}", length, length >= 2 * d_max,
-                   f"must be >= 2 × max_diameter = {2 * d_max:.4g} m")
+        for axis, length, wrapped in zip(("lx", "ly", "lz"), self.dem.box, self.dem.periodic):
+            if wrapped:
+                _check(f"box.{axis}", length, length >= 2 * cutoff, "must be >= 2 × (max_diameter "
+                       f"+ list skin) = {2 * cutoff:.4g} m for the periodic minimum image")
+            else:
+                _check(f"box.{axis}", length, length >= 2 * d_max,
+                       f"must be >= 2 × max_diameter = {2 * d_max:.4g} m")
         if self.gas is not None:
+            _check("dem.periodic", list(self.dem.periodic), not self.dem.periodic[2],
+                   "z must be bounded with a gas: it enters at z = 0 and leaves at z = Lz")
             _check("gas.gravity", self.gas.gravity,
                    tuple(self.gas.gravity) == (0.0, 0.0, -self.dem.gravity),
                    f"must be the particles' gravity, (0, 0, -dem.gravity) = "
@@ -254,10 +258,15 @@ def _convert(key: str, value: Any, hint: Any) -> Any:
     union = typing.get_origin(hint) in (typing.Union, types.UnionType)  # X | None
     kinds = [k for k in (typing.get_args(hint) if union else (hint,)) if k is not type(None)]
     kind = float if kinds[0] is Any else typing.get_origin(kinds[0]) or kinds[0]
-    if kind is tuple:  # an array of numbers, e.g. Inlet.ramp_times
-        if not isinstance(value, list):
-            raise SceneError(f"{key} = {value!r}: must be {_KIND_WORDS[tuple]}")
-        return tuple(_convert(f"{key}[{k}]", v, float) for k, v in enumerate(value))
+    if kind is tuple:  # an array: of numbers (Inlet.ramp_times) or of 3 (DEMConfig.periodic)
+        args = typing.get_args(kinds[0]) or (float, ...)
+        fixed = Ellipsis not in args
+        if not isinstance(value, list) or (fixed and len(value) != len(args)):
+            words = (f"an array of {len(args)} × {_KIND_WORDS[args[0]]}" if fixed
+                     else _KIND_WORDS[tuple])
+            raise SceneError(f"{key} = {value!r}: must be {words}")
+        kinds = args if fixed else (args[0],) * len(value)
+        return tuple(_convert(f"{key}[{k}]", v, t) for k, (v, t) in enumerate(zip(value, kinds)))
     is_number = isinstance(value, (int, float)) and not isinstance(value, bool)
     if is_number and isinstance(value, int) and not -2**63 <= value < 2**63:  # tomllib reads any size
         raise SceneError(f"{key} = <an integer of {value.bit_length()} bits>: must fit in 64 bits, "
@@ -437,7 +446,7 @@ def load_scene(name_or_path: str | Path) -> Scene:
 # Scene keys added after runs were first recorded, each with the value the code ran as before
 # it existed: a scene recorded without one ran with that value (docs/studies.md).
 ADDED_LATER = {("contact", "swept"): False, ("contact", "precision"): "float64",
-               ("contact", "normal"): "hertz"}
+               ("contact", "normal"): "hertz", ("dem", "periodic"): [True, False, False]}
 
 
 def upgraded(recorded: dict) -> dict:
