@@ -1,7 +1,7 @@
 """DEM throughput of jaxbed against LAMMPS on packed-and-relaxed beds: ns per particle-step and
 per contact, scaling with N, and what each physics switch costs (issue 3, items 8 and 11).
 
-Beds (cached under benchmarks/results/beds/, rebuilt when missing): Table 1 sizes (§1, the
+Beds (cached under benchmarks/.beds/, rebuilt when missing): Table 1 sizes (§1, the
 library's `particles.truncated_gaussian_diameters`) in the Table 1 cross-section (Lx = 0.36 mm,
 Ly = 3.6 mm, Lz = 9 mm); above 34 952 particles the box is widened in x by whole multiples of
 Lx (139 808 = 4 × 34 952 in Lx = 1.44 mm, x periodic, 17 neighbour cells), so every bed is
@@ -92,7 +92,7 @@ SIZES = (4400, 34952, 139808)
 DEFAULT_STEPS = {4400: 2000, 34952: 500, 139808: 200}
 TABLE1_N = 34952  # particles per Table 1 box width (§1)
 DT = 1e-7  # s
-BEDS_DIR = RESULTS_DIR / "beds"
+BEDS_DIR = pathlib.Path(__file__).parent / ".beds"  # a cache, not a result
 FILL_FRACTIONS = (0.62, 0.615, 0.61)  # of the random packing's [0, H]: the densest that converges
 PACKING_TOLERANCE = 1e-8  # m, largest overlap left by random_packing
 RELAX_DT, RELAX_STEPS, QUENCH_EVERY = 2e-7, 2000, 250

@@ -267,3 +267,26 @@ def test_bed_expansion_and_gas_fraction_profile():
     assert np.allclose(gas_fraction_profile(frames), [z_profile, z_profile - 0.1])
     with pytest.raises(ValueError, match="nx, ny, nz"):
         gas_fraction_profile(z_profile)
+
+
+def test_width_profiles_average_the_layer_holding_each_height():
+    """Two frames of a 2 × 3 × 4 grid of 1 mm cells: ε of the layer holding the height,
+    averaged over x and frames; v_z of the particles whose centres lie in that layer, averaged
+    column by column (NaN in a column without one)."""
+    from jaxbed.analysis.fluidization import width_profiles
+
+    eps = np.zeros((2, 2, 3, 4))
+    eps[..., 1] = np.array([0.4, 0.5, 0.6])  # layer k = 1: 1 ≤ z < 2 mm
+    eps[1, ..., 1] += 0.1  # the second frame: 0.1 more
+    positions = np.array([[[0.5e-3, 0.5e-3, 1.5e-3], [0.5e-3, 2.5e-3, 1.2e-3],
+                           [0.5e-3, 2.9e-3, 0.5e-3]]] * 2)  # the last one below the layer
+    velocities = np.zeros_like(positions)
+    velocities[0, :, 2], velocities[1, :, 2] = [1.0, 2.0, 9.0], [3.0, 4.0, 9.0]
+    (profile,) = width_profiles([1.7e-3], eps, positions, velocities, 1e-3)
+    assert profile.height == pytest.approx(1.5e-3)
+    np.testing.assert_allclose(profile.y, [0.5e-3, 1.5e-3, 2.5e-3])
+    np.testing.assert_allclose(profile.gas_fraction, [0.45, 0.55, 0.65])
+    np.testing.assert_allclose(profile.particle_velocity, [2.0, np.nan, 3.0])
+    np.testing.assert_array_equal(profile.samples, [2, 0, 2])
+    with pytest.raises(ValueError, match="outside the gas grid"):
+        width_profiles([5e-3], eps, positions, velocities, 1e-3)

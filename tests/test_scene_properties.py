@@ -321,6 +321,8 @@ def test_a_missing_table_or_name(scene):
         result = outcome(data)
         if table in REQUIRED_TABLES:
             assert isinstance(result, SceneError) and f"[{table}]" in str(result)
+        elif table == "material" and data.get("contact", {}).get("normal") == "linear":
+            assert isinstance(result, SceneError) and "material.stiffness" in str(result)
         else:  # its defaults (no [gas]: no gas phase)
             assert isinstance(result, Scene), (table, result)
             assert (result.gas is None) == ("gas" not in data)

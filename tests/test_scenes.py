@@ -21,8 +21,8 @@ from jaxbed.gas import GasConfig, Inlet
 from jaxbed.scenes import (Particles, Scene, SceneError, list_scenes, load_scene, scene_from_dict,
                            with_settings)
 
-BUILTINS = ("bubbling", "demo", "jet", "jet_small", "pressure_ramp", "pressure_ramp_small",
-            "settle", "settle_4400", "wilson2016")
+BUILTINS = ("bubbling", "demo", "jet", "jet_small", "mm_bubbling", "pressure_ramp",
+            "pressure_ramp_small", "settle", "settle_4400", "wilson2016")
 BOX = (0.36e-3, 1.8e-3, 3.6e-3)  # whole gas cells of 0.18 mm: 2 x 10 x 20
 
 

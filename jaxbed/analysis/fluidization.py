@@ -216,3 +216,41 @@ def gas_fraction_profile(gas_fraction):
         raise ValueError(f"gas_fraction: shape {np.shape(gas_fraction)}, "
                          f"expected (..., nx, ny, nz)")
     return jnp.mean(jnp.asarray(gas_fraction), axis=(-3, -2))
+
+
+class WidthProfile(NamedTuple):
+    """Time-averaged profiles across the width y at one height (§10)."""
+
+    height: float  # z of the layer's centre (m): the gas cells' layer holding the asked height
+    y: np.ndarray  # centres of the gas cells' columns (m), (ny,)
+    gas_fraction: np.ndarray  # ε averaged over x and the frames, (ny,)
+    particle_velocity: np.ndarray  # mean v_z of the particles in the layer's cells (m/s), (ny,);
+    # NaN where no particle was
+    samples: np.ndarray  # particles counted per column over all frames, (ny,)
+
+
+def width_profiles(heights, gas_fraction, positions, velocities, cell_size: float):
+    """The `WidthProfile` at each of `heights` (m) from frames of a record: `gas_fraction`
+    (frames, nx, ny, nz), `positions` and `velocities` (frames, N, 3). A layer is the row of
+    gas cells whose z span holds the height; the particle velocity is the mean of the v_z of
+    the centres inside that layer, column by column."""
+    eps = np.asarray(gas_fraction, dtype=float)
+    pos, vel = np.asarray(positions, dtype=float), np.asarray(velocities, dtype=float)
+    if eps.ndim != 4 or pos.ndim != 3 or pos.shape != vel.shape or pos.shape[0] != eps.shape[0]:
+        raise ValueError(f"gas_fraction {eps.shape}, positions {pos.shape}, velocities "
+                         f"{vel.shape}: need (F, nx, ny, nz) and (F, N, 3) for the same F frames")
+    _, _, ny, nz = eps.shape
+    out = []
+    for height in heights:
+        k = int(height // cell_size)
+        if not 0 <= k < nz:
+            raise ValueError(f"height {height} m: outside the gas grid's 0 … {nz * cell_size} m")
+        column = np.clip((pos[..., 1] // cell_size).astype(int), 0, ny - 1)
+        inside = (pos[..., 2] // cell_size).astype(int) == k
+        counts = np.bincount(column[inside], minlength=ny)
+        sums = np.bincount(column[inside], vel[..., 2][inside], minlength=ny)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean_v = np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
+        out.append(WidthProfile((k + 0.5) * cell_size, (np.arange(ny) + 0.5) * cell_size,
+                                eps[:, :, :, k].mean(axis=(0, 1)), mean_v, counts))
+    return out

@@ -1,14 +1,17 @@
 """The paper's measurements read from a record file (`jaxbed.io.Recorder`, docs/model.md §10):
 coordination numbers per frame, the tangential force ratios of a frame's contacts (needs a run
-with `record_contacts`), and the gas fraction fields for the bubble analysis."""
+with `record_contacts`), the gas fraction fields for the bubble analysis, and a fluidized bed's
+ΔP against its weight, its expansion and its profiles across the width."""
 
 from __future__ import annotations
 
 import os
+from typing import NamedTuple
 
 import numpy as np
 
 from jaxbed import io
+from jaxbed.analysis import fluidization
 from jaxbed.analysis.forces import contact_force_ratios
 
 
@@ -40,3 +43,59 @@ def gas_fractions(path: str | os.PathLike) -> tuple[np.ndarray, list[np.ndarray]
         raise ValueError(f"{path}: the frames hold no gas fields")
     spacing = np.atleast_1d(frames[0]["spacing"])
     return times, [g["gas_fraction"] for g in frames], float(spacing[0])
+
+
+def _frames_since(path, since: float) -> list[int]:
+    times = io.frame_times(path)
+    chosen = [k for k, t in enumerate(times) if t >= since]
+    if not chosen:
+        raise ValueError(f"{path}: no frame at or after t = {since} s (last: {times[-1]:.4g} s)")
+    return chosen
+
+
+def width_profiles(path: str | os.PathLike, heights, since: float = 0.0):
+    """`fluidization.width_profiles` at `heights` (m) over the frames at or after `since` (s):
+    time-averaged gas fraction and particle vertical velocity across the width."""
+    frames = [io.read_frame(path, k) for k in _frames_since(path, since)]
+    if "grid" not in frames[0]:
+        raise ValueError(f"{path}: the frames hold no gas fields")
+    cell = float(np.atleast_1d(frames[0]["grid"]["spacing"])[0])
+    return fluidization.width_profiles(
+        heights, np.stack([f["grid"]["gas_fraction"] for f in frames]),
+        np.stack([f["position"] for f in frames]), np.stack([f["velocity"] for f in frames]),
+        cell)
+
+
+class BedState(NamedTuple):
+    """A fluidized bed's means over frames at or after `since` (§10)."""
+
+    since: float  # s
+    pressure_drop: float  # mean ΔP of the series (Pa)
+    pressure_drop_sd: float  # its standard deviation (Pa): the bubbles' fluctuations
+    weight_per_area: float  # the bed's buoyant weight over the cross-section (Pa)
+    height: float  # mean bed height, 99 % of the particle volume below (m)
+    packed_height: float  # the same particles at a solid fraction of 0.6 (m)
+
+
+def bed_state(path: str | os.PathLike, since: float = 0.0, packed_fraction: float = 0.6):
+    """ΔP against the weight and the bed's expansion (H against the packed height) of a
+    record's frames and series at or after `since` (s)."""
+    meta = io.read_metadata(path)["config"]
+    series = io.read_series(path)
+    late = series["time"] >= since
+    if not np.any(late):
+        raise ValueError(f"{path}: no series point at or after t = {since} s")
+    frames = [io.read_frame(path, k) for k in _frames_since(path, since)]
+    radius = frames[0]["radius"]
+    box = (meta["box"]["lx"], meta["box"]["ly"], meta["box"]["lz"])
+    density = meta["material"]["density"]
+    gravity = meta.get("dem", {}).get("gravity", 9.81)
+    volumes = 4.0 / 3.0 * np.pi * radius**3
+    gas_density = meta["gas"]["density"] if "gas" in meta else 0.0
+    weight = fluidization.bed_weight_per_area(density * volumes, box, gravity, gas_density,
+                                              volumes)
+    volume = float(np.sum(volumes))
+    heights = [fluidization.bed_height(f["position"], f["radius"]) for f in frames]
+    dp = series["pressure_drop"][late]
+    return BedState(since, float(np.mean(dp)), float(np.std(dp)), float(weight),
+                    float(np.mean(heights)), volume / (box[0] * box[1] * packed_fraction))
