@@ -26,28 +26,38 @@ NS_PER_GAS_CELL_STEP = 3000.0
 
 @dataclasses.dataclass(frozen=True)
 class Estimate:
-    """The plan of a run: Δt (s), particle steps, and wall time on the reference machine (s)."""
+    """The plan of a run: Δt (s), particle steps, wall time on the reference machine (s), and
+    the particles it moves."""
 
     dt: float
     steps: float
     seconds: float
+    particles: int
 
 
 def estimate(scene, t_end: float | None = None) -> Estimate:
     """The cost of running `scene` to `t_end` (default: its own run.t_end). Δt is the scene's
     fixed run.dt, or §7's for head-on impacts at dem.impact_speed of its smallest particles,
-    which is the Δt a run starts from (a bed at rest)."""
+    which is the Δt a run starts from (a bed at rest); a scene starting from a saved bed
+    (`initial`) takes their count and sizes from it."""
     t_end = scene.run.t_end if t_end is None else t_end
-    n = scene.particles.count if scene.particles else 0
-    d_min = scene.particles.min_diameter if scene.particles else config.DIAMETER_RANGE[0]
+    if scene.particles is not None:
+        n, r_min = scene.particles.count, 0.5 * scene.particles.min_diameter
+    elif scene.initial is not None:  # the saved bed's own particles
+        from jaxbed import io  # h5py: a scene with a saved bed is about to run
+
+        radius = io.read_leaf(scene.initial, ".particles.bodies.radius")
+        n, r_min = radius.size, float(np.min(radius))
+    else:
+        n, r_min = 0, 0.5 * config.DIAMETER_RANGE[0]
     dt = scene.run.dt or float(timestep.impact_timestep(
-        scene.dem, scene.material, 0.5 * d_min, scene.dem.impact_speed, scene.wall_material, xp=np))
+        scene.dem, scene.material, r_min, scene.dem.impact_speed, scene.wall_material, xp=np))
     steps = t_end / dt
     cells, gas_steps = (0, 0.0) if scene.gas is None else (
         scene.gas.shape[0] * scene.gas.shape[1] * scene.gas.shape[2], t_end / scene.gas.dt)
     seconds = COMPILE_SECONDS + 1e-9 * (steps * (NS_PER_STEP + n * NS_PER_PARTICLE_STEP)
                                         + cells * gas_steps * NS_PER_GAS_CELL_STEP)
-    return Estimate(dt, steps, seconds)
+    return Estimate(dt, steps, seconds, n)
 
 
 def duration(seconds: float) -> str:

@@ -433,6 +433,18 @@ def _restore(data: np.ndarray, like, ds: h5py.Dataset):
     return jax.numpy.asarray(data)
 
 
+def read_leaf(path: str | os.PathLike, leaf: str) -> np.ndarray:
+    """One leaf of a checkpoint by its path (e.g. ".particles.bodies.radius"), without
+    reading the rest; raises ValueError naming the file if it has no such leaf."""
+    with h5py.File(path, "r") as f:
+        if f.attrs.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"{path}: not a jaxbed checkpoint (format {f.attrs.get('format')!r})")
+        for ds in f["leaves"].values():
+            if ds.attrs.get("path") == leaf:
+                return ds[()]
+    raise ValueError(f"{path}: the checkpoint has no leaf {leaf}")
+
+
 def load_checkpoint(path: str | os.PathLike, like) -> tuple[Any, dict]:
     """Read a checkpoint into the tree structure of `like` (arrays, scalars or
     jax.ShapeDtypeStruct leaves); returns (state, meta). Raises ValueError naming the first leaf

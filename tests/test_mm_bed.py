@@ -45,3 +45,21 @@ def test_the_bed_state_reads_the_weight_and_the_packed_height(record):
     low, high = records.width_profiles(h5, [5e-3, 25e-3])
     assert low.y.shape == (15,) and np.all((low.gas_fraction > 0) & (low.gas_fraction <= 1))
     assert high.height == pytest.approx(25e-3) and np.all(high.samples >= 0)
+
+
+def test_a_scene_from_the_saved_bed_plans_with_its_beads(record, tmp_path):
+    """The plan of a scene that starts from a saved bed (no [particles]) takes the bed's count
+    and smallest size (4000 beads of 1 mm, not Table 1's 47.6 µm): the Δt the run starts from."""
+    import jaxbed
+    from jaxbed import cost
+    from jaxbed.scenes import scene_from_dict
+
+    scene, h5 = record
+    data = scene.as_dict()
+    del data["particles"]
+    data["initial"] = str(h5.with_name("mm_bubbling_final.h5"))
+    branch = scene_from_dict(data)
+    plan = cost.estimate(branch)
+    assert plan.particles == 4000 and plan.dt == cost.estimate(scene).dt
+    _, state = jaxbed.build(branch)
+    assert float(state.particles.dt) == pytest.approx(plan.dt, rel=1e-12)
