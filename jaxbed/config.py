@@ -27,9 +27,19 @@ DIAMETER_RANGE = (47.6e-6, 72.4e-6)  # m
 # far from jamming (≈ 0.62), so the packing converges in seconds and few spheres touch
 # (`jaxbed.particles.initial_packing`)
 RANDOM_START_FILL = 0.5
-DEFAULT_SKIN = 2e-6  # m, of the pair and wall slots (`jaxbed.neighbors`)
+DEFAULT_SKIN = 2e-6  # m, of the pair and wall slots (`jaxbed.neighbors`); scenes scale it
 DEFAULT_LIST_SKIN = 10e-6  # m, of the cell-list candidates (at least the slots' skin)
 PRECISIONS = ("float64", "mixed")
+
+
+def size_aware_skins(mean_diameter: float) -> tuple[float, float | None]:
+    """The skins a scene takes without `dem.skin` (m): the pair slots' DEFAULT_SKIN per 60 µm of
+    mean diameter, 1/30 of it, and the candidates' five of those, or None (the library's
+    max(skin, DEFAULT_LIST_SKIN)) where that is no more: 2 µm and None (10 µm) for Table 1's
+    powder, 33 and 167 µm for 1 mm beads."""
+    skin = DEFAULT_SKIN * (mean_diameter / DIAMETER_MEAN)
+    list_skin = skin * (DEFAULT_LIST_SKIN / DEFAULT_SKIN)
+    return skin, (list_skin if list_skin > DEFAULT_LIST_SKIN else None)
 
 
 def candidate_skin(skin: float, list_skin: float | None = None) -> float:

@@ -23,8 +23,9 @@ from pathlib import Path
 from typing import Any
 
 import h5py
-import jax
 import numpy as np
+
+from jaxbed.lazy import jax  # the checkpoints' pytrees; records and leaves are read with h5py
 
 RECORD_FORMAT = "jaxbed-record/1"
 CHECKPOINT_FORMAT = "jaxbed-checkpoint/1"

@@ -29,6 +29,7 @@ class _Deferred:
 
 
 jnp = _Deferred("jax.numpy")
+jax = _Deferred("jax")
 
 
 def jax_imported() -> bool:

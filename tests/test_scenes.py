@@ -550,3 +550,24 @@ def test_each_axis_of_a_scene_is_periodic_or_walled():
         with_settings(settle, {"box.lx": 0.15e-3})
     narrow = with_settings(settle, {"box.lx": 0.15e-3, "dem.periodic": [False, False, False]})
     assert narrow.dem.box[0] == 0.15e-3  # below 2 × (d_max + list skin): fine without an image
+
+
+def test_a_scene_without_skins_takes_them_from_its_particle_size():
+    """dem.skin defaults to mean_diameter / 30 (exactly 2 µm for 60 µm), list_skin to five
+    skins where that beats the library's max(skin, 10 µm); a change of size derives them
+    again, a given skin is kept."""
+    mm = load_scene("mm_bubbling")
+    assert mm.dem.skin == pytest.approx(1e-3 / 30, rel=1e-12)
+    assert mm.dem.list_skin == pytest.approx(5e-3 / 30, rel=1e-12)
+    assert mm.derived == ("dem.skin", "dem.list_skin")
+    demo_like = with_settings(load_scene("settle"), {"particles.count": 100})
+    assert demo_like.dem.skin == 2e-6 and demo_like.derived == ("dem.skin",)
+    assert load_scene("jet").dem.skin == 2e-6  # no skin given: Table 1's 60 µm
+    bigger = with_settings(mm, {"particles.mean_diameter": 2e-3, "particles.min_diameter": 2e-3,
+                                "particles.max_diameter": 2e-3, "particles.count": 500})
+    assert bigger.dem.skin == pytest.approx(2e-3 / 30, rel=1e-12)
+    assert bigger.dem.list_skin == pytest.approx(1e-2 / 30, rel=1e-12)
+    kept = with_settings(mm, {"dem.skin": 50e-6, "dem.list_skin": 200e-6, "particles.count": 500})
+    assert kept.dem.skin == 50e-6 and kept.derived == ()
+    assert with_settings(kept, {"particles.count": 400}).dem.skin == 50e-6
+    assert scene_from_dict(mm.as_dict()) == mm  # the record holds the skins it ran with

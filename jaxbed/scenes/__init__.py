@@ -151,6 +151,9 @@ class Scene:
     gas: GasConfig | None = None
     initial: str | None = None
     wall_material: Material | None = None  # None: the walls are of the particles' material
+    # keys the loader derived, not given (e.g. "dem.skin" from the particle size): a change of
+    # what they derive from derives them again (`with_settings`)
+    derived: tuple = dataclasses.field(default=(), compare=False)
 
     def __post_init__(self):
         _check("name", self.name, isinstance(self.name, str) and bool(_NAME.match(self.name)),
@@ -341,11 +344,17 @@ def _required(data: dict, table: str) -> Any:
     return data[table]
 
 
-def _dem(data: dict) -> DEMConfig:
-    """[box], [contact] and [dem] as one DEMConfig; a fixed run.dt excludes an N_c."""
+def _dem(data: dict, mean_diameter: float) -> DEMConfig:
+    """[box], [contact] and [dem] as one DEMConfig; a fixed run.dt excludes an N_c; without a
+    `skin`, the size-aware skins of particles of `mean_diameter` (`config.size_aware_skins`;
+    the list skin only where it is not given)."""
     box = _build_table("box", _required(data, "box"))
     contact = _build_table("contact", data.get("contact", {}))
     dem = data.get("dem", {})
+    if isinstance(dem, dict) and "skin" not in dem:
+        skin, list_skin = config.size_aware_skins(mean_diameter)
+        dem = {**dem, "skin": skin, **({} if "list_skin" in dem or list_skin is None
+                                       else {"list_skin": list_skin})}
     if isinstance(dem, dict) and "steps_per_period" in dem and isinstance(
             data.get("run"), dict) and "dt" in data["run"]:
         raise SceneError("run.dt and dem.steps_per_period: give either a fixed timestep (run.dt) "
@@ -367,20 +376,38 @@ def scene_from_dict(data: dict, name: str | None = None, folder: Path | None = N
         if value is not None and not isinstance(value, str):
             raise SceneError(f"{key} = {value!r}: must be a string")
     run = _build_table("run", _required(data, "run"))
-    box, dem = _dem(data)
     if initial is not None:
         initial = str((folder or Path.cwd()) / initial)
         _check("initial", initial, _is_file(Path(initial)), "no such checkpoint file")
     elif "particles" not in data:
         raise SceneError("missing table [particles] (required without `initial`)")
+    particles = _build_table("particles", data["particles"]) if "particles" in data else None
+    box, dem = _dem(data, _mean_diameter(particles, initial))
     material = _build_table("material", data.get("material", {}))
+    given = data.get("dem") if isinstance(data.get("dem"), dict) else {}
     return Scene(
         name=name, description=description, run=run, dem=dem, initial=initial,
-        particles=_build_table("particles", data["particles"]) if "particles" in data else None,
-        material=material,
+        particles=particles, material=material,
         wall_material=(_wall_material(data["wall_material"], material)
                        if "wall_material" in data else None),
-        gas=_gas(data["gas"], box, dem.gravity) if "gas" in data else None)
+        gas=_gas(data["gas"], box, dem.gravity) if "gas" in data else None,
+        derived=() if "skin" in given else (
+            ("dem.skin",) if "list_skin" in given or dem.list_skin is None
+            else ("dem.skin", "dem.list_skin")))
+
+
+def _mean_diameter(particles: Particles | None, initial: str | None) -> float:
+    """The particles' mean diameter, which sizes the skins: the table's, or that of the saved
+    bed `initial`. A file that cannot be read as a checkpoint gives Table 1's (the skins only
+    set how often lists are rebuilt; building the scene names the file's fault)."""
+    if particles is not None:
+        return particles.mean_diameter
+    from jaxbed import io  # h5py only
+
+    try:
+        return 2.0 * float(np.mean(io.read_leaf(initial, ".particles.bodies.radius")))
+    except (OSError, ValueError, KeyError):
+        return config.DIAMETER_MEAN
 
 
 def with_settings(scene: Scene, settings: dict, source: str = "set") -> Scene:
@@ -389,6 +416,9 @@ def with_settings(scene: Scene, settings: dict, source: str = "set") -> Scene:
     if not settings:
         return scene
     data = scene.as_dict()
+    for key in set(scene.derived) - set(settings):  # derived again from the new values
+        table, _, leaf = key.rpartition(".")
+        data.get(table, {}).pop(leaf, None)
     for key, value in settings.items():
         path = key.split(".")
         table = data
