@@ -11,7 +11,6 @@ import dataclasses
 import math
 from typing import Any
 
-from jaxbed import timestep
 from jaxbed.contact import adhesion, normal, tangential
 from jaxbed.gas import drag as drag_laws
 from jaxbed.gas.kernels import KERNELS
@@ -30,6 +29,7 @@ RANDOM_START_FILL = 0.5
 DEFAULT_SKIN = 2e-6  # m, of the pair and wall slots (`jaxbed.neighbors`); scenes scale it
 DEFAULT_LIST_SKIN = 10e-6  # m, of the cell-list candidates (at least the slots' skin)
 PRECISIONS = ("float64", "mixed")
+DEFAULT_STEPS_PER_PERIOD = 50  # N_c of the bed (§7, the paper); two-body studies use more
 
 
 def size_aware_skins(mean_diameter: float) -> tuple[float, float | None]:
@@ -129,7 +129,7 @@ class DEMConfig:
     skin: float = DEFAULT_SKIN
     list_skin: float | None = None
     capacity_factor: float = 1.1
-    steps_per_period: int = timestep.DEFAULT_STEPS_PER_PERIOD
+    steps_per_period: int = DEFAULT_STEPS_PER_PERIOD
     impact_speed: float = 1.0
     min_steps_per_period: float = 10.0
     max_overlap_ratio: float = 0.75

@@ -12,11 +12,12 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
 from jaxbed import damping
+from jaxbed.contact.constants import PairConstants
 from jaxbed.contact.normal import HERTZ, NormalLaw
 from jaxbed.lazy import is_tracer, jax_imported, jnp
 
@@ -103,20 +104,6 @@ def register_pytree() -> None:
 
 if jax_imported():
     register_pytree()
-
-
-class PairConstants(NamedTuple):
-    """Constants of one contact (docs/model.md §2–§5); arrays broadcast over a batch of contacts."""
-
-    r_eff: Any  # r* (m)
-    m_eff: Any  # m* (kg)
-    e_eff: Any  # E* (Pa)
-    g_eff: Any  # G* (Pa)
-    k_n: Any  # the normal law's k (§3): Hertz's K_n = 4/3 E* √r* (N/m^1.5), or the linear k_n (N/m)
-    alpha: Any  # the damping constant of its dashpot α √(m* k) (Tsuji's for Hertz)
-    friction: Any  # μ_f
-    work_of_adhesion: Any  # Δγ (J/m²)
-    equilibrium_distance: Any  # ε₀ (m)
 
 
 def sphere_mass(material: Material, radius):

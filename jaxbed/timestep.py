@@ -3,17 +3,13 @@
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 from jaxbed import materials
+from jaxbed.config import DEFAULT_STEPS_PER_PERIOD, DEMConfig
+from jaxbed.contact.constants import PairConstants
 from jaxbed.contact.normal import HERTZ, NormalLaw
 from jaxbed.lazy import jnp
-from jaxbed.materials import Material, PairConstants
-
-if TYPE_CHECKING:  # jaxbed.config takes N_c's default from here
-    from jaxbed.config import DEMConfig
-
-DEFAULT_STEPS_PER_PERIOD = 50  # N_c of the bed (§7, the paper); two-body studies use more
+from jaxbed.materials import Material
 
 
 def contact_period(overlap, c: PairConstants, xp=jnp, law: NormalLaw = HERTZ):

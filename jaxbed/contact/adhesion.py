@@ -18,7 +18,7 @@ from jaxbed import materials
 from jaxbed.contact import jkr
 from jaxbed.contact.window import swept_powers
 from jaxbed.lazy import jnp
-from jaxbed.materials import PairConstants
+from jaxbed.contact.constants import PairConstants
 
 DMT_RANGE = 50.0  # DMT attraction is cut where the gap exceeds DMT_RANGE ε₀ (Φ < 6e-4 there)
 DMT_TABLE_PATH = pathlib.Path(__file__).parents[1] / "data" / "dmt_adhesion.npz"

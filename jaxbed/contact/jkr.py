@@ -20,7 +20,7 @@ from typing import Any, NamedTuple
 
 from jaxbed.contact.window import half_width
 from jaxbed.lazy import jnp
-from jaxbed.materials import PairConstants
+from jaxbed.contact.constants import PairConstants
 
 
 # Reduced overlaps D = δ/δ_c where a held contact breaks: displacement-controlled at the end of

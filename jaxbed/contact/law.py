@@ -17,7 +17,7 @@ from jaxbed import materials
 from jaxbed.config import ContactModel
 from jaxbed.contact import jkr, normal, tangential, window
 from jaxbed.contact.vector import cross, dot, safe_divide, safe_norm
-from jaxbed.materials import PairConstants
+from jaxbed.contact.constants import PairConstants
 
 materials.register_pytree()
 

@@ -23,7 +23,7 @@ from jaxbed.contact.window import half_width, swept_powers
 from jaxbed.lazy import jnp
 
 if TYPE_CHECKING:
-    from jaxbed.materials import PairConstants
+    from jaxbed.contact.constants import PairConstants
 
 NEWTON_STEPS = 40
 

@@ -9,7 +9,7 @@ from jaxbed.contact.vector import cross, dot, safe_divide, safe_norm
 from jaxbed.lazy import jnp
 
 if TYPE_CHECKING:
-    from jaxbed.materials import PairConstants
+    from jaxbed.contact.constants import PairConstants
 
 
 def rotate_spring(spring, old_normal, normal, spin_sum, dt):
