@@ -101,7 +101,6 @@ class ContactModel:
         return self.friction
 
 
-
 @dataclasses.dataclass(frozen=True)
 class DEMConfig:
     """Static description of a particle scene (hashable; SI units; defaults: docs/model.md §1, §7).

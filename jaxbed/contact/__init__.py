@@ -1,5 +1,6 @@
 """Contact laws (docs/model.md §2–§6): the composed force of a batch of contacts
-(`jaxbed.contact.law`) and its sub-models: the normal law (`normal`, `jkr`), adhesion
+(`jaxbed.contact.law`), the constants of one contact (`constants`), and its sub-models: the
+normal laws (`normal`: Hertz–Tsuji and the linear spring–dashpot; `jkr`), adhesion
 (`adhesion`), the tangential spring and Coulomb limit (`tangential`), and the kick window the
 swept law averages over (`window`). `ContactModel`, the static choice among them, lives with the
 scene's other records in `jaxbed.config`.
@@ -26,5 +27,5 @@ def __getattr__(name: str):
 
 
 def __dir__():
-    return sorted({*_PUBLIC, "adhesion", "jkr", "law", "normal", "tangential", "vector",
-                   "window"})
+    return sorted({*_PUBLIC, "adhesion", "constants", "jkr", "law", "normal", "tangential",
+                   "vector", "window"})

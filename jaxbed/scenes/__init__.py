@@ -9,8 +9,10 @@ library's:
                   Δγ, ε₀ of those contacts); each key not given takes [material]'s value
     [particles]   `Particles`: count and truncated-Gaussian diameters (optional with `initial`)
     [box]         lx, ly, lz: x thin, y the width, z up
-    [contact]     `jaxbed.config.ContactModel`: adhesion, friction, coulomb, swept, precision
-    [dem]         `jaxbed.config.DEMConfig`: walls, gravity (m/s², 0: none), skin, list_skin,
+    [contact]     `jaxbed.config.ContactModel`: adhesion, friction, coulomb, swept, precision,
+                  normal
+    [dem]         `jaxbed.config.DEMConfig`: walls, gravity (m/s², 0: none), skin, list_skin
+                  (default: sized to the particles, `config.size_aware_skins`),
                   steps_per_period, capacity_factor, impact_speed, periodic, ...
     [run]         `Run`: t_end, frame_interval, dt (a fixed particle Δt), seed, record_contacts
     [gas]         `jaxbed.config.GasConfig`: cell_size, density, viscosity, dt, periodic_x, drag, ...;
