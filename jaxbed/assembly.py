@@ -34,14 +34,14 @@ class SlotForces(NamedTuple):
         return cross(self.geometry.normal, self.forces.tangential)
 
 
-def in_dtype(tree, dtype):
+def in_dtype(tree, dtype, law: NormalLaw = HERTZ):
     """`tree` (a Material, a ContactHistory, Δt) with its floating leaves cast to `dtype` (the
     contact law's, `ContactModel.law_dtype`); unchanged for None. A Material's α is taken from
-    its restitution before the cast."""
+    its restitution, by the normal `law`, before the cast."""
     if dtype is None:
         return tree
     if isinstance(tree, Material):
-        tree = tree.replace(alpha=tree.damping_constant())
+        tree = tree.replace(alpha=tree.damping_constant(law=law))
 
     def cast(x):
         x = jnp.asarray(x)
@@ -70,7 +70,7 @@ def make_pair_slots(displacement: Callable, dtype=None, law: NormalLaw = HERTZ):
         g = pair_geometry(separation, v[i], v[j], w[i], w[j], r_i, r_j, valid,
                           (v_hat[i], v_hat[j], w_hat[i], w_hat[j]), dtype)
         r_i, r_j = in_dtype((r_i, r_j), dtype)
-        return g, materials.pair_constants(in_dtype(material, dtype), r_i, r_j, law=law)
+        return g, materials.pair_constants(in_dtype(material, dtype, law), r_i, r_j, law=law)
 
     return pair_slots
 
@@ -85,8 +85,8 @@ def wall_slots(b: Bodies, p, point, inward_normal, valid, material: Material,
     g = plane_geometry(b.position[p], v[p], w[p], r, point, inward_normal, (v_hat[p], w_hat[p]),
                        dtype)
     g = g._replace(overlap=jnp.where(valid, g.overlap, -1.0))
-    return g, materials.wall_constants(in_dtype(material, dtype), in_dtype(r, dtype),
-                                       in_dtype(wall_material, dtype), law=law)
+    return g, materials.wall_constants(in_dtype(material, dtype, law), in_dtype(r, dtype),
+                                       in_dtype(wall_material, dtype, law), law=law)
 
 
 def _in_state_dtype(history: ContactHistory, like: ContactHistory) -> ContactHistory:

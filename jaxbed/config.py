@@ -140,6 +140,9 @@ class DEMConfig:
         if len(periodic) != 3 or not all(isinstance(p, bool) for p in periodic):
             raise ValueError(f"DEMConfig.periodic = {self.periodic!r}: three booleans (x, y, z)")
         object.__setattr__(self, "periodic", periodic)
+        if self.walls and all(periodic):
+            raise ValueError("DEMConfig.walls = True, but every axis is periodic: no face to put "
+                             "a wall on; set walls = False")
         box = tuple(float(x) for x in self.box)
         if len(box) != 3 or not all(x > 0 and math.isfinite(x) for x in box):
             raise ValueError(f"DEMConfig.box = {self.box!r}: three lengths > 0 (m)")

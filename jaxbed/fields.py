@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from jaxbed import io
-from jaxbed.analysis import bed_height, bed_weight_per_area
+from jaxbed.analysis import bed_height
+from jaxbed.analysis.records import weight_per_area
 from jaxbed.analysis.forces import contact_force_ratios
 from jaxbed.contact import adhesion
 
@@ -90,14 +91,6 @@ def _fields(record: str | os.PathLike, n_frames: int | None, n_samples: int | No
                    cell_size=float(np.atleast_1d(frames[0]["grid"]["spacing"])[0]),
                    periodic_x=bool(meta["gas"].get("periodic_x")))
     return out
-
-
-def weight_per_area(config: dict, radius) -> float:
-    """The bed's weight per cross-section (Pa) of a record's scene (`config`, its metadata) and
-    particle radii."""
-    masses = config["material"]["density"] * 4.0 / 3.0 * np.pi * np.asarray(radius) ** 3
-    box = [config["box"][a] for a in ("lx", "ly", "lz")]
-    return bed_weight_per_area(masses, box, config["dem"]["gravity"])
 
 
 def export_fields(record: str | os.PathLike, path: str | os.PathLike) -> Path:

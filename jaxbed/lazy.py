@@ -5,7 +5,8 @@ materials' pair constants, the Tsuji damping, the Δt of docs/model.md §7, the 
 adhesion laws' pull-off forces) is written once for any array namespace `xp`, jax.numpy by
 default. Their modules take `jnp` from here: it imports jax.numpy at its first attribute
 lookup, so that reading, checking and planning a scene (`jaxbed scenes`, `jaxbed studies`,
-`jaxbed.load_scene`) imports no JAX.
+`jaxbed.load_scene`) imports no JAX. `jax` does the same for `jaxbed.io`, whose records and
+checkpoint leaves are read with h5py alone.
 """
 
 from __future__ import annotations

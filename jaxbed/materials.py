@@ -82,12 +82,13 @@ class Material:
     def replace(self, **changes) -> "Material":
         return dataclasses.replace(self, **changes)
 
-    def damping_constant(self, xp=jnp):
-        """Tsuji damping constant α (§3): the explicit `alpha`, else α(restitution) (`xp` =
-        numpy: on the host)."""
+    def damping_constant(self, xp=jnp, law: NormalLaw = HERTZ):
+        """The damping constant α of the normal `law`'s dashpot (§3): the explicit `alpha`,
+        else the α that gives `restitution` (Tsuji's table for Hertz); `xp` = numpy: on the
+        host."""
         if self.alpha is not None:
             return self.alpha
-        return damping.alpha_from_restitution(self.restitution, xp)
+        return law.alpha(self.restitution, xp)
 
     @property
     def shear_modulus(self):
@@ -125,7 +126,7 @@ def _constants(mat_i: Material, mat_j: Material, r_eff, m_eff, xp, law) -> PairC
         e_eff=e_eff,
         g_eff=g_eff,
         k_n=law.stiffness(mat_i, e_eff, r_eff, xp),
-        alpha=law.damping(mat_i, xp),
+        alpha=mat_i.damping_constant(xp, law),
         friction=mat_i.friction,
         work_of_adhesion=mat_i.work_of_adhesion,
         equilibrium_distance=mat_i.equilibrium_distance,

@@ -19,7 +19,6 @@ from jaxbed.config import DIAMETER_MEAN, DIAMETER_RANGE, DIAMETER_SD, RANDOM_STA
 
 
 
-
 def truncated_gaussian_diameters(key, n: int, mean: float = DIAMETER_MEAN,
                                  sd: float = DIAMETER_SD,
                                  bounds: tuple = DIAMETER_RANGE):
@@ -162,14 +161,15 @@ def random_packing(radius, box, fill_fraction: float, seed: int = 0, tolerance: 
                           height - radius])
     skin = 0.4 * radius.max()
     period = lx if periodic_x else 0.0
-    size = np.array([lx if periodic_x else 4 * lx, 4 * ly, 4 * lz])  # periodic in x at most
+    size = np.array([lx if periodic_x else 4 * lx, 4 * ly, 4 * lz])  # the tree wraps x only
     velocity = np.zeros_like(pos)
     reference = None
     for _ in range(max_iterations):
         if reference is None or np.max(np.sum((pos - reference) ** 2, 1)) > (0.45 * skin) ** 2:
             reference = pos.copy()
             wrapped = pos.copy()
-            wrapped[:, 0] %= lx if periodic_x else 4 * lx
+            if periodic_x:
+                wrapped[:, 0] %= lx
             i, j = cKDTree(wrapped, boxsize=size).query_pairs(
                 2 * radius.max() + skin, output_type="ndarray").T
             contact = radius[i] + radius[j]
@@ -178,7 +178,8 @@ def random_packing(radius, box, fill_fraction: float, seed: int = 0, tolerance: 
         dist = np.sqrt(np.einsum("pk,pk->p", sep, sep))
         excess = contact - dist
         if excess.max(initial=0.0) < tolerance:
-            pos[:, 0] %= lx if periodic_x else 4 * lx
+            if periodic_x:
+                pos[:, 0] %= lx
             return pos
         push = (np.where(excess > 0, 0.5 * excess / dist, 0.0)[:, None] * sep)
         step = np.stack([np.bincount(j, push[:, k], n) - np.bincount(i, push[:, k], n)

@@ -12,7 +12,7 @@ from matplotlib.figure import Figure
 
 from jaxbed import io
 from jaxbed.analysis import FluidizationFit, coordination_pdf
-from jaxbed.fields import weight_per_area
+from jaxbed.analysis.records import weight_per_area
 
 
 def _save(fig: Figure, path: Path) -> Path:

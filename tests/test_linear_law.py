@@ -126,3 +126,11 @@ def test_a_scene_of_the_linear_law_needs_the_stiffness():
         with_settings(demo, {"contact.normal": "linear", "material.stiffness": -1.0})
     scene = with_settings(demo, {"contact.normal": "linear", "material.stiffness": 50.0})
     assert scene.dem.model.normal_law is normal.LINEAR and scene.material.stiffness == 50.0
+
+
+def test_mixed_precision_keeps_the_linear_laws_damping():
+    """The float32 law takes α from the restitution by the law's own relation before the cast
+    (`assembly.in_dtype`): the mixed-precision rebound is still e, not Tsuji's α's."""
+    mixed = ContactModel(normal="linear", adhesion="none", friction=False, precision="mixed")
+    r = collision.head_on(MATERIAL, D, D, V, model=mixed, steps_per_period=200)
+    assert float(r.rebound) / V == pytest.approx(E, rel=1e-4)

@@ -66,6 +66,16 @@ def width_profiles(path: str | os.PathLike, heights, since: float = 0.0):
         cell)
 
 
+def weight_per_area(config: dict, radius, buoyant: bool = False) -> float:
+    """The bed's weight per cross-section (Pa) of a record's scene (`config`, its metadata) and
+    particle radii; `buoyant`: less the gas the particles displace (`bed_weight_per_area`)."""
+    volumes = 4.0 / 3.0 * np.pi * np.asarray(radius) ** 3
+    box = [config["box"][a] for a in ("lx", "ly", "lz")]
+    gas_density = config["gas"]["density"] if buoyant and "gas" in config else 0.0
+    return fluidization.bed_weight_per_area(config["material"]["density"] * volumes, box,
+                                            config["dem"]["gravity"], gas_density, volumes)
+
+
 class BedState(NamedTuple):
     """A fluidized bed's means over frames at or after `since` (§10)."""
 
@@ -87,15 +97,10 @@ def bed_state(path: str | os.PathLike, since: float = 0.0, packed_fraction: floa
         raise ValueError(f"{path}: no series point at or after t = {since} s")
     frames = [io.read_frame(path, k) for k in _frames_since(path, since)]
     radius = frames[0]["radius"]
-    box = (meta["box"]["lx"], meta["box"]["ly"], meta["box"]["lz"])
-    density = meta["material"]["density"]
-    gravity = meta.get("dem", {}).get("gravity", 9.81)
-    volumes = 4.0 / 3.0 * np.pi * radius**3
-    gas_density = meta["gas"]["density"] if "gas" in meta else 0.0
-    weight = fluidization.bed_weight_per_area(density * volumes, box, gravity, gas_density,
-                                              volumes)
-    volume = float(np.sum(volumes))
+    volume = float(np.sum(4.0 / 3.0 * np.pi * radius**3))
     heights = [fluidization.bed_height(f["position"], f["radius"]) for f in frames]
     dp = series["pressure_drop"][late]
-    return BedState(since, float(np.mean(dp)), float(np.std(dp)), float(weight),
-                    float(np.mean(heights)), volume / (box[0] * box[1] * packed_fraction))
+    area = meta["box"]["lx"] * meta["box"]["ly"]
+    return BedState(since, float(np.mean(dp)), float(np.std(dp)),
+                    weight_per_area(meta, radius, buoyant=True), float(np.mean(heights)),
+                    volume / (area * packed_fraction))

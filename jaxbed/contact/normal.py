@@ -34,7 +34,7 @@ class NormalLaw:
 
     name: str
     stiffness: Callable  # (contact material, E*, r*, xp) -> k
-    damping: Callable  # (contact material, xp) -> α
+    alpha: Callable  # (restitution, xp) -> the α that gives it (`Material.damping_constant`)
     elastic: Callable  # (δ > 0, k) -> k δ^p
     dashpot: Callable  # (δ > 0) -> δ^{(p−1)/2}
     swept: Callable  # (SweptPowers, k) -> (the window's mean of k δ₊^p, of δ₊^{(p−1)/2})
@@ -148,7 +148,7 @@ def _hertz_swept(powers, k):
 
 HERTZ = NormalLaw(
     "hertz", stiffness=_hertz_stiffness,
-    damping=lambda material, xp: material.damping_constant(xp),
+    alpha=damping.alpha_from_restitution,
     elastic=lambda d, k: k * d * jnp.sqrt(d), dashpot=lambda d: jnp.sqrt(jnp.sqrt(d)),
     swept=_hertz_swept, energy=lambda d, k: 0.4 * k * d * d * jnp.sqrt(d),
     spring=lambda d, c, xp: 0.8 * c.k_n * xp.sqrt(d), impact_overlap=_hertz_impact_overlap,
@@ -162,11 +162,6 @@ def _linear_stiffness(material, e_eff, r_eff, xp):
         raise ValueError("the linear normal law (contact.normal = 'linear') needs the "
                          "material's stiffness k_n (N/m): Material(stiffness=...)")
     return material.stiffness + 0.0 * e_eff * r_eff  # k_n, broadcast over the contacts
-
-
-def _linear_damping(material, xp):
-    return damping.linear_alpha(material.restitution, xp) if material.alpha is None else (
-        material.alpha)
 
 
 def _linear_impact_overlap(speed, c: PairConstants, adhesion_force, xp):
@@ -183,7 +178,7 @@ def _linear_swept(powers, k):
 
 
 LINEAR = NormalLaw(
-    "linear", stiffness=_linear_stiffness, damping=_linear_damping,
+    "linear", stiffness=_linear_stiffness, alpha=damping.linear_alpha,
     elastic=lambda d, k: k * d, dashpot=_constant, swept=_linear_swept,
     energy=lambda d, k: 0.5 * k * d * d, spring=lambda d, c, xp: c.k_n + 0.0 * d,
     impact_overlap=_linear_impact_overlap, tangential=tangential.linear_stiffness)

@@ -79,10 +79,8 @@ def hertz_stiffness(overlap, c: PairConstants, dt, swept=None, travel=None) -> S
     touching = overlap > 0
     k_t = jnp.where(touching,
                     8.0 * c.g_eff * jnp.sqrt(c.r_eff * jnp.where(touching, overlap, 1.0)), 0.0)
-    if swept is None:
-        return Stiffness(touching, touching, k_t, c.alpha * jnp.sqrt(c.m_eff * k_t), dt)
-    eta_t = c.alpha * jnp.sqrt(8.0 * c.m_eff * c.g_eff * jnp.sqrt(c.r_eff)) * swept.quarter
-    return Stiffness(touching, swept.step > 0, k_t, eta_t, dt if travel is None else travel)
+    return _stiffness(touching, k_t, c, dt, swept, travel, lambda powers: c.alpha * jnp.sqrt(
+        8.0 * c.m_eff * c.g_eff * jnp.sqrt(c.r_eff)) * powers.quarter)
 
 
 def linear_stiffness(overlap, c: PairConstants, dt, swept=None, travel=None) -> Stiffness:
@@ -92,11 +90,18 @@ def linear_stiffness(overlap, c: PairConstants, dt, swept=None, travel=None) -> 
     `hertz_stiffness` weights and grows Hertz's (§3 'Linear spring–dashpot', §6)."""
     touching = overlap > 0
     spring = 4.0 * c.g_eff / c.e_eff * c.k_n
-    k_t = jnp.where(touching, spring, 0.0)
+    return _stiffness(touching, jnp.where(touching, spring, 0.0), c, dt, swept, travel,
+                      lambda powers: c.alpha * jnp.sqrt(c.m_eff * spring) * powers.step)
+
+
+def _stiffness(touching, k_t, c: PairConstants, dt, swept, travel, swept_dashpot) -> Stiffness:
+    """The point law's η_t = α √(m* k_t), or, with the kick window's `swept` powers, the
+    dashpot `swept_dashpot(swept)` (its mean over the window) and the spring grown over
+    `travel` (default Δt)."""
     if swept is None:
         return Stiffness(touching, touching, k_t, c.alpha * jnp.sqrt(c.m_eff * k_t), dt)
-    eta_t = c.alpha * jnp.sqrt(c.m_eff * spring) * swept.step
-    return Stiffness(touching, swept.step > 0, k_t, eta_t, dt if travel is None else travel)
+    return Stiffness(touching, swept.step > 0, k_t, swept_dashpot(swept),
+                     dt if travel is None else travel)
 
 
 def radius_stiffness(touching, radius, covered, c: PairConstants, travel) -> Stiffness:

@@ -346,22 +346,25 @@ def _required(data: dict, table: str) -> Any:
     return data[table]
 
 
-def _dem(data: dict, mean_diameter: float) -> DEMConfig:
-    """[box], [contact] and [dem] as one DEMConfig; a fixed run.dt excludes an N_c; without a
-    `skin`, the size-aware skins of particles of `mean_diameter` (`config.size_aware_skins`;
-    the list skin only where it is not given)."""
+def _dem(data: dict, mean_diameter: float):
+    """[box], [contact] and [dem] as (Box, DEMConfig, the [dem] keys derived); a fixed run.dt
+    excludes an N_c; without a `skin`, the size-aware skins of particles of `mean_diameter`
+    (`config.size_aware_skins`; the list skin only where it is not given)."""
     box = _build_table("box", _required(data, "box"))
     contact = _build_table("contact", data.get("contact", {}))
     dem = data.get("dem", {})
-    if isinstance(dem, dict) and "skin" not in dem:
-        skin, list_skin = config.size_aware_skins(mean_diameter)
-        dem = {**dem, "skin": skin, **({} if "list_skin" in dem or list_skin is None
-                                       else {"list_skin": list_skin})}
     if isinstance(dem, dict) and "steps_per_period" in dem and isinstance(
             data.get("run"), dict) and "dt" in data["run"]:
         raise SceneError("run.dt and dem.steps_per_period: give either a fixed timestep (run.dt) "
                          "or the §7 adaptive one's N_c (dem.steps_per_period), not both")
-    return box, _build_table("dem", dem, box=(box.lx, box.ly, box.lz), model=contact)
+    derived = {}
+    if isinstance(dem, dict) and "skin" not in dem:
+        skin, list_skin = config.size_aware_skins(mean_diameter)
+        derived = {"skin": skin, **({} if "list_skin" in dem or list_skin is None
+                                    else {"list_skin": list_skin})}
+    dem = _build_table("dem", {**dem, **derived} if derived else dem,
+                       box=(box.lx, box.ly, box.lz), model=contact)
+    return box, dem, tuple(f"dem.{key}" for key in derived)
 
 
 def scene_from_dict(data: dict, name: str | None = None, folder: Path | None = None) -> Scene:
@@ -384,18 +387,14 @@ def scene_from_dict(data: dict, name: str | None = None, folder: Path | None = N
     elif "particles" not in data:
         raise SceneError("missing table [particles] (required without `initial`)")
     particles = _build_table("particles", data["particles"]) if "particles" in data else None
-    box, dem = _dem(data, _mean_diameter(particles, initial))
+    box, dem, derived = _dem(data, _mean_diameter(particles, initial))
     material = _build_table("material", data.get("material", {}))
-    given = data.get("dem") if isinstance(data.get("dem"), dict) else {}
     return Scene(
         name=name, description=description, run=run, dem=dem, initial=initial,
         particles=particles, material=material,
         wall_material=(_wall_material(data["wall_material"], material)
                        if "wall_material" in data else None),
-        gas=_gas(data["gas"], box, dem.gravity) if "gas" in data else None,
-        derived=() if "skin" in given else (
-            ("dem.skin",) if "list_skin" in given or dem.list_skin is None
-            else ("dem.skin", "dem.list_skin")))
+        gas=_gas(data["gas"], box, dem.gravity) if "gas" in data else None, derived=derived)
 
 
 def _mean_diameter(particles: Particles | None, initial: str | None) -> float:
