@@ -46,7 +46,7 @@ import numpy as np
 
 from benchmarks import common
 from jaxbed import io, report
-from jaxbed.analysis import bed_height
+from jaxbed.analysis import bed_height, records
 from jaxbed.scenes import Scene, load_scene, with_settings
 from jaxbed.simulate import run_scene, settled_bed
 from jaxbed.study import AT_REST, Study, load_study
@@ -153,7 +153,7 @@ def bubble_fraction(record: pathlib.Path, average_from: float) -> float:
     for k in np.flatnonzero(io.frame_times(record) >= average_from):
         frame = io.read_frame(record, k)
         eps = np.asarray(frame["grid"]["gas_fraction"])
-        h = float(np.atleast_1d(frame["grid"]["spacing"])[-1])
+        h = records.grid_spacing(frame["grid"])[2]
         top = bed_height(frame["position"], frame["radius"])
         fractions.append(float(np.mean(eps[..., : max(1, int(math.ceil(top / h)))]
                                        > BUBBLE_THRESHOLD)))

@@ -218,7 +218,8 @@ def summary(scene, t_end: float | None = None) -> str:
     plan = cost.estimate(scene, t_end)
     box = " × ".join(f"{x * 1e3:.3g}" for x in scene.dem.box)
     gas = "no gas" if scene.gas is None else (
-        f"gas {' × '.join(map(str, scene.gas.shape))} cells, Δt_f = {scene.gas.dt:g} s")
+        f"gas {' × '.join(map(str, scene.gas.shape))} cells of "
+        f"{' × '.join(f'{h * 1e3:.3g}' for h in scene.gas.spacing)} mm, Δt_f = {scene.gas.dt:g} s")
     model = scene.dem.model
     wrapped = "".join(axis for axis, p in zip("xyz", scene.dem.periodic) if p)
     faces = (("walls on every face" if not wrapped else f"walls, {wrapped} periodic")

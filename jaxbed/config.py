@@ -215,12 +215,13 @@ class GasConfig:
     `drag`: "wen_yu" (§8 default) | "gidaspow" | "beetstra" | "syamlal_obrien". `kernel`: the
     particle–grid kernel, "cic" (trilinear cloud-in-cell) or "tsc" (quadratic B-spline over 3
     cells, smoother).
+    `cell_size`: h, the side of cubic cells, or (h_x, h_y, h_z) for cells of three sides (m).
     `pressure_tol`: the continuity residual |∇·(εu) + ∂ε/∂t| the pressure solve reaches in every
     cell (1/s). `momentum_rtol`: relative residual of the implicit momentum predictor.
     """
 
     shape: tuple[int, int, int] = (2, 20, 50)
-    cell_size: float = 0.18e-3  # h (m)
+    cell_size: float | tuple[float, float, float] = 0.18e-3  # h (m)
     density: float = 0.7118  # ρ_f (kg/m³)
     viscosity: float = 25.04e-6  # μ_g (Pa s)
     dt: float = 2e-4  # Δt_f (s)
@@ -238,7 +239,14 @@ class GasConfig:
         _require(len(self.shape) == 3 and all(isinstance(n, int) and n >= 1 for n in self.shape),
                  "GasConfig.shape", "must be three positive integers (nx, ny, nz)", self.shape)
         _require(self.shape[2] >= 2, "GasConfig.shape", "needs nz >= 2", self.shape)
-        for name in ("cell_size", "density", "viscosity", "dt", "pressure_tol", "momentum_rtol"):
+        if isinstance(self.cell_size, list):
+            object.__setattr__(self, "cell_size", tuple(self.cell_size))
+        sides = self.cell_size if isinstance(self.cell_size, tuple) else (self.cell_size,)
+        _require(len(sides) in (1, 3) and all(isinstance(h, (int, float)) and math.isfinite(h)
+                                              and h > 0 for h in sides),
+                 "GasConfig.cell_size", "must be h > 0 or three sides (h_x, h_y, h_z) > 0 (m)",
+                 self.cell_size)
+        for name in ("density", "viscosity", "dt", "pressure_tol", "momentum_rtol"):
             value = getattr(self, name)
             _require(math.isfinite(value) and value > 0, f"GasConfig.{name}", "must be > 0", value)
         _require(0 < self.eps_min < 1, "GasConfig.eps_min", "must lie in (0, 1)", self.eps_min)
@@ -255,10 +263,19 @@ class GasConfig:
                      f"must not exceed Ly = {self.lengths[1]} m", self.inlet.jet_width)
 
     @property
+    def spacing(self) -> tuple[float, float, float]:
+        """(h_x, h_y, h_z), the cells' sides (m)."""
+        if isinstance(self.cell_size, tuple):
+            return tuple(float(h) for h in self.cell_size)
+        return (float(self.cell_size),) * 3
+
+    @property
     def lengths(self) -> tuple[float, float, float]:
         """(Lx, Ly, Lz) in m."""
-        return tuple(n * self.cell_size for n in self.shape)
+        return tuple(n * h for n, h in zip(self.shape, self.spacing))
 
     @property
     def cell_volume(self) -> float:
+        if isinstance(self.cell_size, tuple):
+            return math.prod(self.cell_size)
         return self.cell_size**3

@@ -88,7 +88,7 @@ def _fields(record: str | os.PathLike, n_frames: int | None, n_samples: int | No
         out.update(pressure_drop=series["pressure_drop"], inlet_velocity=series["inlet_velocity"],
                    weight_per_area=weight_per_area(meta, frames[0]["radius"]),
                    gas_fraction=np.stack([f["grid"]["gas_fraction"] for f in frames]),
-                   cell_size=float(np.atleast_1d(frames[0]["grid"]["spacing"])[0]),
+                   cell_size=np.asarray(frames[0]["grid"]["spacing"], dtype=float),
                    periodic_x=bool(meta["gas"].get("periodic_x")))
     return out
 

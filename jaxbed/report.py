@@ -21,7 +21,8 @@ from jaxbed.analysis.statistics import block_average, linear_drift, ratio_averag
 from jaxbed.fields import FORCE_RATIO_BINS, export_fields, record_fields
 from jaxbed.study import read_plan
 
-BUBBLE_GATE_CELLS = 3.0  # a bubble's centroid moves less than this many cells between frames
+BUBBLE_GATE_CELLS = 3.0  # a bubble's centroid moves less than this many (largest) cell sides
+# between frames
 PDF_BINS = 30
 
 
@@ -142,7 +143,7 @@ def _measure(fields: dict, average_from: float, threshold: float,
         out["pressure_drop"] = _average(fields["pressure_drop"][late])
         out["weight_per_area"] = float(fields["weight_per_area"])
         periodic = (bool(fields["periodic_x"]), False, False)
-        every = [bubbles.find(np.asarray(eps, dtype=float), float(fields["cell_size"]),
+        every = [bubbles.find(np.asarray(eps, dtype=float), np.asarray(fields["cell_size"]),
                               threshold, periodic) for eps in fields["gas_fraction"][kept]]
         found = [bubbles.central(b) for b in every]
         # the bubbles in the bed, wall-touching ones too (for beds too narrow for central
@@ -162,8 +163,7 @@ def _measure(fields: dict, average_from: float, threshold: float,
 def _bubbles(found: list, times, height: float | None = None) -> dict:
     """The bubbles `found` in frames at `times`: their number per frame, volumes, and rise
     velocities tracked (and sampled where they cross `height`)."""
-    h = found[0].cell_size
-    tracks = bubbles.track(found, times, gate=BUBBLE_GATE_CELLS * h)
+    tracks = bubbles.track(found, times, gate=BUBBLE_GATE_CELLS * float(max(found[0].cell_size)))
     volumes = np.concatenate([b.volume for b in found])
     links = len(found) - 1  # link k joins frame k to frame k + 1
     out = {"bubble_count": _average([len(b) for b in found]),

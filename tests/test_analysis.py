@@ -290,3 +290,9 @@ def test_width_profiles_average_the_layer_holding_each_height():
     np.testing.assert_array_equal(profile.samples, [2, 0, 2])
     with pytest.raises(ValueError, match="outside the gas grid"):
         width_profiles([5e-3], eps, positions, velocities, 1e-3)
+    # the same particles on cells 1 mm wide in y and 2 mm tall: the height 1.7 mm is in layer 0
+    (low,) = width_profiles([1.7e-3], eps, positions, velocities, (1e-3, 1e-3, 2e-3))
+    assert low.height == pytest.approx(1e-3)
+    np.testing.assert_allclose(low.y, [0.5e-3, 1.5e-3, 2.5e-3])
+    np.testing.assert_array_equal(low.samples, [2, 0, 4])
+    np.testing.assert_allclose(low.particle_velocity, [2.0, np.nan, 6.0])

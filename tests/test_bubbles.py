@@ -73,6 +73,23 @@ def test_ellipsoid_extent_per_axis():
     assert np.allclose(b.extent[0], np.array([6, 12, 18]) * H)
 
 
+def test_cells_of_three_sides_scale_each_axis():
+    """On cells of sides (h_x, h_y, h_z) the volume is cells × h_x h_y h_z and the centroid,
+    extent and box scale per axis; a periodic bubble's centroid wraps with L_x = n_x h_x."""
+    sides = np.array([0.3e-3, 0.5e-3, 0.8e-3])
+    eps = _field((20, 30, 40), ((10.0, 14.0, 18.0), (3.2, 6.2, 9.2)))
+    b = bubbles.find(eps, sides)
+    assert len(b) == 1
+    assert b.volume[0] == pytest.approx((eps > 0.8).sum() * np.prod(sides), rel=1e-15)
+    assert np.allclose(b.centroid[0], np.array([10.0, 14.0, 18.0]) * sides, atol=sides / 2)
+    assert np.allclose(b.extent[0], np.array([6, 12, 18]) * sides)
+    assert np.allclose(b.box, np.array([20, 30, 40]) * sides) and np.all(b.cell_size == sides)
+    wrapped = bubbles.find(_field((16, 20, 20), ((0.0, 10.0, 10.0), (2.6, 3, 3)), wrap_x=True),
+                           sides)
+    assert len(wrapped) == 1 and 0 <= wrapped.centroid[0, 0] < 16 * sides[0]
+    assert wrapped.extent[0, 0] == pytest.approx(6 * sides[0])
+
+
 @pytest.mark.parametrize("cx, cells_x", [(0.0, 6), (0.5, 5), (15.5, 5)])
 def test_bubble_across_the_periodic_x_face_is_counted_once(cx, cells_x):
     eps = _field((16, 20, 20), ((cx, 10.0, 10.0), (2.6, 3, 3)), wrap_x=True)
@@ -246,6 +263,8 @@ def test_gate_breaks_a_track():
     (dict(cell_size=0.0), "cell_size"),
     (dict(cell_size=-1e-3), "cell_size"),
     (dict(cell_size=np.nan), "cell_size"),
+    (dict(cell_size=(H, H)), "cell_size"),
+    (dict(cell_size=(H, 0.0, H)), "cell_size"),
     (dict(threshold=0.0), "threshold"),
     (dict(threshold=1.0), "threshold"),
     (dict(threshold=1.5), "threshold"),

@@ -24,6 +24,9 @@ U = TABLE1.inlet.velocity  # 0.02 m/s
 BED = GasConfig(inlet=Inlet(ramp_times=(1.0, 1.1), ramp_velocities=(0.0, U)))
 FLOWING = 2.0  # s: BED blows at U from here on
 PERIODIC_ERGUN = GasConfig(periodic_x=True, drag="gidaspow")
+# cells of three sides over Table 1's box (0.36 × 3.6 × 9 mm): 3 × 24 × 45 cells
+SIDES = (0.12e-3, 0.15e-3, 0.2e-3)
+ANISOTROPIC = GasConfig(shape=(3, 24, 45), cell_size=SIDES)
 BED_EPS = 0.4
 BED_CELLS = 30  # the packed bed fills the lowest 30 of 50 cell layers
 RHO, MU, G = TABLE1.density, TABLE1.viscosity, 9.81
@@ -33,12 +36,11 @@ def lattice_bed(config, layers=BED_CELLS, per_cell=3, eps=BED_EPS):
     """per_cell³ equal spheres on a lattice in each cell of the lowest `layers`: ε = `eps`
     exactly in every full cell (the kernel's weights of a cell-periodic lattice sum evenly)."""
     nx, ny, _ = config.shape
-    h = config.cell_size
     s = (np.arange(per_cell) + 0.5) / per_cell
     cells = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(layers), indexing="ij"), -1)
     sub = np.stack(np.meshgrid(s, s, s, indexing="ij"), -1)
-    pos = ((cells[..., None, None, None, :] + sub) * h).reshape(-1, 3)
-    vol = np.full(len(pos), (1.0 - eps) * h**3 / per_cell**3)
+    pos = ((cells[..., None, None, None, :] + sub) * np.asarray(config.spacing)).reshape(-1, 3)
+    vol = np.full(len(pos), (1.0 - eps) * config.cell_volume / per_cell**3)
     diameter = (6.0 * vol / math.pi) ** (1.0 / 3.0)
     return jnp.asarray(pos), jnp.zeros(pos.shape), jnp.asarray(vol), jnp.asarray(diameter)
 
@@ -83,9 +85,11 @@ def ergun_gradient(eps, u_sup, d):
 GRIDS = (None, 0, 1, 2)  # cells, x-, y-, z-faces
 
 
+@pytest.mark.parametrize("sides", [GasConfig.cell_size, SIDES], ids=["cubic", "anisotropic"])
 @pytest.mark.parametrize("kernel", ["cic", "tsc"])
-def test_deposition_conserves_volume_and_is_adjoint(kernel):
-    config = GasConfig(kernel=kernel)
+def test_deposition_conserves_volume_and_is_adjoint(kernel, sides):
+    config = GasConfig(kernel=kernel, cell_size=sides, shape=(2, 20, 50) if sides == 0.18e-3
+                       else ANISOTROPIC.shape)
     pos, vol, _ = random_bed(config, 3000, 1, config.lengths[2])
     lx, ly, lz = config.lengths
     edge = jnp.array([[0.0, 0.0, 0.0], [lx * 0.999, ly, lz],
@@ -113,24 +117,27 @@ def test_deposition_conserves_volume_and_is_adjoint(kernel):
         assert float(deposited) == pytest.approx(float(interpolated), rel=1e-12)
 
 
+@pytest.mark.parametrize("config", [GasConfig(), ANISOTROPIC], ids=["cubic", "anisotropic"])
 @pytest.mark.parametrize("kernel", ["cic", "tsc"])
-def test_interpolation_of_a_linear_field_is_exact(kernel):
-    config = GasConfig(kernel=kernel)
-    h = config.cell_size
+def test_interpolation_of_a_linear_field_is_exact(kernel, config):
+    config = GasConfig(kernel=kernel, shape=config.shape, cell_size=config.cell_size)
+    h = np.asarray(config.spacing)
     rng = np.random.default_rng(3)
     lx, ly, lz = config.lengths
     # away from the y and z boundaries, where nodes are folded; x within the (unwrapped) x-face
     # grid, along which u_x is linear (the 3-node kernel needs half a cell more)
-    x0, x1 = (0.0, lx * 0.9999) if kernel == "cic" else (0.5 * h, lx - 0.5001 * h)
-    pos = jnp.asarray(rng.uniform([x0, 2 * h, 2 * h], [x1, ly - 2 * h, lz - 2 * h], (500, 3)))
+    x0, x1 = (0.0, lx * 0.9999) if kernel == "cic" else (0.5 * h[0], lx - 0.5001 * h[0])
+    pos = jnp.asarray(rng.uniform([x0, 2 * h[1], 2 * h[2]], [x1, ly - 2 * h[1], lz - 2 * h[2]],
+                                  (500, 3)))
     a = np.array([0.3, -1.7, 2.9])
     fields, exact = [], []
     for g in GRIDS:
         layout = coupling.node_layout(config, g)
-        coords = np.meshgrid(*[(np.arange(n) + off) * h for off, n, _ in layout], indexing="ij")
+        coords = np.meshgrid(*[(np.arange(n) + off) * hk for (off, n, _), hk in zip(layout, h)],
+                             indexing="ij")
         varies = [not wrap for _, _, wrap in layout]  # a wrapped axis cannot carry a linear field
-        fields.append(jnp.asarray(1.0 + sum(a[k] * coords[k] / h for k in range(3) if varies[k])))
-        exact.append(1.0 + sum(a[k] * pos[:, k] / h for k in range(3) if varies[k]))
+        fields.append(jnp.asarray(1.0 + sum(a[k] * coords[k] / h[k] for k in range(3) if varies[k])))
+        exact.append(1.0 + sum(a[k] * pos[:, k] / h[k] for k in range(3) if varies[k]))
 
     @jax.jit
     def interpolated(pos, fields):
@@ -320,14 +327,20 @@ def _advection_exact(x):
     return jnp.einsum("iji->j", d)
 
 
+# the unit cube's cubic cells, and cells of three sides over a box of 1 × 0.6 × 1.5
+BOXES = {"cubic": None, "anisotropic": (1.0, 0.6, 1.5)}
+
+
 @functools.lru_cache(maxsize=None)
-def _sample(n):
-    """An n³ grid of the unit cube, the analytic ε at its cells and u on its faces, and the
-    face positions of each component."""
-    config = GasConfig(shape=(n, n, n), cell_size=1.0 / n, viscosity=1.0)
-    h = config.cell_size
+def _sample(n, box=None):
+    """An n³ grid of the unit cube (cubic cells) or of `box` (cells of sides box/n), the
+    analytic ε at its cells and u on its faces, and the face positions of each component."""
+    config = GasConfig(shape=(n, n, n), cell_size=1.0 / n if box is None
+                       else tuple(length / n for length in box), viscosity=1.0)
+    h = np.asarray(config.spacing)
+
     def nodes(k):  # cell centres (k None) or the faces normal to k
-        axes = [(np.arange(n + 1) if a == k else np.arange(n) + 0.5) * h for a in range(3)]
+        axes = [(np.arange(n + 1) if a == k else np.arange(n) + 0.5) * h[a] for a in range(3)]
         return np.stack(np.meshgrid(*axes, indexing="ij"), -1)
 
     sets = [nodes(k) for k in (None, 0, 1, 2)]
@@ -352,11 +365,12 @@ def _interior_error(discrete, exact_fn, faces_at):
     return worst
 
 
-def test_viscous_stress_divergence_is_second_order():
+@pytest.mark.parametrize("cells", BOXES)
+def test_viscous_stress_divergence_is_second_order(cells):
     """viscous("laplacian") + viscous("transpose") → ∇·(ε τ) at second order, variable ε."""
     errors = []
     for n in RESOLUTIONS:
-        config, eps, u, faces_at = _sample(n)
+        config, eps, u, faces_at = _sample(n, BOXES[cells])
 
         @jax.jit
         def stress_divergence(u, eps):
@@ -366,14 +380,17 @@ def test_viscous_stress_divergence_is_second_order():
 
         total = stress_divergence(u, eps)
         errors.append(_interior_error(total, lambda x: _stress_divergence_exact(x, 1.0), faces_at))
-    assert errors[1] < 0.006 and errors[0] / errors[1] > 3.7  # 0.0182, 0.0046: ≈ 4
+    # cubic 0.0182, 0.0046; anisotropic (its cells up to 1.5× as long) 0.0266, 0.0069: ≈ 4
+    assert errors[1] < {"cubic": 0.006, "anisotropic": 0.009}[cells]
+    assert errors[0] / errors[1] > 3.7
 
 
-def test_advection_is_first_order():
+@pytest.mark.parametrize("cells", BOXES)
+def test_advection_is_first_order(cells):
     """advection → ∇·(ε u u) at first order (upwind), variable ε."""
     errors = []
     for n in RESOLUTIONS:
-        config, eps, u, faces_at = _sample(n)
+        config, eps, u, faces_at = _sample(n, BOXES[cells])
 
         @jax.jit
         def advection(u, eps):
@@ -381,7 +398,9 @@ def test_advection_is_first_order():
             return solver.advection(config, u, mass)
 
         errors.append(_interior_error(advection(u, eps), _advection_exact, faces_at))
-    assert errors[1] < 0.15 and 1.8 < errors[0] / errors[1] < 2.2  # 0.268, 0.135: ≈ 2
+    # cubic 0.268, 0.135; anisotropic 0.311, 0.163: ≈ 2
+    assert errors[1] < {"cubic": 0.15, "anisotropic": 0.2}[cells]
+    assert 1.8 < errors[0] / errors[1] < 2.2
 
 
 # --- the gas step ---------------------------------------------------------------------------
@@ -511,16 +530,41 @@ def test_single_particle_reaches_terminal_velocity(still_run):
     assert abs(float(v[0, 0])) < 1e-12 and abs(float(v[0, 1])) < 1e-12
 
 
-def test_periodic_gas_packed_bed_matches_ergun():
-    """Periodic x and Gidaspow drag (Ergun at ε < 0.8): the steady pressure gradient is Ergun's."""
-    bed = lattice_bed(PERIODIC_ERGUN)
-    state, infos, _ = run(PERIODIC_ERGUN, *bed, steps=20)
-    h, u_sup, d = PERIODIC_ERGUN.cell_size, PERIODIC_ERGUN.inlet.velocity, float(bed[3][0])
+@pytest.mark.parametrize("config", [PERIODIC_ERGUN, GasConfig(
+    periodic_x=True, drag="gidaspow", shape=ANISOTROPIC.shape, cell_size=SIDES)],
+    ids=["cubic", "anisotropic"])
+def test_periodic_gas_packed_bed_matches_ergun(config):
+    """Periodic x and Gidaspow drag (Ergun at ε < 0.8): the steady pressure gradient is Ergun's,
+    on cubic cells and on cells of three sides."""
+    bed = lattice_bed(config, per_cell=3 if config is PERIODIC_ERGUN else 2)
+    state, infos, _ = run(config, *bed, steps=20)
+    hz, u_sup, d = config.spacing[2], config.inlet.velocity, float(bed[3][0])
     p = np.asarray(state.pressure)
-    measured = (p[:, :, 20].mean() - p[:, :, 5].mean()) / (15 * h)
+    measured = (p[:, :, 20].mean() - p[:, :, 5].mean()) / (15 * hz)
     assert measured / -(ergun_gradient(BED_EPS, u_sup, d) + RHO * G) == pytest.approx(1.0, abs=2e-4)
-    assert state.velocity.x.shape == PERIODIC_ERGUN.shape  # nx faces: face nx is face 0
-    assert max(float(i.continuity) for i in infos) <= PERIODIC_ERGUN.pressure_tol
+    assert state.velocity.x.shape == config.shape  # nx faces: face nx is face 0
+    assert max(float(i.continuity) for i in infos) <= config.pressure_tol
+
+
+def test_packed_bed_on_cells_of_three_sides():
+    """The packed bed of `test_packed_bed_pressure_drop` on cells of three sides, walls in y,
+    free-slip x faces: the §9 z-momentum balance with Wen & Yu drag, in the mean and locally,
+    continuity every step, and a steady bed."""
+    bed = lattice_bed(ANISOTROPIC, per_cell=2)
+    state, infos, changes = run(ANISOTROPIC, *bed, steps=60)
+    hz, d = ANISOTROPIC.spacing[2], float(bed[3][0])
+    p, uz = np.asarray(state.pressure), np.asarray(state.velocity.z)
+    measured = (p[:, :, 20].mean() - p[:, :, 5].mean()) / (15 * hz)
+    k = float(drag.wen_yu(BED_EPS, U / BED_EPS, d, RHO, MU))
+    predicted = -((1 - BED_EPS) * k * U / BED_EPS**2 + RHO * G)
+    assert measured / predicted == pytest.approx(1.0, abs=2e-4)
+    for z in (8, 15):
+        u = uz[1, 12, z]
+        local = -((1 - BED_EPS) * float(drag.wen_yu(BED_EPS, u, d, RHO, MU)) * u / BED_EPS + RHO * G)
+        assert (p[1, 12, z] - p[1, 12, z - 1]) / hz == pytest.approx(local, rel=1e-8)
+    assert all(bool(i.converged) for i in infos)
+    assert max(float(i.continuity) for i in infos) <= ANISOTROPIC.pressure_tol
+    assert changes[-1] < 1e-3 * U / BED_EPS and changes[-1] < changes[10] < changes[1]
 
 
 # --- inlet and configuration ---------------------------------------------------------------
@@ -545,6 +589,9 @@ def test_inlet_jet_and_ramp():
 @pytest.mark.parametrize("kwargs, name", [
     ({"drag": "stokes"}, "GasConfig.drag"), ({"eps_min": 0.0}, "GasConfig.eps_min"),
     ({"cell_size": -1.0}, "GasConfig.cell_size"), ({"shape": (2, 20)}, "GasConfig.shape"),
+    ({"cell_size": (1e-4, 1e-4)}, "GasConfig.cell_size"),
+    ({"cell_size": (1e-4, 0.0, 1e-4)}, "GasConfig.cell_size"),
+    ({"cell_size": (1e-4, float("nan"), 1e-4)}, "GasConfig.cell_size"),
     ({"kernel": "ngp"}, "GasConfig.kernel"),
     ({"inlet": Inlet(jet_velocity=0.05, jet_width=1.0)}, "Inlet.jet_width"),
 ])

@@ -245,6 +245,24 @@ def test_a_gas_table_switches_the_gas_on():
     assert moon.gas.shape == (1, 5, 10) and moon.gas.gravity == (0.0, 0.0, -1.62)
 
 
+def test_gas_cells_of_three_sides_tile_any_box():
+    """`cells` = [nx, ny, nz] gives sides L/n for a box that is no multiple of a cubic cell;
+    `cell_size` = [h_x, h_y, h_z] the same sides; both record and reload as `cell_size`, and
+    `--set gas.cells` replaces a scene's cell size."""
+    box = {"lx": 0.36e-3, "ly": 1.7e-3, "lz": 3.6e-3}  # ly: 9.44 cells of 0.18 mm
+    s = scene_from_dict(scene_toml(box=box, gas={"cells": [2, 9, 20]}), name="t")
+    assert s.gas.shape == (2, 9, 20)
+    assert s.gas.spacing == pytest.approx((0.18e-3, 1.7e-3 / 9, 0.18e-3), rel=1e-15)
+    assert s.gas.lengths == pytest.approx((0.36e-3, 1.7e-3, 3.6e-3), rel=1e-15)
+    assert s.gas.cell_volume == pytest.approx(0.18e-3**2 * 1.7e-3 / 9, rel=1e-15)
+    assert scene_from_dict(s.as_dict()) == s
+    given = scene_from_dict(scene_toml(box=box, gas={"cell_size": list(s.gas.spacing)}), name="t")
+    assert given.gas == s.gas
+    cubic = scene_from_dict(scene_toml(gas={}), name="t")
+    finer = with_settings(cubic, {"gas.cells": [4, 20, 40]})
+    assert finer.gas.shape == (4, 20, 40) and finer.gas.spacing == pytest.approx((0.09e-3,) * 3)
+
+
 def test_an_empty_gas_table_in_a_file_switches_the_gas_on(tmp_path):
     path = tmp_path / "bed.toml"
     text = ("[particles]\ncount = 100\n[box]\nlx = 0.36e-3\nly = 1.8e-3\nlz = 3.6e-3\n"
@@ -396,14 +414,23 @@ def test_particles_are_required_without_initial():
     ({"gas": {"cell_size": 0.25e-3}}, r"box.lx = 0.00036: must be a whole number of gas cells"),
     ({"gas": {"cell_size": 0}}, r"gas.cell_size = 0.0: must be > 0 m"),
     ({"gas": {"cell_size": "big"}}, r"gas.cell_size = 'big': must be a number"),
+    ({"gas": {"cell_size": [0.18e-3, 0.18e-3]}}, r"gas.cell_size = \[.*\]: must be an array of 3 × a number"),
+    ({"gas": {"cell_size": [0.18e-3, -1, 0.18e-3]}}, r"gas.cell_size = \[0.00018, -1.0, 0.00018\]: must be > 0 m"),
+    ({"gas": {"cell_size": [0.18e-3, 0.25e-3, 0.18e-3]}},
+     r"box.ly = 0.0018: must be a whole number of gas cells \(gas.cell_size = \[0.00018, 0.00025, "
+     r"0.00018\] m\), at least 1; or give gas.cells = \[nx, ny, nz\]"),
+    ({"gas": {"cells": [2, 10, 20], "cell_size": 0.18e-3}}, r"gas.cells and gas.cell_size: give "),
+    ({"gas": {"cells": [2, 10, 1]}}, r"gas.cells = \[2, 10, 1\]: must be at least \[1, 1, 2\]"),
+    ({"gas": {"cells": [2, 10]}}, r"gas.cells = \[2, 10\]: must be an array of 3 × an integer"),
+    ({"gas": {"cells": [2, 10.5, 20]}}, r"gas.cells\[1\] = 10.5: must be an integer"),
     ({"gas": {"density": -1}}, r"\[gas\] GasConfig.density = -1.0: must be > 0"),
     ({"gas": {"eps_min": 1.5}}, r"\[gas\] GasConfig.eps_min = 1.5: must lie in \(0, 1\)"),
     ({"gas": {"drag": "stokes"}}, r"\[gas\] GasConfig.drag = 'stokes': choose one of"),
     ({"gas": {"kernel": "ngp"}}, r"\[gas\] GasConfig.kernel = 'ngp': choose one of"),
     ({"gas": {"max_iterations": 0}}, r"\[gas\] GasConfig.max_iterations = 0: must be >= 1"),
     ({"gas": {"periodic_x": 1}}, r"gas.periodic_x = 1: must be true or false"),
-    ({"gas": {"shape": [2, 10, 20]}}, r"unknown key gas.shape; \[gas\] allows: cell_size, density"),
-    ({"gas": {"gravity": 9.81}}, r"unknown key gas.gravity; \[gas\] allows: cell_size"),
+    ({"gas": {"shape": [2, 10, 20]}}, r"unknown key gas.shape; \[gas\] allows: cell_size, cells, density"),
+    ({"gas": {"gravity": 9.81}}, r"unknown key gas.gravity; \[gas\] allows: cell_size, cells"),
     ({"gas": {"inlet": 0.02}}, r"\[gas.inlet\] must be a table, got 0.02"),
     ({"gas": [{"density": 1.0}]}, r"\[gas\] must be a table"),
     ({"gas": {"inlet": {"speed": 1.0}}},
@@ -436,7 +463,7 @@ def test_invalid_scenes_name_the_key_and_the_rule(tables, message):
      r"unknown key run.skin; \[run\] allows: t_end, frame_interval, dt, seed, record_contacts$"),
     ({"run": {"list_skin": 12e-6}}, r"unknown key run.list_skin; \[run\] allows"),
     ({"run": {"steps_per_period": 50}}, r"unknown key run.steps_per_period; \[run\] allows"),
-    ({"gas": {"inlet_velocity": 0.02}}, r"unknown key gas.inlet_velocity; \[gas\] allows: cell_size"),
+    ({"gas": {"inlet_velocity": 0.02}}, r"unknown key gas.inlet_velocity; \[gas\] allows: cell_size, cells"),
     ({"gas": {"ramp_time": 1.0}}, r"unknown key gas.ramp_time; \[gas\] allows"),
     ({"gas": {"jet_velocity": 0.05}}, r"unknown key gas.jet_velocity; \[gas\] allows"),
     ({"gas": {"jet_width": 0.9e-3}}, r"unknown key gas.jet_width; \[gas\] allows"),

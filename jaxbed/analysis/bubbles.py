@@ -2,8 +2,8 @@
 field, keep the central ones, track their centroids between frames, and sample their rise
 velocity where they cross a height (the jet case's z = 3.5 mm, Fig. 14).
 
-Conventions (docs/model.md §1): ε is indexed (x, y, z) on cubic cells of side h with the origin
-at (0, 0, 0); x is the thin periodic axis, y the width between two solid walls, z up. Pure numpy
+Conventions (docs/model.md §1): ε is indexed (x, y, z) on cells of sides h = (h_x, h_y, h_z)
+(one number for cubes) with the origin at (0, 0, 0); x is the thin periodic axis, y the width between two solid walls, z up. Pure numpy
 on the host: pass `np.asarray(state.eps)` or a jax array, it is copied to the host.
 
 Decisions:
@@ -40,11 +40,13 @@ __all__ = ["Bubbles", "Event", "HeightSample", "TrackPoint", "Tracks", "central"
 class Bubbles:
     """The bubbles of one ε field, one row per bubble (len() = their number).
 
-    label: (n,) the bubble's value in `labels`; cells: (n,) cell count; volume: (n,) m³ = cells h³;
+    label: (n,) the bubble's value in `labels`; cells: (n,) cell count; volume: (n,) m³, cells
+    × the cell volume;
     centroid: (n, 3) m from the origin, wrapped into [0, L) along periodic axes; extent: (n, 3) m,
     the bounding size along each axis (unwrapped along periodic axes); touches_wall: (n,) a cell
     at y index 0 or ny − 1 (False when y is periodic: no walls); labels: (nx, ny, nz) int field,
-    0 outside the listed bubbles; cell_size: h (m); box: (3,) lengths (m); periodic: per axis.
+    0 outside the listed bubbles; cell_size: (3,) the cells' sides (m); box: (3,) lengths (m);
+    periodic: per axis.
     """
 
     label: np.ndarray
@@ -54,7 +56,7 @@ class Bubbles:
     extent: np.ndarray
     touches_wall: np.ndarray
     labels: np.ndarray
-    cell_size: float
+    cell_size: np.ndarray
     box: np.ndarray
     periodic: tuple[bool, bool, bool]
 
@@ -108,20 +110,24 @@ class HeightSample(NamedTuple):
     track: np.ndarray
 
 
-def _checked(eps, cell_size, threshold, periodic) -> tuple[np.ndarray, float, tuple]:
+def _checked(eps, cell_size, threshold, periodic) -> tuple[np.ndarray, np.ndarray, float, tuple]:
+    """The field, the cells' sides (3,), the cell volume (h³ for one side) and the periodic
+    flags, checked."""
     e = np.asarray(eps, dtype=float)
     if e.ndim != 3 or 0 in e.shape:
         raise ValueError(f"eps: shape {e.shape}, expected a non-empty 3-D field indexed (x, y, z)")
     if not np.all(np.isfinite(e)):
         raise ValueError("eps: not all finite")
-    if not (np.ndim(cell_size) == 0 and np.isfinite(cell_size) and cell_size > 0):
-        raise ValueError(f"cell_size = {cell_size!r}: a scalar > 0 (m)")
+    h = np.asarray(cell_size, dtype=float)
+    if not (h.shape in ((), (3,)) and np.all(np.isfinite(h)) and np.all(h > 0)):
+        raise ValueError(f"cell_size = {cell_size!r}: h > 0 or (h_x, h_y, h_z) > 0 (m)")
     if not (np.ndim(threshold) == 0 and 0 < threshold < 1):
         raise ValueError(f"threshold = {threshold!r}: a void fraction in (0, 1)")
     per = tuple(bool(p) for p in np.atleast_1d(periodic))
     if len(per) != 3:
         raise ValueError(f"periodic = {periodic!r}: one flag per axis (x, y, z)")
-    return e, float(cell_size), per
+    volume = float(h) ** 3 if h.ndim == 0 else float(np.prod(h))
+    return e, np.broadcast_to(h, (3,)).copy(), volume, per
 
 
 def _label(mask: np.ndarray, periodic: tuple) -> tuple[np.ndarray, int]:
@@ -194,16 +200,17 @@ def _moments(labels: np.ndarray, n: int, periodic: tuple):
     return cells, mean, extent
 
 
-def find(eps, cell_size: float, threshold: float = 0.8, periodic=(True, False, False),
+def find(eps, cell_size, threshold: float = 0.8, periodic=(True, False, False),
          central_only: bool = False) -> Bubbles:
     """The bubbles of `eps`: face-connected regions of cells with ε > `threshold`.
 
-    `eps` (nx, ny, nz) on cubic cells of side `cell_size` (m); `periodic` one flag per axis
-    (default: x periodic, the walls at y = 0, Ly and the bottom/top closed). With `central_only`
-    the bubbles touching a y wall are dropped, as `central` does. Raises ValueError for a field
-    that is not 3-D or not finite, cell_size <= 0, a threshold outside (0, 1).
+    `eps` (nx, ny, nz) on cells of side `cell_size` (m; or sides (h_x, h_y, h_z)); `periodic`
+    one flag per axis (default: x periodic, the walls at y = 0, Ly and the bottom/top closed).
+    With `central_only` the bubbles touching a y wall are dropped, as `central` does. Raises
+    ValueError for a field that is not 3-D or not finite, a side <= 0, a threshold outside
+    (0, 1).
     """
-    e, h, per = _checked(eps, cell_size, threshold, periodic)
+    e, h, cell_volume, per = _checked(eps, cell_size, threshold, periodic)
     labels, n = _label(e > threshold, per)
     cells, centroid, extent = _moments(labels, n, per)
     ny = e.shape[1]
@@ -211,7 +218,7 @@ def find(eps, cell_size: float, threshold: float = 0.8, periodic=(True, False, F
     if not per[1]:
         wall[np.unique(labels[:, [0, ny - 1], :])] = True
     result = Bubbles(label=np.arange(1, n + 1), cells=cells.astype(np.int64),
-                     volume=cells * h**3, centroid=centroid * h, extent=extent * h,
+                     volume=cells * cell_volume, centroid=centroid * h, extent=extent * h,
                      touches_wall=wall[1:], labels=labels, cell_size=h,
                      box=np.array(e.shape, dtype=float) * h, periodic=per)
     return central(result) if central_only else result

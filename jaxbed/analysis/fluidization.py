@@ -229,28 +229,30 @@ class WidthProfile(NamedTuple):
     samples: np.ndarray  # particles counted per column over all frames, (ny,)
 
 
-def width_profiles(heights, gas_fraction, positions, velocities, cell_size: float):
+def width_profiles(heights, gas_fraction, positions, velocities, cell_size):
     """The `WidthProfile` at each of `heights` (m) from frames of a record: `gas_fraction`
-    (frames, nx, ny, nz), `positions` and `velocities` (frames, N, 3). A layer is the row of
-    gas cells whose z span holds the height; the particle velocity is the mean of the v_z of
-    the centres inside that layer, column by column."""
+    (frames, nx, ny, nz), `positions` and `velocities` (frames, N, 3), on cells of side
+    `cell_size` (m; or sides (h_x, h_y, h_z)). A layer is the row of gas cells whose z span
+    holds the height; the particle velocity is the mean of the v_z of the centres inside that
+    layer, column by column."""
     eps = np.asarray(gas_fraction, dtype=float)
     pos, vel = np.asarray(positions, dtype=float), np.asarray(velocities, dtype=float)
     if eps.ndim != 4 or pos.ndim != 3 or pos.shape != vel.shape or pos.shape[0] != eps.shape[0]:
         raise ValueError(f"gas_fraction {eps.shape}, positions {pos.shape}, velocities "
                          f"{vel.shape}: need (F, nx, ny, nz) and (F, N, 3) for the same F frames")
+    _, hy, hz = np.broadcast_to(np.asarray(cell_size, dtype=float), (3,))
     _, _, ny, nz = eps.shape
     out = []
     for height in heights:
-        k = int(height // cell_size)
+        k = int(height // hz)
         if not 0 <= k < nz:
-            raise ValueError(f"height {height} m: outside the gas grid's 0 … {nz * cell_size} m")
-        column = np.clip((pos[..., 1] // cell_size).astype(int), 0, ny - 1)
-        inside = (pos[..., 2] // cell_size).astype(int) == k
+            raise ValueError(f"height {height} m: outside the gas grid's 0 … {nz * hz} m")
+        column = np.clip((pos[..., 1] // hy).astype(int), 0, ny - 1)
+        inside = (pos[..., 2] // hz).astype(int) == k
         counts = np.bincount(column[inside], minlength=ny)
         sums = np.bincount(column[inside], vel[..., 2][inside], minlength=ny)
         with np.errstate(invalid="ignore", divide="ignore"):
             mean_v = np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
-        out.append(WidthProfile((k + 0.5) * cell_size, (np.arange(ny) + 0.5) * cell_size,
+        out.append(WidthProfile((k + 0.5) * hz, (np.arange(ny) + 0.5) * hy,
                                 eps[:, :, :, k].mean(axis=(0, 1)), mean_v, counts))
     return out

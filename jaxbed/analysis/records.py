@@ -34,15 +34,20 @@ def force_ratios(path: str | os.PathLike, frame: int = -1,
     return contact_force_ratios(contacts, friction)
 
 
-def gas_fractions(path: str | os.PathLike) -> tuple[np.ndarray, list[np.ndarray], float]:
-    """(frame times (s), ε of each frame indexed (x, y, z), the cell size (m)) for
+def gas_fractions(path: str | os.PathLike) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
+    """(frame times (s), ε of each frame indexed (x, y, z), the cells' sides (3,) (m)) for
     `bubbles.find`; raises ValueError for a record without gas."""
     times = io.frame_times(path)
     frames = [io.read_frame(path, k).get("grid") for k in range(len(times))]
     if not frames or frames[0] is None:
         raise ValueError(f"{path}: the frames hold no gas fields")
-    spacing = np.atleast_1d(frames[0]["spacing"])
-    return times, [g["gas_fraction"] for g in frames], float(spacing[0])
+    return times, [g["gas_fraction"] for g in frames], grid_spacing(frames[0])
+
+
+def grid_spacing(grid: dict) -> np.ndarray:
+    """The sides (h_x, h_y, h_z) (m) of a frame's gas cells (`grid["spacing"]`, one number for
+    cubes)."""
+    return np.broadcast_to(np.asarray(grid["spacing"], dtype=float), (3,)).copy()
 
 
 def _frames_since(path, since: float) -> list[int]:
@@ -59,7 +64,7 @@ def width_profiles(path: str | os.PathLike, heights, since: float = 0.0):
     frames = [io.read_frame(path, k) for k in _frames_since(path, since)]
     if "grid" not in frames[0]:
         raise ValueError(f"{path}: the frames hold no gas fields")
-    cell = float(np.atleast_1d(frames[0]["grid"]["spacing"])[0])
+    cell = grid_spacing(frames[0]["grid"])
     return fluidization.width_profiles(
         heights, np.stack([f["grid"]["gas_fraction"] for f in frames]),
         np.stack([f["position"] for f in frames]), np.stack([f["velocity"] for f in frames]),

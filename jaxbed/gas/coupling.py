@@ -52,9 +52,9 @@ def node_layout(config: GasConfig, component: int | None):
     return tuple(layout)
 
 
-def _axis_stencil(config: GasConfig, coord, offset, count, wrap):
+def _axis_stencil(config: GasConfig, axis: int, coord, offset, count, wrap):
     kernel = kernels.get(config.kernel)
-    s = coord / config.cell_size - offset
+    s = coord / config.spacing[axis] - offset
     base = kernel.nearest(s)
     weight = kernel.weights(s - base)
     index = base.astype(jnp.int32)[:, None] + jnp.asarray(kernel.offsets)
@@ -65,7 +65,7 @@ def _axis_stencil(config: GasConfig, coord, offset, count, wrap):
 def stencil(config: GasConfig, positions, component: int | None) -> Stencil:
     """The kernel stencil of `positions` (N, 3) on the cell grid or a face grid."""
     layout = node_layout(config, component)
-    parts = [_axis_stencil(config, positions[:, a], *layout[a]) for a in range(3)]
+    parts = [_axis_stencil(config, a, positions[:, a], *layout[a]) for a in range(3)]
     (ix, wx), (iy, wy), (iz, wz) = parts
     ny, nz = layout[1][1], layout[2][1]
     index = (ix[:, :, None, None] * ny + iy[:, None, :, None]) * nz + iz[:, None, None, :]

@@ -1,7 +1,7 @@
-"""The gas-phase grid: a MAC (staggered) grid of cubic cells, its boundary conditions and
+"""The gas-phase grid: a MAC (staggered) grid of box-shaped cells, its boundary conditions and
 configuration, `jaxbed.config.GasConfig` (docs/model.md §1, §9).
 
-Cells are cubes of side h, `shape` = (nx, ny, nz). Pressure and the gas fraction ε live at cell
+Cells have sides (h_x, h_y, h_z) (`GasConfig.spacing`; cubes by default), `shape` = (nx, ny, nz). Pressure and the gas fraction ε live at cell
 centres, shape (nx, ny, nz). Each velocity component lives on the faces normal to it:
 u_x on x-faces (nx+1, ny, nz), u_y on y-faces (nx, ny+1, nz), u_z on z-faces (nx, ny, nz+1);
 with periodic x, u_x has nx faces (face nx is face 0). The velocity is the interstitial gas
@@ -174,23 +174,31 @@ def face_values(config: GasConfig, cell_field, axis: int):
     return cells_to_faces_mean(cell_field, axis, scalar_ghosts(config, axis))
 
 
+def relative_spacing(config: GasConfig) -> tuple[float, float, float]:
+    """h_x / h_k per axis k. A sum over axes of terms scaled by these (or their squares) and
+    divided once by h_x (h_x²) keeps, for cubic cells, the arithmetic of one cell size exactly
+    (the factors are 1): a long run resumed on anisotropic-capable code goes on bit for bit."""
+    h = config.spacing
+    return tuple(h[0] / hk for hk in h)
+
+
 def divergence(config: GasConfig, flux: Faces):
     """∇·F at the cell centres of a face flux field (1/m × units of F)."""
-    h = config.cell_size
-    return sum(faces_to_cells_diff(f, k, is_periodic(config, k)) for k, f in enumerate(flux)) / h
+    r = relative_spacing(config)
+    return sum(faces_to_cells_diff(f, k, is_periodic(config, k)) * r[k]
+               for k, f in enumerate(flux)) / config.spacing[0]
 
 
 def gradient(config: GasConfig, pressure) -> Faces:
     """∇P on the faces with the pressure boundary conditions (§9): zero on the Neumann faces,
-    −2 P/h on the outlet face (P = 0 there)."""
-    h = config.cell_size
+    −2 P/h_z on the outlet face (P = 0 there)."""
     return Faces(*(cells_to_faces_diff(pressure, k, pressure_ghosts(config, k)) / h
-                   for k in range(3)))
+                   for k, h in enumerate(config.spacing)))
 
 
 def cell_centres(config: GasConfig, axis: int):
     """Coordinates of the cell centres along `axis` (m)."""
-    return (np.arange(config.shape[axis]) + 0.5) * config.cell_size
+    return (np.arange(config.shape[axis]) + 0.5) * config.spacing[axis]
 
 
 def inlet_superficial_velocity(config: GasConfig, background):
@@ -204,7 +212,7 @@ def inlet_superficial_velocity(config: GasConfig, background):
     nx, ny, _ = config.shape
     if inlet.jet_velocity is None:
         return jnp.full((nx, ny), 1.0) * background
-    h, ly = config.cell_size, config.lengths[1]
+    h, ly = config.spacing[1], config.lengths[1]
     lo, hi = 0.5 * (ly - inlet.jet_width), 0.5 * (ly + inlet.jet_width)
     y0 = np.arange(ny) * h
     covered = np.clip(np.minimum(y0 + h, hi) - np.maximum(y0, lo), 0.0, h) / h

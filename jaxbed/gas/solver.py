@@ -139,23 +139,23 @@ def viscous_coefficients(config: GasConfig, eps) -> ViscousCoefficients:
 def viscous(config: GasConfig, u: Faces, coefficients: ViscousCoefficients, part: str) -> Faces:
     """A part of ∇·(ε τ), τ = μ(∇u + ∇uᵀ − (2/3)(∇·u) I) (§9), N/m³: "laplacian"
     ∇·(ε μ ∇u), or "transpose" ∇·(ε μ ∇uᵀ) − (2/3)∇(ε μ ∇·u); their sum is the whole."""
-    h = config.cell_size
+    h = config.spacing
     div_u = grid.divergence(config, u) if part == "transpose" else None
     out = []
     for j in range(3):
         total = 0.0
         for i in range(3):
             if i == j:  # normal stress at the cell centres
-                g = grid.faces_to_cells_diff(u[j], j, _periodic(config, j)) / h
+                g = grid.faces_to_cells_diff(u[j], j, _periodic(config, j)) / h[j]
                 s = coefficients.cells * (g if part == "laplacian" else g - (2.0 / 3.0) * div_u)
-                total = total + grid.cells_to_faces_diff(s, j, grid.stress_ghosts(config, j)) / h
-            else:  # shear stress at the edges
+                total = total + grid.cells_to_faces_diff(s, j, grid.stress_ghosts(config, j)) / h[j]
+            else:  # shear stress at the edges: ∂u_j/∂x_i (laplacian) or ∂u_i/∂x_j (transpose)
                 if part == "laplacian":
                     g = grid.cells_to_faces_diff(u[j], i, grid.velocity_ghosts(config, j, i))
                 else:
                     g = grid.cells_to_faces_diff(u[i], j, grid.velocity_ghosts(config, i, j))
-                s = coefficients.edges[i + j - 1] * g / h
-                total = total + grid.faces_to_cells_diff(s, i, _periodic(config, i)) / h
+                s = coefficients.edges[i + j - 1] * g / h[i if part == "laplacian" else j]
+                total = total + grid.faces_to_cells_diff(s, i, _periodic(config, i)) / h[i]
         out.append(total)
     return Faces(*out)
 
@@ -166,7 +166,7 @@ def _upwind(m, lo, hi):
 
 def advection(config: GasConfig, u: Faces, mass: Faces) -> Faces:
     """∇·(ε u u) by first-order upwind in conservative form (§9), m/s²; `mass` = ε u on the faces."""
-    h = config.cell_size
+    r = grid.relative_spacing(config)
     out = []
     for j in range(3):
         total = 0.0
@@ -180,7 +180,7 @@ def advection(config: GasConfig, u: Faces, mass: Faces) -> Faces:
                     lo = jax.lax.slice_in_dim(u[j], 0, n - 1, axis=j)
                     hi = jax.lax.slice_in_dim(u[j], 1, n, axis=j)
                 flux = _upwind(m, lo, hi)
-                total = total + grid.cells_to_faces_diff(flux, j, grid.scalar_ghosts(config, j))
+                total = total + grid.cells_to_faces_diff(flux, j, grid.scalar_ghosts(config, j)) * r[j]
             else:  # flux through the edges
                 m = grid.cells_to_faces_mean(mass[i], j, grid.velocity_ghosts(config, i, j))
                 modes = grid.velocity_ghosts(config, j, i)
@@ -192,8 +192,8 @@ def advection(config: GasConfig, u: Faces, mass: Faces) -> Faces:
                     lo = jax.lax.slice_in_dim(lo, 0, n - 2, axis=i)
                     hi = jax.lax.slice_in_dim(hi, 0, n - 2, axis=i)
                 flux = _upwind(m, lo, hi)
-                total = total + grid.faces_to_cells_diff(flux, i, _periodic(config, i))
-        out.append(total / h)
+                total = total + grid.faces_to_cells_diff(flux, i, _periodic(config, i)) * r[i]
+        out.append(total / config.spacing[0])
     return Faces(*out)
 
 
@@ -209,16 +209,16 @@ def continuity_residual(config: GasConfig, u: Faces, eps, eps_old):
 
 def pressure_operator(config: GasConfig, coefficient: Faces):
     """δP ↦ −∇·(c ∇δP) (SPD, P = 0 on the outlet) and its diagonal, for face coefficients c."""
-    h = config.cell_size
 
     def matvec(p):
         g = grid.gradient(config, p)
         return -grid.divergence(config, Faces(*(c * gk for c, gk in zip(coefficient, g))))
 
+    r = grid.relative_spacing(config)
     diag = 0.0
     for k, c in enumerate(coefficient):
         if _periodic(config, k):
-            diag = diag + c + jnp.roll(c, -1, axis=k)
+            diag = diag + c * r[k]**2 + jnp.roll(c, -1, axis=k) * r[k]**2
         else:
             n = c.shape[k]
             lo = jax.lax.slice_in_dim(c, 0, n - 1, axis=k)
@@ -226,8 +226,8 @@ def pressure_operator(config: GasConfig, coefficient: Faces):
             if grid.pressure_ghosts(config, k)[1] == "odd":  # −2P/h at the outlet face
                 top = (jnp.arange(n - 1) == n - 2).reshape([-1 if a == k else 1 for a in range(3)])
                 hi = hi * jnp.where(top, 2.0, 1.0)
-            diag = diag + lo + hi
-    return matvec, diag / h**2
+            diag = diag + lo * r[k]**2 + hi * r[k]**2
+    return matvec, diag / config.spacing[0]**2
 
 
 def _keep_fixed(config: GasConfig, values: Faces, u: Faces) -> Faces:
@@ -240,13 +240,15 @@ def momentum_operator(config: GasConfig, a: Faces, coefficients: ViscousCoeffici
     """u ↦ a u − ∇·(ε μ ∇u) on the free faces, identity on the fixed ones (SPD), and an
     approximate diagonal for the preconditioner; `a` = ρ ε/Δt + β̄ on the faces."""
     zero = grid.zeros_faces(config)
-    h = config.cell_size
+    mean_square_ratio = sum(r**2 for r in grid.relative_spacing(config)) / 3.0  # 1 for cubes
+    h = config.spacing[0]
 
     def matvec(x):
         lap = viscous(config, _keep_fixed(config, zero, x), coefficients, "laplacian")
         return _keep_fixed(config, x, Faces(*(ak * xk - lk for ak, xk, lk in zip(a, x, lap))))
 
-    diag = Faces(*(ak + 6.0 * config.viscosity * e / h**2 for ak, e in zip(a, eps_f)))
+    diag = Faces(*(ak + 6.0 * config.viscosity * e * mean_square_ratio / h**2
+                   for ak, e in zip(a, eps_f)))
     return matvec, _keep_fixed(config, Faces(*(jnp.ones_like(d) for d in diag)), diag)
 
 
@@ -257,7 +259,7 @@ class GasInfo(NamedTuple):
     momentum: SolveInfo  # the implicit predictor (residual in N/m³)
     continuity: Any  # max |∇·(εu) + ∂ε/∂t| recomputed from the corrected field (1/s)
     converged: Any  # both solves reached their tolerances
-    courant: Any  # max |u| Δt / h
+    courant: Any  # max over the components k of |u_k| Δt / h_k
     inlet_velocity: Any  # background superficial inlet velocity U(t) (m/s)
 
 
@@ -323,6 +325,12 @@ def project(config: GasConfig, u_star: Faces, a: Faces, eps, eps_old):
     return Faces(*(us - m * gk for us, m, gk in zip(u_star, mobility, g))), dp, info
 
 
+def courant_number(config: GasConfig, u: Faces):
+    """max_k max |u_k| Δt_f / h_k, the gas's Courant number (§9)."""
+    return jnp.max(jnp.stack([jnp.max(jnp.abs(uk)) * config.dt / h
+                              for uk, h in zip(u, config.spacing)]))
+
+
 def background_velocity(config: GasConfig, time, inlet_velocity=None):
     """U at `time` (m/s, §9): the configuration's `Inlet.background`, or `inlet_velocity` (a
     dynamic value) in place of its constant `Inlet.velocity` (refused for a ramp,
@@ -360,7 +368,7 @@ def make_gas_step(config: GasConfig):
         converged = ((pressure_info.residual <= config.pressure_tol)
                      & (momentum_info.residual <= config.momentum_rtol * rhs_size))
         info = GasInfo(pressure_info, momentum_info, residual, converged,
-                       _max_abs(u) * config.dt / config.cell_size, background)
+                       courant_number(config, u), background)
         return GasState(u, state.pressure + dp, eps, time), info
 
     return step

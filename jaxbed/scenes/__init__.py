@@ -15,8 +15,9 @@ library's:
                   (default: sized to the particles, `config.size_aware_skins`),
                   steps_per_period, capacity_factor, impact_speed, periodic, ...
     [run]         `Run`: t_end, frame_interval, dt (a fixed particle Δt), seed, record_contacts
-    [gas]         `jaxbed.config.GasConfig`: cell_size, density, viscosity, dt, periodic_x, drag, ...;
-                  a scene has a gas phase exactly when it has this table; its cells tile the box
+    [gas]         `jaxbed.config.GasConfig`: cell_size (h or [h_x, h_y, h_z]) or cells
+                  ([nx, ny, nz]), density, viscosity, dt, periodic_x, drag, ...; a scene has a
+                  gas phase exactly when it has this table; its cells tile the box
     [gas.inlet]   `jaxbed.config.Inlet`: velocity, jet_velocity, jet_width, ramp_times,
                   ramp_velocities
 Built-in scenes are the *.toml files beside this module; `load_scene` also reads any TOML path.
@@ -291,8 +292,9 @@ def _type_hints(cls) -> dict:
     return typing.get_type_hints(cls)
 
 
-def _build_table(table: str, data: Any, **derived):
-    """The dataclass of `table` from its TOML values and the `derived` fields the scene sets."""
+def _build_table(table: str, data: Any, taken: tuple = (), **derived):
+    """The dataclass of `table` from its TOML values and the `derived` fields the scene sets;
+    `taken`: the table's keys the caller has read already (named among those it allows)."""
     cls = _TABLES[table]
     if not isinstance(data, dict):
         raise SceneError(f"[{table}] must be a table, got {data!r}")
@@ -300,7 +302,8 @@ def _build_table(table: str, data: Any, **derived):
     fields = {f.name: f for f in dataclasses.fields(cls) if f.name not in derived}
     unknown = sorted(set(data) - set(fields))
     if unknown:
-        raise SceneError(f"unknown key {table}.{unknown[0]}; [{table}] allows: {', '.join(fields)}")
+        allowed = ", ".join((*taken, *fields))
+        raise SceneError(f"unknown key {table}.{unknown[0]}; [{table}] allows: {allowed}")
     missing = [n for n, f in fields.items() if n not in data
                and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
     if missing:
@@ -320,17 +323,41 @@ def _gas(data: Any, box: Box, gravity: float) -> GasConfig:
         raise SceneError(f"[gas] must be a table, got {data!r}")
     data = dict(data)
     inlet = _build_table("gas.inlet", data.pop("inlet", {}))
-    cell = _convert("gas.cell_size", data.get("cell_size", GasConfig.cell_size), float)
-    _check("gas.cell_size", cell, cell > 0, "must be > 0 m")
+    shape, cell_size = _gas_cells(data, (box.lx, box.ly, box.lz))
+    return _build_table("gas", data, ("cell_size", "cells"), shape=shape, cell_size=cell_size,
+                        gravity=(0.0, 0.0, -gravity), inlet=inlet)
+
+
+def _gas_cells(data: dict, lengths) -> tuple[tuple[int, int, int], Any]:
+    """The gas grid's shape and `GasConfig.cell_size`, taking `cells` or `cell_size` out of the
+    [gas] keys `data`: `cells` = [nx, ny, nz] gives sides L/n, any box; `cell_size` = h (cubes)
+    or [h_x, h_y, h_z] must tile the box with a whole number along each axis."""
+    least = (1, 1, 2)
+    if "cells" in data:
+        if "cell_size" in data:
+            raise SceneError("gas.cells and gas.cell_size: give the number of cells along each "
+                             "axis or their size, not both")
+        counts = _convert("gas.cells", data.pop("cells"), tuple[int, int, int])
+        _check("gas.cells", list(counts), all(n >= m for n, m in zip(counts, least)),
+               "must be at least [1, 1, 2]")
+        return counts, tuple(length / n for length, n in zip(lengths, counts))
+    given = data.pop("cell_size", GasConfig.cell_size)
+    if isinstance(given, list):
+        cell_size = _convert("gas.cell_size", given, tuple[float, float, float])
+        sides, shown = cell_size, list(cell_size)
+    else:
+        cell_size = _convert("gas.cell_size", given, float)
+        sides, shown = (cell_size,) * 3, cell_size
+    _check("gas.cell_size", shown, all(h > 0 for h in sides), "must be > 0 m")
     shape = []
-    for axis, least in (("lx", 1), ("ly", 1), ("lz", 2)):
-        cells = getattr(box, axis) / cell
+    for axis, length, h, fewest in zip(("lx", "ly", "lz"), lengths, sides, least):
+        cells = length / h
         whole = math.isfinite(cells) and abs(cells - round(cells)) < 1e-6 * cells
-        _check(f"box.{axis}", getattr(box, axis), whole and round(cells) >= least,
-               f"must be a whole number of gas cells (gas.cell_size = {cell} m), at least "
-               f"{least}")
+        _check(f"box.{axis}", length, whole and round(cells) >= fewest,
+               f"must be a whole number of gas cells (gas.cell_size = {shown} m), at least "
+               f"{fewest}; or give gas.cells = [nx, ny, nz]")
         shape.append(int(round(cells)))
-    return _build_table("gas", data, shape=tuple(shape), gravity=(0.0, 0.0, -gravity), inlet=inlet)
+    return tuple(shape), cell_size
 
 
 def _wall_material(data: Any, material: Material) -> Material:
@@ -420,6 +447,8 @@ def with_settings(scene: Scene, settings: dict, source: str = "set") -> Scene:
     for key in set(scene.derived) - set(settings):  # derived again from the new values
         table, _, leaf = key.rpartition(".")
         data.get(table, {}).pop(leaf, None)
+    if "gas.cells" in settings:  # the number of cells replaces the scene's cell size
+        data.get("gas", {}).pop("cell_size", None)
     for key, value in settings.items():
         path = key.split(".")
         table = data
