@@ -13,6 +13,7 @@ import numpy as np
 from jaxbed import io
 from jaxbed.analysis import fluidization
 from jaxbed.analysis.forces import contact_force_ratios
+from jaxbed.analysis.statistics import block_average
 
 
 def coordination(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
@@ -87,8 +88,10 @@ class BedState(NamedTuple):
     since: float  # s
     pressure_drop: float  # mean ΔP of the series (Pa)
     pressure_drop_sd: float  # its standard deviation (Pa): the bubbles' fluctuations
+    pressure_drop_error: float  # the mean's standard error, block-averaged (Pa)
     weight_per_area: float  # the bed's buoyant weight over the cross-section (Pa)
     height: float  # mean bed height, 99 % of the particle volume below (m)
+    height_error: float  # the mean's standard error over the frames, block-averaged (m)
     packed_height: float  # the same particles at a solid fraction of 0.6 (m)
 
 
@@ -103,9 +106,10 @@ def bed_state(path: str | os.PathLike, since: float = 0.0, packed_fraction: floa
     frames = [io.read_frame(path, k) for k in _frames_since(path, since)]
     radius = frames[0]["radius"]
     volume = float(np.sum(4.0 / 3.0 * np.pi * radius**3))
-    heights = [fluidization.bed_height(f["position"], f["radius"]) for f in frames]
+    heights = block_average([fluidization.bed_height(f["position"], f["radius"]) for f in frames])
     dp = series["pressure_drop"][late]
+    dp_mean = block_average(dp)
     area = meta["box"]["lx"] * meta["box"]["ly"]
-    return BedState(since, float(np.mean(dp)), float(np.std(dp)),
-                    weight_per_area(meta, radius, buoyant=True), float(np.mean(heights)),
+    return BedState(since, dp_mean.mean, float(np.std(dp)), dp_mean.error,
+                    weight_per_area(meta, radius, buoyant=True), heights.mean, heights.error,
                     volume / (area * packed_fraction))
