@@ -122,13 +122,14 @@ def time_modulus(model, state, materials: Materials, warmup: int, steps: int, re
 def time_table1_gas_step(n: int, repeats: int):
     """Best time (s) of one jitted gas update on the Table 1 grid with `n` particles, and the
     grid shape."""
-    gas = load_scene("wilson2016").gas
+    scene = load_scene("wilson2016")
+    gas, gravity = scene.gas, scene.dem.gravity
     pos, vel, vol, d = particle_cloud(gas, n)
     radius = 0.5 * d
     zeros = jnp.zeros_like(pos)
     bodies = Bodies(pos, vel, zeros, radius, 2200.0 * vol, zeros, zeros)
-    state = initial_state(gas, pos, vol)
-    update = jax.jit(coupled.make_gas_update(gas))
+    state = initial_state(gas, pos, vol, gravity=gravity)
+    update = jax.jit(coupled.make_gas_update(gas, gravity))
     return best_time(lambda: update(state, bodies), repeats), gas
 
 

@@ -107,7 +107,8 @@ class DEMConfig:
 
     box: (Lx, Ly, Lz); periodic: per axis, periodic or bounded (default: periodic in x, the
     paper's); with `walls`, a wall on each face of every bounded axis.
-    gravity: g along −z (m/s²); 0 leaves the term out.
+    gravity: g along −z (m/s²), of the particles and of a coupled model's gas; 0 leaves the
+    particles' term out.
     skin: that of the pair and wall slots the forces run over (m); list_skin: that of the
     cell-list candidates they are rebuilt from (m, >= skin; None: max(skin, 10 µm)); see
     `jaxbed.neighbors`. capacity_factor: list buffers hold occupancy × this (+ 2 √occupancy for
@@ -218,6 +219,8 @@ class GasConfig:
     `cell_size`: h, the side of cubic cells, or (h_x, h_y, h_z) for cells of three sides (m).
     `pressure_tol`: the continuity residual |∇·(εu) + ∂ε/∂t| the pressure solve reaches in every
     cell (1/s). `momentum_rtol`: relative residual of the implicit momentum predictor.
+    Gravity is not a gas setting: the gas falls as the particles do, at `DEMConfig.gravity`
+    (`jaxbed.gas.make_gas_step` and `initial_state` take it, 9.81 m/s² by default).
     """
 
     shape: tuple[int, int, int] = (2, 20, 50)
@@ -225,7 +228,6 @@ class GasConfig:
     density: float = 0.7118  # ρ_f (kg/m³)
     viscosity: float = 25.04e-6  # μ_g (Pa s)
     dt: float = 2e-4  # Δt_f (s)
-    gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)  # m/s²
     inlet: Inlet = Inlet()
     periodic_x: bool = False
     eps_min: float = 0.25
@@ -250,8 +252,6 @@ class GasConfig:
             value = getattr(self, name)
             _require(math.isfinite(value) and value > 0, f"GasConfig.{name}", "must be > 0", value)
         _require(0 < self.eps_min < 1, "GasConfig.eps_min", "must lie in (0, 1)", self.eps_min)
-        _require(len(self.gravity) == 3, "GasConfig.gravity", "must be a 3-vector (m/s²)",
-                 self.gravity)
         _require(self.drag in drag_laws.LAWS, "GasConfig.drag", f"choose one of {drag_laws.LAWS}",
                  self.drag)
         _require(self.kernel in KERNELS, "GasConfig.kernel", f"choose one of {KERNELS}",

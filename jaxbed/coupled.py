@@ -43,10 +43,11 @@ def external_force(gas: GasConfig, gas_state: GasState, bodies: Bodies) -> dem.E
     return dem.ExternalForce(f.coefficient, f.gas_velocity, f.pressure)
 
 
-def make_gas_update(gas: GasConfig):
+def make_gas_update(gas: GasConfig, gravity: float):
     """update(gas_state, bodies, inlet_velocity=None) -> (gas_state, ExternalForce, GasInfo):
-    stages 1–2 above; `inlet_velocity`: a dynamic U (m/s) or None (`solver.make_gas_step`)."""
-    gas_step = solver.make_gas_step(gas)
+    stages 1–2 above, the gas under the particles' `gravity` (`DEMConfig.gravity`, m/s² along
+    −z); `inlet_velocity`: a dynamic U (m/s) or None (`solver.make_gas_step`)."""
+    gas_step = solver.make_gas_step(gas, gravity)
 
     def update(gas_state: GasState, bodies: Bodies, inlet_velocity=None):
         volumes = particle_volumes(bodies.radius)
@@ -57,10 +58,12 @@ def make_gas_update(gas: GasConfig):
     return update
 
 
-def initial_gas_state(gas: GasConfig, state: dem.ParticleState) -> GasState:
-    """Gas at rest, hydrostatic, with ε of the particles of `state` (§9)."""
+def initial_gas_state(gas: GasConfig, state: dem.ParticleState, gravity: float) -> GasState:
+    """Gas at rest, hydrostatic under the particles' `gravity` (`DEMConfig.gravity`, m/s²
+    along −z), with ε of the particles of `state` (§9)."""
     b = state.bodies
-    return solver.initial_state(gas, b.position, particle_volumes(b.radius), state.time)
+    return solver.initial_state(gas, b.position, particle_volumes(b.radius), state.time,
+                                gravity)
 
 
 def sub_steps(gas: GasConfig, dt: float) -> int:
@@ -69,15 +72,10 @@ def sub_steps(gas: GasConfig, dt: float) -> int:
 
 
 def check_domain(config: DEMConfig, gas: GasConfig) -> None:
-    """The gas grid must tile the particles' box exactly, and the gas fall as the particles do
-    (§1, §9)."""
+    """The gas grid must tile the particles' box exactly (§1, §9)."""
     if not all(math.isclose(a, b, rel_tol=1e-9) for a, b in zip(config.box, gas.lengths)):
         raise ValueError(f"the gas grid {gas.shape} × {gas.cell_size} m spans {gas.lengths} m, "
                          f"but the particles' box is {config.box} m: they must be the same")
-    if tuple(map(float, gas.gravity)) != (0.0, 0.0, -float(config.gravity)):
-        raise ValueError(f"GasConfig.gravity = {tuple(gas.gravity)} m/s², but the particles fall "
-                         f"at DEMConfig.gravity = {config.gravity:g} m/s² along −z: give the gas "
-                         f"(0, 0, {-config.gravity:g})")
 
 
 class GasReport(NamedTuple):
@@ -98,7 +96,7 @@ def make_stages(config: DEMConfig, gas: GasConfig, particle_steps):
     orders a coupled step's stages: the steps below, and the failure path's replay
     (`Engine.coupled_probe`), are made from it."""
     check_domain(config, gas)
-    update = make_gas_update(gas)
+    update = make_gas_update(gas, config.gravity)
 
     def stages(state: dem.ParticleState, gas_state: GasState, material, wall_material, n_sub,
                inlet_velocity):

@@ -114,7 +114,7 @@ def _build(config: DEMConfig, fns, gas: GasConfig | None) -> Engine:
             fields["grid"] = coupled.grid_fields(gas, state.gas)
         return fields
 
-    gas_update = None if gas is None else jax.jit(coupled.make_gas_update(gas))
+    gas_update = None if gas is None else jax.jit(coupled.make_gas_update(gas, config.gravity))
     batched = jax.vmap(_make_chunk(config, fns, gas, MEMBER_AXIS), in_axes=(0, 0, None),
                        axis_name=MEMBER_AXIS)
     probe = _make_probe(config, step)

@@ -125,7 +125,7 @@ def make_state(config: DEMConfig, material: Material, position, radius, velocity
                capacities: neighbors.Capacities | None = None) -> tuple[Model, State]:
     """A bed at rest (or with the given velocities and spins, m/s and rad/s) with lists
     allocated, forces primed, Δt fixed or, when `dt` is None, from the §7 rule, and with `gas`
-    its gas at rest (`coupled.initial_gas_state`). `expect_packed` reserves list buffers for a
+    its gas at rest under the particles' gravity (`coupled.initial_gas_state`). `expect_packed` reserves list buffers for a
     packed bed of these particles (`neighbors.packed_capacities` × capacity_factor), so a loose
     packing settles without re-allocating; `capacities` gives the buffers exactly instead (a
     restart's, `jaxbed.restart`). Raises ValueError for spheres outside the box or
@@ -149,7 +149,8 @@ def make_state(config: DEMConfig, material: Material, position, radius, velocity
     if dt is None:
         p = p._replace(dt=eng.timestep(p, model.materials))
     p = eng.prime(p, model.materials)
-    return model, State(p, None if gas is None else coupled.initial_gas_state(gas, p))
+    gas_state = None if gas is None else coupled.initial_gas_state(gas, p, config.gravity)
+    return model, State(p, gas_state)
 
 
 @jax.jit

@@ -163,8 +163,6 @@ def test_bad_coupled_set_ups_are_refused_and_a_failing_gas_solve_stops_the_run(b
     model, state = _restarted(bed)
     with pytest.raises(ValueError, match="must be the same"):
         _restarted(bed, dataclasses.replace(model.gas, shape=(2, COLUMN, 13)))
-    with pytest.raises(ValueError, match=r"the particles fall at DEMConfig.gravity = 9.81"):
-        _restarted(bed, dataclasses.replace(model.gas, gravity=(0.0, 0.0, 0.0)))
     with pytest.raises(ValueError, match="must divide the gas step"):
         run(model, state, n_steps=1, dt=3e-6, progress=False)
     starved, _ = _restarted(bed, dataclasses.replace(model.gas, max_iterations=2))  # CG: ≈ 30

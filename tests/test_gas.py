@@ -516,7 +516,7 @@ def test_single_particle_reaches_terminal_velocity(still_run):
     dt = 1e-4  # relaxation time ρ_p d²/(18 μ) ≈ 0.018 s
 
     def kick(v, _):
-        return v + dt * (jnp.array(BED.gravity) + force(v) / mass)[None], None
+        return v + dt * (jnp.array([0.0, 0.0, -G]) + force(v) / mass)[None], None
 
     v, _ = jax.lax.scan(jax.jit(kick), jnp.zeros((1, 3)), None, length=4000)
 

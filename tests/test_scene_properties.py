@@ -11,7 +11,7 @@ A scene that loads is rebuilt equal from its `as_dict`.
 The tables fill the library's own configuration dataclasses ([dem] `DEMConfig`, [gas]
 `GasConfig`, [gas.inlet] `Inlet`, [contact] `ContactModel`, ...), so the schema below is read
 from those classes, less the fields the scene derives itself (the box and contact model of the
-DEMConfig, the grid shape, gravity and inlet of the GasConfig).
+DEMConfig, the grid shape and inlet of the GasConfig).
 
 Only the loader runs here: no engine is built and nothing is simulated.
 """
@@ -51,7 +51,7 @@ FAST = settings(max_examples=120, deadline=None, derandomize=True, database=None
 
 CLASSES = {"particles": Particles, "box": Box, "run": Run, "material": jaxbed.Material,
            "contact": ContactModel, "dem": DEMConfig, "gas": GasConfig, "gas.inlet": Inlet}
-DERIVED = {"dem": ("box", "model"), "gas": ("shape", "gravity", "inlet")}  # set by the scene
+DERIVED = {"dem": ("box", "model"), "gas": ("shape", "inlet")}  # set by the scene
 TABLES = [t for t in CLASSES if "." not in t]  # top-level tables; [gas.inlet] sits in [gas]
 TOP_KEYS = ("name", "description", "initial", *TABLES)
 REQUIRED_TABLES = ("particles", "box", "run")  # [particles] only without `initial`
@@ -560,7 +560,6 @@ def test_a_gas_table_switches_the_gas_on(scene, gas, drop):
     cell = gas.get("cell_size", GasConfig.cell_size)
     assert result.gas is not None and result.gas.cell_size == cell
     assert result.gas.lengths == pytest.approx(result.dem.box, rel=1e-9)
-    assert result.gas.gravity == (0.0, 0.0, -result.dem.gravity)
     assert result.gas.periodic_x == gas.get("periodic_x", False)  # free-slip x faces by default
     assert_round_trips(result)
 

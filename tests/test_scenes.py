@@ -92,7 +92,7 @@ def test_wilson2016_is_table_1():
     g = s.gas
     assert (g.density, g.viscosity, g.dt, g.inlet.velocity) == (0.7118, 25.04e-6, 2e-4, 0.02)
     assert g.inlet.jet_velocity is None and g.inlet.ramp_times == ()
-    assert g.cell_size == 0.18e-3 and g.shape == (2, 20, 50) and g.gravity == (0.0, 0.0, -9.81)
+    assert g.cell_size == 0.18e-3 and g.shape == (2, 20, 50)
     assert g.lengths == pytest.approx(s.dem.box, rel=1e-12)  # the cells tile the box
     # 'Fluid phase': free-slip x faces (u_x = 0, du_y/dx = du_z/dx = 0), no-slip y walls,
     # inlet U/ε with no tangential flow, zero-gradient outlet at P = 0
@@ -209,14 +209,6 @@ def test_the_tables_fill_the_library_configuration():
     assert scene_from_dict(s.as_dict()) == s
 
 
-def test_a_scene_made_in_python_keeps_its_gas_and_particles_under_one_gravity():
-    s = scene_from_dict(scene_toml(gas={}), name="t")
-    with pytest.raises(SceneError, match=r"gas.gravity = \(0.0, 0.0, -9.81\): must be the "
-                                         r"particles' gravity, \(0, 0, -dem.gravity\) = "
-                                         r"\(0, 0, 0\) m/s²"):
-        dataclasses.replace(s, dem=dataclasses.replace(s.dem, gravity=0.0))
-
-
 def test_a_wall_material_takes_the_particles_values_it_does_not_give():
     s = scene_from_dict(scene_toml(material={"youngs_modulus": 1e7},
                                    wall_material={"work_of_adhesion": 0.0}), name="t")
@@ -235,14 +227,12 @@ def test_a_wall_material_takes_the_particles_values_it_does_not_give():
 def test_a_gas_table_switches_the_gas_on():
     assert scene_from_dict(scene_toml(), name="t").gas is None
     s = scene_from_dict(scene_toml(gas={}), name="t")  # an empty [gas]: all defaults
-    assert s.gas == GasConfig(shape=(2, 10, 20), gravity=(0.0, 0.0, -materials.GRAVITY))
+    assert s.gas == GasConfig(shape=(2, 10, 20))
     assert not s.gas.periodic_x and s.gas.inlet == Inlet()  # free-slip x faces, as the paper
     assert scene_from_dict(scene_toml(gas={"inlet": {"velocity": 0.01}}), name="t").gas.inlet == \
         Inlet(velocity=0.01)  # a [gas.inlet] alone is a gas table too
-    still = scene_from_dict(scene_toml(gas={}, dem={"gravity": 0.0}), name="t")
-    assert tuple(still.gas.gravity) == (0.0, 0.0, 0.0)  # the gas's gravity is the particles'
-    moon = scene_from_dict(scene_toml(gas={"cell_size": 0.36e-3}, dem={"gravity": 1.62}), name="t")
-    assert moon.gas.shape == (1, 5, 10) and moon.gas.gravity == (0.0, 0.0, -1.62)
+    coarse = scene_from_dict(scene_toml(gas={"cell_size": 0.36e-3}), name="t")
+    assert coarse.gas.shape == (1, 5, 10)
 
 
 def test_gas_cells_of_three_sides_tile_any_box():

@@ -7,6 +7,10 @@ drag laws, and the pressure-projection gas step.
     state, info = step(state, positions, velocities, volumes, diameters)
     forces = particle_forces(config, state, positions, velocities, volumes, diameters)
 
+Gravity, g along −z (m/s²), is an argument of `initial_state` and `make_gas_step`
+(`gravity=`, default `jaxbed.materials.GRAVITY` = 9.81); a coupled model gives its gas the
+particles' `DEMConfig.gravity`, so the two fall alike.
+
 `GasConfig` and `Inlet` live with the scene's other records in `jaxbed.config`. The names below
 are imported when first used, so that a scene's checks (the drag laws' terminal velocity) import
 no JAX.

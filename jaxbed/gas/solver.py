@@ -6,7 +6,8 @@ With face gas fractions ε (new) and ε⁰ (old), β̄ the deposited drag coeffi
 
     (ρ ε/Δt + β̄) u* − ∇·(ε μ ∇u*) = ρ ε⁰ uⁿ/Δt − ρ ∇·(ε⁰uⁿuⁿ) − ε ∇Pⁿ + ε ρ g + R(uⁿ) + S,
 
-drag and the Laplacian part of ∇·(ε τ) implicit (the viscous number μΔt/(ρh²) ≈ 0.2 and
+with g = (0, 0, −|g|) (the step's `gravity`, the particles' `DEMConfig.gravity` in a coupled
+model), drag and the Laplacian part of ∇·(ε τ) implicit (the viscous number μΔt/(ρh²) ≈ 0.2 and
 the drag relaxation time ≈ 10⁻⁶ s ≪ Δt), the rest of ∇·(ε τ), R = ∇·(ε μ ∇uᵀ) −
 (2/3) ∇(ε μ ∇·u), and the advection (first-order upwind, conservative) explicit. Then the
 pressure increment δP solves
@@ -35,6 +36,7 @@ import jax.numpy as jnp
 from jaxbed.gas import coupling, grid
 from jaxbed.config import GasConfig
 from jaxbed.gas.grid import Faces, GasState
+from jaxbed.materials import GRAVITY
 
 _tree_map = jax.tree_util.tree_map
 
@@ -263,21 +265,23 @@ class GasInfo(NamedTuple):
     inlet_velocity: Any  # background superficial inlet velocity U(t) (m/s)
 
 
-def hydrostatic_pressure(config: GasConfig):
-    """P = ρ_f g_z (z − Lz) at the cell centres (Pa): gas at rest under gravity, P = 0 on the
-    outlet; discretely exact, ∇P = ρ_f g_z on every free z-face."""
+def hydrostatic_pressure(config: GasConfig, gravity: float = GRAVITY):
+    """P = ρ_f g (Lz − z) at the cell centres (Pa), g = `gravity` along −z (m/s²): gas at rest,
+    P = 0 on the outlet; discretely exact, ∇P = −ρ_f g on every free z-face."""
     z = jnp.asarray(grid.cell_centres(config, 2))
-    p = config.density * config.gravity[2] * (z - config.lengths[2])
+    p = config.density * -gravity * (z - config.lengths[2])
     return jnp.broadcast_to(p, config.shape)
 
 
-@functools.partial(jax.jit, static_argnums=0)
-def initial_state(config: GasConfig, positions, volumes, time=0.0) -> GasState:
-    """Gas at rest with the hydrostatic pressure and ε from the particles (§9): the first
-    step's ε⁰. (Starting from P = 0 instead leaves a transient the first projection cannot
-    remove where viscosity acts.)"""
+@functools.partial(jax.jit, static_argnames=("config", "gravity"))
+def initial_state(config: GasConfig, positions, volumes, time=0.0,
+                  gravity: float = GRAVITY) -> GasState:
+    """Gas at rest with the hydrostatic pressure under `gravity` (m/s² along −z, the particles'
+    `DEMConfig.gravity` in a coupled model) and ε from the particles (§9): the first step's ε⁰.
+    (Starting from P = 0 instead leaves a transient the first projection cannot remove where
+    viscosity acts.)"""
     st = coupling.stencils(config, positions)
-    return GasState(grid.zeros_faces(config), hydrostatic_pressure(config),
+    return GasState(grid.zeros_faces(config), hydrostatic_pressure(config, gravity),
                     coupling.gas_fraction(config, st, jnp.asarray(volumes)),
                     jnp.asarray(time, dtype=float))
 
@@ -286,10 +290,12 @@ def _divide(r: Faces, d: Faces) -> Faces:
     return Faces(*(rk / dk for rk, dk in zip(r, d)))
 
 
-def predict(config: GasConfig, state: GasState, eps, beta: Faces, source: Faces, background):
+def predict(config: GasConfig, state: GasState, eps, beta: Faces, source: Faces, background,
+            gravity: float):
     """The momentum predictor (§9): (u*, a = ρε/Δt + β̄, SolveInfo, max |right side|), with
-    implicit drag and Laplacian viscosity; u* takes the boundary's values on the fixed faces
-    (the inlet's for the background superficial velocity `background`, m/s)."""
+    implicit drag and Laplacian viscosity, under `gravity` (m/s² along −z); u* takes the
+    boundary's values on the fixed faces (the inlet's for the background superficial velocity
+    `background`, m/s)."""
     rho, dt = config.density, config.dt
     eps_f, eps0_f = face_fractions(config, eps), face_fractions(config, state.eps)
     u0 = state.velocity
@@ -300,8 +306,8 @@ def predict(config: GasConfig, state: GasState, eps, beta: Faces, source: Faces,
     grad_p = grid.gradient(config, state.pressure)
     a = Faces(*(rho * e / dt + b for e, b in zip(eps_f, beta)))
     rhs = Faces(*(rho * m / dt - rho * ad - e * gp + e * rho * g + r + s
-                  for m, ad, e, gp, g, r, s in zip(mass0, adv, eps_f, grad_p, config.gravity,
-                                                   rest, source)))
+                  for m, ad, e, gp, g, r, s in zip(mass0, adv, eps_f, grad_p,
+                                                   (0.0, 0.0, -gravity), rest, source)))
     boundary = grid.boundary_velocity(config, eps, background)
     lift = viscous(config, boundary, coefficients, "laplacian")  # the inlet's set values, moved right
     rhs = _keep_fixed(config, boundary, Faces(*(r + l for r, l in zip(rhs, lift))))
@@ -341,15 +347,22 @@ def background_velocity(config: GasConfig, time, inlet_velocity=None):
     return jnp.asarray(inlet_velocity, dtype=float) + jnp.zeros(jnp.shape(time))
 
 
-@functools.lru_cache(maxsize=None)
-def make_gas_step(config: GasConfig):
+def make_gas_step(config: GasConfig, gravity: float = GRAVITY):
     """step(state, positions, velocities, volumes, diameters, inlet_velocity=None) ->
     (state, GasInfo): advance the gas by Δt_f with the particles at `positions` (N, 3) (m)
     moving at `velocities` (N, 3) (m/s), of `volumes` (N,) (m³) and `diameters` (N,) (m) (§9).
-    `inlet_velocity`: the background superficial inlet velocity U (m/s) as a dynamic value (it
-    may be traced, batched or differentiated), in place of the configuration's constant
-    `Inlet.velocity`; None: the configuration's U(t). Jitted, and built once per configuration.
-    The drag coefficients use the gas velocity of `state` (lagged one step) and the new ε."""
+    `gravity`: g along −z (m/s²), static; a coupled model passes its particles'
+    `DEMConfig.gravity`. `inlet_velocity`: the background superficial inlet velocity U (m/s) as
+    a dynamic value (it may be traced, batched or differentiated), in place of the
+    configuration's constant `Inlet.velocity`; None: the configuration's U(t). Jitted, and built
+    once per configuration and gravity. The drag coefficients use the gas velocity of `state`
+    (lagged one step) and the new ε."""
+    return _gas_step(config, float(gravity))
+
+
+@functools.lru_cache(maxsize=None)
+def _gas_step(config: GasConfig, gravity: float):
+    """`make_gas_step`'s step, built once per configuration and |g| (a float)."""
 
     @jax.jit
     def step(state: GasState, positions, velocities, volumes, diameters, inlet_velocity=None):
@@ -362,7 +375,8 @@ def make_gas_step(config: GasConfig):
         gamma = coupling.drag_coefficients(config, st, u_at, eps, velocities, volumes,
                                            jnp.asarray(diameters))
         beta, source = coupling.drag_sources(config, st, gamma, velocities)
-        u_star, a, momentum_info, rhs_size = predict(config, state, eps, beta, source, background)
+        u_star, a, momentum_info, rhs_size = predict(config, state, eps, beta, source, background,
+                                                     gravity)
         u, dp, pressure_info = project(config, u_star, a, eps, state.eps)
         residual = jnp.max(jnp.abs(continuity_residual(config, u, eps, state.eps)))
         converged = ((pressure_info.residual <= config.pressure_tol)

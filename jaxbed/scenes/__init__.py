@@ -11,8 +11,9 @@ library's:
     [box]         lx, ly, lz: x thin, y the width, z up
     [contact]     `jaxbed.config.ContactModel`: adhesion, friction, coulomb, swept, precision,
                   normal
-    [dem]         `jaxbed.config.DEMConfig`: walls, gravity (m/s², 0: none), skin, list_skin
-                  (default: sized to the particles, `config.size_aware_skins`),
+    [dem]         `jaxbed.config.DEMConfig`: walls, gravity (m/s² along −z, the particles'
+                  and the gas's; 0: none), skin, list_skin (default: sized to the particles,
+                  `config.size_aware_skins`),
                   steps_per_period, capacity_factor, impact_speed, periodic, ...
     [run]         `Run`: t_end, frame_interval, dt (a fixed particle Δt), seed, record_contacts
     [gas]         `jaxbed.config.GasConfig`: cell_size (h or [h_x, h_y, h_z]) or cells
@@ -185,10 +186,6 @@ class Scene:
         if self.gas is not None:
             _check("dem.periodic", list(self.dem.periodic), not self.dem.periodic[2],
                    "z must be bounded with a gas: it enters at z = 0 and leaves at z = Lz")
-            _check("gas.gravity", self.gas.gravity,
-                   tuple(self.gas.gravity) == (0.0, 0.0, -self.dem.gravity),
-                   f"must be the particles' gravity, (0, 0, -dem.gravity) = "
-                   f"(0, 0, {-self.dem.gravity or 0.0:g}) m/s²: gas and particles fall alike")
             self._check_inlet(d_max)
         if self.particles is not None:
             fill = self.particles.count * self.particles.mean_volume() / (lx * ly * lz)
@@ -250,7 +247,7 @@ def _fields(obj, skip=()) -> dict | None:
 
 
 # Fields of a table's dataclass that the scene sets itself, not the table.
-_DERIVED = {"dem": ("box", "model"), "gas": ("shape", "gravity", "inlet")}
+_DERIVED = {"dem": ("box", "model"), "gas": ("shape", "inlet")}
 _TABLES = {"material": Material, "wall_material": Material, "particles": Particles, "box": Box, "contact": ContactModel,
            "dem": DEMConfig, "run": Run, "gas": GasConfig, "gas.inlet": Inlet}
 _TOP_KEYS = ("name", "description", "initial", "material", "wall_material", "particles", "box",
@@ -317,15 +314,15 @@ def _build_table(table: str, data: Any, taken: tuple = (), **derived):
         raise SceneError(f"[{table}] {err}") from None
 
 
-def _gas(data: Any, box: Box, gravity: float) -> GasConfig:
-    """[gas] and [gas.inlet]: the cells tile the box, gravity is the particles'."""
+def _gas(data: Any, box: Box) -> GasConfig:
+    """[gas] and [gas.inlet]: the cells tile the box."""
     if not isinstance(data, dict):
         raise SceneError(f"[gas] must be a table, got {data!r}")
     data = dict(data)
     inlet = _build_table("gas.inlet", data.pop("inlet", {}))
     shape, cell_size = _gas_cells(data, (box.lx, box.ly, box.lz))
     return _build_table("gas", data, ("cell_size", "cells"), shape=shape, cell_size=cell_size,
-                        gravity=(0.0, 0.0, -gravity), inlet=inlet)
+                        inlet=inlet)
 
 
 def _gas_cells(data: dict, lengths) -> tuple[tuple[int, int, int], Any]:
@@ -421,7 +418,7 @@ def scene_from_dict(data: dict, name: str | None = None, folder: Path | None = N
         particles=particles, material=material,
         wall_material=(_wall_material(data["wall_material"], material)
                        if "wall_material" in data else None),
-        gas=_gas(data["gas"], box, dem.gravity) if "gas" in data else None, derived=derived)
+        gas=_gas(data["gas"], box) if "gas" in data else None, derived=derived)
 
 
 def _mean_diameter(particles: Particles | None, initial: str | None) -> float:
