@@ -19,9 +19,10 @@ from jaxbed import coupled, io, simulate
 from jaxbed.driver import run
 from jaxbed.state import Materials, check_inlet_velocity
 from jaxbed.guard import GasSolverError
-from jaxbed.model import build, load_state, model_for
-from jaxbed.gas import GasConfig
-from jaxbed.materials import GRAVITY
+from jaxbed.config import DEMConfig
+from jaxbed.model import build, load_state, make_state, model_for
+from jaxbed.gas import GasConfig, Inlet
+from jaxbed.materials import GRAVITY, Material
 from jaxbed.scenes import scene_from_dict
 
 CELL = 0.18e-3
@@ -170,6 +171,25 @@ def test_bad_coupled_set_ups_are_refused_and_a_failing_gas_solve_stops_the_run(b
         run(starved, state, n_steps=1, progress=False)
     with pytest.raises(ValueError, match="has a gas exactly when its model has one"):
         run(dataclasses.replace(model, gas=None), state, n_steps=1, progress=False)
+
+
+def test_the_gas_of_a_coupled_model_falls_with_its_particles():
+    """A bed on the Moon made in Python: DEMConfig.gravity = 1.62 m/s², and a GasConfig, which
+    has no gravity of its own. Its gas starts hydrostatic, P = ρ_f 1.62 (Lz − z), and a gas
+    step with no inflow past particles at rest keeps it there (under 9.81 m/s² it would not)."""
+    moon = 1.62
+    gas = GasConfig(shape=(2, 2, 6), periodic_x=True, inlet=Inlet(velocity=0.0))
+    config = DEMConfig(box=gas.lengths, gravity=moon)
+    sites = (np.arange(2) + 0.5) * CELL
+    position = np.stack(np.meshgrid(sites, sites, sites, indexing="ij"), -1).reshape(-1, 3)
+    model, state = make_state(config, Material(), position, np.full(len(position), 30e-6),
+                              gas=gas)
+    z = (np.arange(gas.shape[2]) + 0.5) * CELL
+    hydrostatic = np.broadcast_to(gas.density * moon * (gas.lengths[2] - z), gas.shape)
+    np.testing.assert_allclose(state.gas.pressure, hydrostatic, rtol=1e-12)
+    stepped, _, info = model.engine.gas_update(state.gas, state.particles.bodies)
+    assert bool(info.converged)
+    np.testing.assert_allclose(stepped.pressure, hydrostatic, rtol=1e-9)
 
 
 def test_the_scan_form_of_a_coupled_step_is_the_driven_one(bed):
