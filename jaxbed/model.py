@@ -125,10 +125,10 @@ def make_state(config: DEMConfig, material: Material, position, radius, velocity
                capacities: neighbors.Capacities | None = None) -> tuple[Model, State]:
     """A bed at rest (or with the given velocities and spins, m/s and rad/s) with lists
     allocated, forces primed, Δt fixed or, when `dt` is None, from the §7 rule, and with `gas`
-    its gas at rest under the particles' gravity (`coupled.initial_gas_state`). `expect_packed` reserves list buffers for a
-    packed bed of these particles (`neighbors.packed_capacities` × capacity_factor), so a loose
-    packing settles without re-allocating; `capacities` gives the buffers exactly instead (a
-    restart's, `jaxbed.restart`). Raises ValueError for spheres outside the box or
+    its gas at rest under the particles' gravity (`coupled.initial_gas_state`). `expect_packed`
+    reserves list buffers for a packed bed of these particles (`neighbors.packed_capacities` ×
+    capacity_factor), so a loose packing settles without re-allocating; `capacities` gives the
+    buffers exactly instead (a restart's, `jaxbed.restart`). Raises ValueError for spheres outside the box or
     interpenetrating (δ/r* > config.max_overlap_ratio)."""
     position, radius, velocity, spin = _checked_arrays(config, position, radius, velocity, spin)
     if dt is not None and not (dt > 0 and math.isfinite(dt)):
