@@ -1,13 +1,17 @@
 """The driver: `run(model, state, t_end=...)` advances a bed in compiled chunks (docs/model.md §6,
 §7, §9, §10).
 
-Each chunk is one call of `model.engine.chunk` (particle steps, or gas steps with their particle
-sub-steps); `jaxbed.guard` judges its report — keep it, grow the list buffers and rerun it, rerun
-it with a smaller Δt, or stop with an error located to the step and the particles — and the
-kept chunk's `ChunkStats` go to the observers: the series, the progress bar, the recorder
-(HDF5 + XDMF frames) and any of the caller's (return True to stop). Δt is fixed (`dt`) or, by
-default, refreshed every chunk from the §7 rule; with a gas the particle Δt divides Δt_f
-exactly. Runs are deterministic: a run restarted from a saved state continues bit-identically.
+`run_members` is the one loop, over the B members of a state: a run alone's (B = 1,
+`OneMember`: the engine's unbatched chunk) or an ensemble's (`ensemble.Members`: the vmapped
+chunk on a sharded member axis). Each chunk is one call of the compiled chunk (particle steps,
+or gas steps with their particle sub-steps); `jaxbed.guard` judges each member's report and
+`guard.combine` decides for the batch — keep the chunk, grow the list buffers of all and rerun
+it, rerun it with a smaller Δt for all, or drop a failed member (a run alone raises its error,
+located to the step and the particles) — and the kept chunk goes to the observers: for a run
+alone its `ChunkStats` to the series, the progress bar, the recorder (HDF5 + XDMF frames) and
+any of the caller's (return True to stop). Δt is fixed (`dt`) or, by default, refreshed every
+chunk from the §7 rule; with a gas the particle Δt divides Δt_f exactly. Runs are
+deterministic: a run restarted from a saved state continues bit-identically.
 """
 
 from __future__ import annotations
@@ -279,72 +283,151 @@ def run(model: Model, state: State, *, t_end: float | None = None, n_steps: int 
 
     With a gas, `n_steps` and `chunk_steps` count gas steps. dt: a fixed particle Δt (s), or
     None for §7's adaptive rule. materials: the dynamic parameters (default
-    `model.materials`; the result's model carries them). After each chunk the `ChunkStats` go to the series, to `recorder` (the
-    series, and a frame every `frame_every` chunks, with its contacts if `record_contacts`), to
-    the progress bar and to each of `observers` (`observer(model, state, stats)`; True stops
-    the run; `Checkpoints` is one). `counters`: those of a checkpoint, to continue its run
-    (`n_steps` counts from the run's start). Raises NonFiniteError, StabilityError,
-    DomainError or GasSolverError naming the step and particles.
+    `model.materials`; the result's model carries them). After each chunk the `ChunkStats` go
+    to the series, to `recorder` (the series, and a frame every `frame_every` chunks, with its
+    contacts if `record_contacts`), to the progress bar and to each of `observers`
+    (`observer(model, state, stats)`; True stops the run; `Checkpoints` is one). `counters`:
+    those of a checkpoint, to continue its run (`n_steps` counts from the run's start). Raises
+    NonFiniteError, StabilityError, DomainError or GasSolverError naming the step and
+    particles.
     """
     _check_inputs(model, state, t_end, n_steps, dt, chunk_steps, frame_every)
     if materials is not None:  # the run's parameters, for the observers' frames too
         model = dataclasses.replace(model, materials=materials)
-    materials = model.materials
-    check_inlet_velocity(model.gas, materials.inlet_velocity)
-    if dt is not None:
-        state = _with_dt(state, model.particle_dt(dt))
+    check_inlet_velocity(model.gas, model.materials.inlet_velocity)
     series = Series()
     watchers = [series,
                 *([Frames(recorder, frame_every, record_contacts)] if recorder is not None else []),
                 *([ProgressBar(state.time, t_end, n_steps)] if progress else []), *observers]
     count = dataclasses.replace(counters) if counters is not None else Counters()
+
+    def observe(kept: Kept) -> bool:
+        stats = chunk_stats(kept)
+        return any([bool(watch(kept.model, kept.state, stats)) for watch in watchers])
+
     try:
-        while True:
-            if dt is None:
-                limit = min(float(model.engine.timestep(state.particles, materials)),
-                            count.dt_limit)
-                state = _with_dt(state, model.particle_dt(limit))
-            left = steps_left(model, state, t_end, n_steps, count.taken)
-            if left <= 0:
-                break
-            model, state, stats = _chunk(model, state, materials, min(chunk_steps, left),
-                                         dt is None, max_retries, count)
-            if any([bool(watch(model, state, stats)) for watch in watchers]):
-                break
+        model, state = run_members(OneMember(), model, state, model.materials, count, observe,
+                                   t_end=t_end, n_steps=n_steps, dt=dt, chunk_steps=chunk_steps,
+                                   max_retries=max_retries)
     finally:
         for watch in watchers:
             getattr(watch, "close", lambda: None)()
     return RunResult(model, state, series.arrays(), dataclasses.replace(count))
 
 
-def _chunk(model: Model, state: State, materials: Materials, n: int, adaptive: bool,
-           max_retries: int, count: Counters):
-    """One kept chunk of `n` steps from `state`, rerun as `guard.judge` says."""
-    start = state
+class Kept(NamedTuple):
+    """A chunk that `run_members` kept, as its `observe` sees it (batched for B > 1)."""
+
+    model: Model  # with the buffers it ran on
+    state: State  # its end
+    materials: Materials
+    report: Any  # its `engine.Report`, on the host
+    n: int  # its steps of the run's unit (gas steps with a gas)
+    wall: float  # s of host time
+    counters: Counters  # the run's, after it
+
+
+class OneMember:
+    """The member axis of a run alone (B = 1, `run`): none. The state is the one member, the
+    engine's unbatched chunk advances it and its failure is raised. `run_members` takes any
+    object with these attributes; `ensemble.Members` is the one of B > 1."""
+
+    size = 1  # slots on the axis
+    running = True  # whether a member is left
+
+    @staticmethod
+    def member(tree, b: int):
+        """Member `b` of a tree of this axis."""
+        return tree
+
+    @staticmethod
+    def chunk(model: Model, state: State, materials: Materials, n: int):
+        return model.engine.chunk(state, materials, n)
+
+    @staticmethod
+    def timestep(model: Model, state: State, materials: Materials) -> float:
+        """§7's Δt (s), the smallest of the members'."""
+        return float(model.engine.timestep(state.particles, materials))
+
+    @staticmethod
+    def reallocate(model: Model, start: State, end: State) -> tuple[Model, State]:
+        """Buffers grown for the chunk from `start` to `end` (`Model.reallocate`)."""
+        return model.reallocate(start, end)
+
+    @staticmethod
+    def drop(failed: tuple, located: Callable, trees: tuple) -> tuple:
+        """`trees` without the members `failed`, `located(b)` being member b's error: here
+        raised."""
+        raise located(failed[0])
+
+
+def run_members(members, model: Model, state: State, materials: Materials, counters: Counters,
+                observe: Callable, *, t_end: float | None, n_steps: int | None, dt: float | None,
+                chunk_steps: int, max_retries: int) -> tuple[Model, State]:
+    """The driver's loop over the B members of `state` on axis `members` (`OneMember()` for
+    B = 1; `run` and `ensemble.run_ensemble` say the arguments): chunk after chunk until
+    `t_end` or `n_steps`, until `observe(kept)` returns True or no member is left, at a Δt
+    fixed (`dt`) or set before each chunk to the smallest of the members' §7 steps and at
+    most `counters.dt_limit`. Updates `counters`; returns the model and state it ended with."""
+    if dt is not None:
+        state = _with_dt(state, model.particle_dt(dt))
+    while True:
+        if dt is None:
+            limit = min(members.timestep(model, state, materials), counters.dt_limit)
+            state = _with_dt(state, model.particle_dt(limit))
+        left = steps_left(model, members.member(state, 0), t_end, n_steps, counters.taken)
+        if left <= 0:
+            break
+        kept = _kept_chunk(members, model, state, materials, min(chunk_steps, left),
+                           dt is None, max_retries, counters)
+        if kept is None:
+            break
+        model, state, materials = kept.model, kept.state, kept.materials
+        if observe(kept):
+            break
+    return model, state
+
+
+def _kept_chunk(members, model: Model, start: State, materials: Materials, n: int,
+                adaptive: bool, max_retries: int, counters: Counters) -> Kept | None:
+    """One kept chunk of `n` steps from `start`, rerun as `guard.combine` decides from each
+    member's `guard.judge`: failed members dropped, buffers grown or Δt lowered for all (§7,
+    §10); None when no member is left."""
     for _ in range(max_retries + 1):
         tic = _time.perf_counter()
-        end, report = model.engine.chunk(start, materials, n)
+        end, report = members.chunk(model, start, materials, n)
         report = jax.device_get(_ready(report))
         wall = _time.perf_counter() - tic
-        verdict = guard.judge(model.engine, start, end, report, adaptive)
-        action = guard.combine([verdict]).action
-        if isinstance(verdict, guard.Fail):
-            located = guard.locate(model.engine, start, materials, n) if verdict.locate else None
-            raise located or verdict.error
+        verdicts = [guard.judge(model.engine, *(members.member(t, b) for t in (start, end, report)),
+                                adaptive) for b in range(members.size)]
+        failed, action = guard.combine(verdicts)
+        if failed:
+            start, end, report, materials = members.drop(failed, lambda b: _located(
+                model.engine, members.member(start, b), members.member(materials, b), n,
+                verdicts[b]), (start, end, report, materials))
+            if not members.running:
+                return None
         if isinstance(action, guard.Reallocate):
-            model, start = model.reallocate(start, end)
-            count.reallocations += 1
+            model, start = members.reallocate(model, start, end)
+            counters.reallocations += 1
         elif isinstance(action, guard.Retry):
-            count.dt_limit = action.dt_limit
+            counters.dt_limit = action.dt_limit
             start = _with_dt(start, model.particle_dt(action.dt_limit))
-            count.retries += 1
+            counters.retries += 1
         else:
-            count.dt_limit *= 1.1
-            count.chunks += 1
-            count.taken += n
-            return model, end, chunk_stats(model, end, materials, report, n, wall, count)
-    raise StabilityError(f"chunk at step {int(start.particles.step)} still failing after "
-                         f"{max_retries} re-allocations or Δt reductions")
+            counters.dt_limit *= 1.1
+            counters.chunks += 1
+            counters.taken += n
+            return Kept(model, end, materials, report, n, wall, counters)
+    raise StabilityError(f"chunk at step {int(members.member(start, 0).particles.step)} still "
+                         f"failing after {max_retries} re-allocations or Δt reductions")
+
+
+def _located(engine, start: State, materials: Materials, n: int, verdict: guard.Fail):
+    """The error of a member's failed chunk of `n` steps from `start`, located to its step and
+    particles by a replay where the verdict asks for one."""
+    located = guard.locate(engine, start, materials, n) if verdict.locate else None
+    return located or verdict.error
 
 
 def _ready(tree):
@@ -359,30 +442,31 @@ def _ready(tree):
     return tree
 
 
-def chunk_stats(model: Model, state: State, materials: Materials, report, n: int, wall: float,
-                count: Counters) -> ChunkStats:
-    """The `ChunkStats` of a kept chunk of `n` steps that ended in `state` after `wall` s."""
-    p = state.particles
+def chunk_stats(kept: Kept) -> ChunkStats:
+    """The `ChunkStats` of a kept chunk of one member."""
+    p, model, n, count = kept.state.particles, kept.model, kept.n, kept.counters
     dt = float(p.dt)
     steps = n * (coupled.sub_steps(model.gas, dt) if model.gas is not None else 1)
-    m = jax.device_get(model.engine.measure(p, materials))
-    gas = {} if report.gas is None else dict(
-        inlet_velocity=float(report.gas.inlet_velocity),
-        pressure_drop=float(report.gas.pressure_drop),
-        gas_iterations=int(report.gas.iterations))
+    m = jax.device_get(model.engine.measure(p, kept.materials))
+    gas = {} if kept.report.gas is None else dict(
+        inlet_velocity=float(kept.report.gas.inlet_velocity),
+        pressure_drop=float(kept.report.gas.pressure_drop),
+        gas_iterations=int(kept.report.gas.iterations))
     return ChunkStats(
         time=float(p.time), step=int(p.step), dt=dt, steps=steps,
         kinetic_energy=float(m["kinetic_energy"]), contacts=int(m["contacts"]),
         wall_contacts=int(m["wall_contacts"]), mean_coordination=float(m["mean_coordination"]),
         rebuilds=int(p.neighbors.rebuilds), cell_list_builds=int(p.neighbors.cell_list_builds),
-        reallocations=count.reallocations, retries=count.retries, wall_seconds=wall,
-        particle_steps_per_second=(p.bodies.radius.shape[0] * steps / wall if wall > 0
-                                   else math.inf), gas=gas, counters=dataclasses.replace(count))
+        reallocations=count.reallocations, retries=count.retries, wall_seconds=kept.wall,
+        particle_steps_per_second=(p.bodies.radius.shape[0] * steps / kept.wall
+                                   if kept.wall > 0 else math.inf),
+        gas=gas, counters=dataclasses.replace(count))
 
 
 def _with_dt(state: State, dt: float) -> State:
+    """`state` at the particle Δt `dt` (s), every member's on a member axis."""
     return state._replace(particles=state.particles._replace(
-        dt=jnp.asarray(dt, dtype=jnp.float64)))
+        dt=jnp.full(jnp.shape(state.particles.dt), dt, dtype=jnp.float64)))
 
 
 def steps_left(model: Model, state: State, t_end, n_steps, taken: int) -> int:
@@ -433,6 +517,6 @@ def make_rollout(model: Model, n_steps: int) -> Callable:
 
 
 __all__ = ["Checkpoints", "ChunkStats", "Counters", "DamagedCheckpointWarning", "DomainError",
-           "Frames", "GasSolverError", "Interrupted", "NonFiniteError", "ProgressBar",
-           "RunResult", "Series", "SimulationError", "StabilityError", "StopRequest",
-           "chunk_stats", "make_rollout", "run", "steps_left"]
+           "Frames", "GasSolverError", "Interrupted", "Kept", "NonFiniteError", "OneMember",
+           "ProgressBar", "RunResult", "Series", "SimulationError", "StabilityError",
+           "StopRequest", "chunk_stats", "make_rollout", "run", "run_members", "steps_left"]

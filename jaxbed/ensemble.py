@@ -1,6 +1,7 @@
 """Ensembles: B members of one model — other materials, other initial beds — advanced together
 as one compiled, `vmap`-ped chunk, the member axis sharded over the available devices
-(docs/ensembles.md).
+(docs/ensembles.md). The loop is `jaxbed.run`'s (`driver.run_members`); `Members` is its member
+axis for B > 1.
 
 Decisions (docs/ensembles.md says why):
 - One Δt for the batch, the smallest of the members' §7 steps (members stay in lockstep, the
@@ -21,8 +22,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
-import time as _time
 from typing import Any, Callable, NamedTuple, Sequence
 
 import jax
@@ -30,8 +29,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from jaxbed import coupled, guard
-from jaxbed.driver import ChunkStats, Counters, ProgressBar, chunk_stats, steps_left
+from jaxbed import coupled
+from jaxbed.driver import ChunkStats, Counters, Kept, ProgressBar, chunk_stats, run_members
 from jaxbed.engine import MEMBER_AXIS, Engine
 from jaxbed.state import Materials, State, check_inlet_velocity
 from jaxbed.materials import Material
@@ -102,11 +101,8 @@ def shard(tree, over: Mesh) -> Any:
 
 @functools.lru_cache(maxsize=None)
 def _batched(engine: Engine) -> tuple:
-    """The engine's chunk, §7 Δt and measurements over a member axis (compiled lazily)."""
-    chunk = engine.ensemble_chunk
-    timestep = jax.jit(jax.vmap(engine.timestep))
-    measure = jax.jit(jax.vmap(engine.measure))
-    return chunk, timestep, measure
+    """The engine's §7 Δt and measurements over a member axis (compiled lazily)."""
+    return jax.jit(jax.vmap(engine.timestep)), jax.jit(jax.vmap(engine.measure))
 
 
 class EnsembleResult(NamedTuple):
@@ -126,7 +122,7 @@ def run_ensemble(model: Model, state: State, materials: Materials, *, t_end: flo
     one State, the start of every member, or a batched one (`stack`). The member axis is
     sharded over `devices` (default all); when the members still running do not divide evenly
     over them (from the start, or after a member failed) the batch is padded with copies of
-    one of them, whose results are dropped (`_padded`). `dt`: a fixed
+    one of them, whose results are dropped (`Members`). `dt`: a fixed
     particle Δt, or None for the smallest of the members' §7 steps, refreshed every chunk.
     `observers`: one sequence per member of `driver.run`'s observers (`observer(model, state,
     stats)`, e.g. `driver.Frames` on a recorder of the member's own, `driver.Checkpoints`),
@@ -134,45 +130,36 @@ def run_ensemble(model: Model, state: State, materials: Materials, *, t_end: flo
     in `model`, its state and its `ChunkStats` (the chunk's wall time is the batch's); their
     return values are ignored, and they are closed at the end."""
     size, batched = _members_of(model, state, materials, observers)
-    over = mesh(devices)
-    if dt is not None:
-        batched = _with_dt_all(batched, model.particle_dt(dt))
-    alive, failures, rows = list(range(size)), {}, []
-    dt_limit, taken = math.inf, 0
-    counts = [Counters() for _ in range(size)]
+    members = Members(size, mesh(devices))
+    batched, materials = members.kept(range(size), (batched, materials))
+    rows = []
     bar = ProgressBar(_time_of(batched), t_end, n_steps) if progress else None
+
+    def observe(kept: Kept) -> bool:
+        rows.append(_row(kept, members.slots, size))
+        if observers is not None:
+            for k, own in _each_member(kept, members.slots):
+                for watch in observers[members.slots[k]]:
+                    watch(own.model, own.state, chunk_stats(own))
+        if bar is not None:
+            bar(kept.model, None, _batch_stats(kept, members.slots, rows[-1]))
+        return False
+
     try:
-        while _live(alive):
-            batched, materials, alive = _padded(batched, materials, alive, over.devices.size)
-            chunk, timestep, measure = _batched(model.engine)
-            if dt is None:
-                limit = min(float(jnp.min(timestep(batched.particles, materials))), dt_limit)
-                batched = _with_dt_all(batched, model.particle_dt(limit))
-            left = steps_left(model, member(batched, 0), t_end, n_steps, taken)
-            if left <= 0:
-                break
-            n = min(chunk_steps, left)
-            model, batched, materials, alive, dt_limit, wall, report, reruns = _chunk(
-                model, shard(batched, over), shard(materials, over), n, dt is None, max_retries,
-                alive, failures, dt_limit)
-            taken += n
-            rows.append(_row(model, batched, materials, measure, alive, size, n, wall))
-            if observers is not None:
-                _observe(model, batched, materials, report, alive, n, wall, dt_limit, reruns,
-                         counts, observers)
-            if bar is not None and _live(alive):
-                bar(model, None, _batch_stats(model, batched, materials, report, alive, n, wall,
-                                              rows[-1]))
+        model, batched = run_members(members, model, batched, materials, Counters(), observe,
+                                     t_end=t_end, n_steps=n_steps, dt=dt,
+                                     chunk_steps=chunk_steps, max_retries=max_retries)
     finally:
         for watch in (w for own in observers or () for w in own):
             getattr(watch, "close", lambda: None)()
-    if bar is not None:
-        bar.close()
+        if bar is not None:
+            bar.close()
     series = {k: np.stack([r[k] for r in rows]) for k in rows[0]} if rows else {}
-    live = _live(alive)
-    if len(live) < len(alive):  # the copies that padded the batch
-        batched = jax.tree.map(lambda x: x[np.asarray(live)], batched)
-    return EnsembleResult(model, batched, tuple(alive[k] for k in live), series, failures)
+    live = _live(members.slots)
+    if len(live) < members.size:  # the copies that padded the batch
+        batched = jax.tree.map(lambda x: x[np.asarray(live, dtype=int)], batched)
+    return EnsembleResult(model, batched, tuple(members.slots[k] for k in live), series,
+                          members.failures)
 
 
 def _members_of(model: Model, state: State, materials: Materials, observers):
@@ -192,50 +179,83 @@ def _members_of(model: Model, state: State, materials: Materials, observers):
     return size, batched
 
 
-def _live(alive: list) -> list[int]:
-    """The batch slots that run a member (`alive[k]`, its index); None marks a padding copy."""
-    return [k for k, b in enumerate(alive) if b is not None]
+class Members:
+    """The member axis of B members (`driver.run_members`, as `driver.OneMember` is B = 1's):
+    the batch's slots, `vmap`-ped by `Engine.ensemble_chunk` and sharded over `over`, padded
+    with copies of the first slot to a multiple of its devices so that the axis stays sharded
+    evenly after a member failed (a copy runs, fails or is rerun exactly as its original and is
+    never reported). A failed member's error goes to `failures` and its slot is dropped."""
+
+    def __init__(self, size: int, over: Mesh):
+        self.over, self.failures = over, {}
+        self.slots: list = list(range(size))  # each slot's member index; None for a copy
+
+    @property
+    def size(self) -> int:
+        return len(self.slots)
+
+    @property
+    def running(self) -> bool:
+        return bool(_live(self.slots))
+
+    member = staticmethod(member)
+
+    def chunk(self, model: Model, state: State, materials: Materials, n: int):
+        return model.engine.ensemble_chunk(shard(state, self.over), shard(materials, self.over),
+                                           n)
+
+    def timestep(self, model: Model, state: State, materials: Materials) -> float:
+        """§7's Δt (s), the smallest of the members'."""
+        return float(jnp.min(_batched(model.engine)[0](state.particles, materials)))
+
+    def reallocate(self, model: Model, start: State, end: State) -> tuple[Model, State]:
+        """Buffers for every member at the largest that any member needs (`Model.reallocate`,
+        `Model.fitted`)."""
+        starts = [member(start, b) for b in range(self.size)]
+        # each member's grown buffers hold its own need, so their union holds every member's
+        grown = [model.reallocate(s, member(end, b))[0].capacities for b, s in enumerate(starts)]
+        model, placed = model.fitted(starts, grown)
+        return model, stack(placed)
+
+    def drop(self, failed: tuple, located: Callable, trees: tuple) -> tuple:
+        """`trees` (batched) without the slots `failed`, each failed member's error
+        `located(slot)` recorded (a copy's is not), padded again."""
+        for b in failed:
+            if self.slots[b] is not None:
+                self.failures[self.slots[b]] = located(b)
+        return self.kept([b for b in range(self.size) if b not in failed], trees)
+
+    def kept(self, keep, trees: tuple) -> tuple:
+        """`trees` (batched) of the slots `keep` only, padded with copies of the first of them
+        to a multiple of the devices; the slots become theirs."""
+        keep = list(keep)
+        index = keep + keep[:1] * ((-len(keep)) % self.over.devices.size)
+        unchanged = index == list(range(self.size))
+        self.slots = [self.slots[b] for b in keep] + [None] * (len(index) - len(keep))
+        if unchanged:
+            return trees
+        return tuple(jax.tree.map(lambda x: x[np.asarray(index, dtype=int)], t) for t in trees)
 
 
-def _padded(batched: State, materials: Materials, alive: list, multiple: int) -> tuple:
-    """The batch, its materials and slots padded to a multiple of `multiple` (the devices)
-    with copies of its first slot, so that the member axis stays sharded evenly after a member
-    failed; a copy runs, fails or is rerun exactly as its original and is never reported."""
-    pad = (-len(alive)) % multiple
-    if pad == 0:
-        return batched, materials, alive
-    index = np.concatenate([np.arange(len(alive)), np.zeros(pad, dtype=int)])
-    batched, materials = (jax.tree.map(lambda x: x[index], t) for t in (batched, materials))
-    return batched, materials, list(alive) + [None] * pad
+def _live(slots: list) -> list[int]:
+    """The batch slots that run a member (`slots[k]`, its index); None marks a padding copy."""
+    return [k for k, b in enumerate(slots) if b is not None]
 
 
-def _observe(model, batched, materials, report, alive, n, wall, dt_limit, reruns, counts,
-             observers) -> None:
-    """Each live member's observers, with its own materials, state, counters and ChunkStats."""
-    reallocations, retries = reruns
-    for k in _live(alive):
-        b = alive[k]
-        count = counts[b]
-        count.chunks += 1
-        count.taken += n
-        count.reallocations += reallocations
-        count.retries += retries
-        count.dt_limit = dt_limit
-        own = dataclasses.replace(model, materials=member(materials, k))
-        state = member(batched, k)
-        stats = chunk_stats(own, state, own.materials, member(report, k), n, wall, count)
-        for watch in observers[b]:
-            watch(own, state, stats)
+def _each_member(kept: Kept, slots: list):
+    """(slot, the slot's part of `kept`, its own materials in its model) of each live slot."""
+    for k in _live(slots):
+        materials = member(kept.materials, k)
+        yield k, kept._replace(model=dataclasses.replace(kept.model, materials=materials),
+                               state=member(kept.state, k), materials=materials,
+                               report=member(kept.report, k))
 
 
-def _batch_stats(model, batched, materials, report, alive, n, wall, row) -> ChunkStats:
+def _batch_stats(kept: Kept, slots: list, row: dict) -> ChunkStats:
     """The batch's `ChunkStats` for the progress bar: its first live member's, with the contacts
     and the particle steps per second of all live members."""
-    k = _live(alive)[0]
-    stats = chunk_stats(dataclasses.replace(model, materials=member(materials, k)),
-                        member(batched, k), member(materials, k), member(report, k), n, wall,
-                        Counters())
-    return dataclasses.replace(stats, contacts=int(np.nansum(row["contacts"])),
+    _, first = next(_each_member(kept, slots))
+    return dataclasses.replace(chunk_stats(first), contacts=int(np.nansum(row["contacts"])),
                                particle_steps_per_second=float(
                                    row["particle_steps_per_second"][0]))
 
@@ -244,81 +264,24 @@ def _time_of(batched: State) -> float:
     return float(batched.particles.time[0])
 
 
-def _with_dt_all(batched: State, dt: float) -> State:
-    size = batched.particles.bodies.position.shape[0]
-    return batched._replace(particles=batched.particles._replace(
-        dt=jnp.full((size,), dt, dtype=jnp.float64)))
-
-
-def _chunk(model, start, materials, n, adaptive, max_retries, alive, failures, dt_limit):
-    """One kept chunk of the live members: failing members dropped, buffers grown for all or
-    Δt lowered for all and the chunk rerun, as `guard.judge` says of each member. Returns the
-    model, the end state, materials and indices of the live members, the Δt limit, the wall
-    time, the kept chunk's report and its (re-allocations, Δt retries)."""
-    reallocations = retries = 0
-    for _ in range(max_retries + 1):
-        chunk = _batched(model.engine)[0]
-        tic = _time.perf_counter()
-        end, report = chunk(start, materials, n)
-        report = jax.device_get(report)
-        wall = _time.perf_counter() - tic
-        verdicts = [guard.judge(model.engine, member(start, b), member(end, b), member(report, b),
-                                adaptive) for b in range(len(alive))]
-        failed, action = guard.combine(verdicts)
-        for b in (b for b in failed if alive[b] is not None):
-            v = verdicts[b]
-            located = guard.locate(model.engine, member(start, b), member(materials, b), n) \
-                if v.locate else None
-            failures[alive[b]] = located or v.error
-        if failed:
-            keep = np.array([b for b in range(len(alive)) if b not in failed], dtype=int)
-            alive = [alive[b] for b in keep]
-            if not _live(alive):
-                return model, start, materials, alive, dt_limit, wall, None, (0, 0)
-            start, end, report, materials = (jax.tree.map(lambda x: x[keep], t)
-                                             for t in (start, end, report, materials))
-        if isinstance(action, guard.Reallocate):
-            model, start = _reallocate(model, start, end)
-            reallocations += 1
-        elif isinstance(action, guard.Retry):
-            dt_limit = action.dt_limit
-            start = _with_dt_all(start, model.particle_dt(dt_limit))
-            retries += 1
-        else:
-            return (model, end, materials, alive, dt_limit * 1.1, wall, report,
-                    (reallocations, retries))
-    raise guard.StabilityError(f"ensemble chunk at step {int(start.particles.step[0])} still "
-                               f"failing after {max_retries} re-allocations or Δt reductions")
-
-
-def _reallocate(model: Model, start: State, end: State) -> tuple[Model, State]:
-    """Buffers for every member at the largest that any member needs (`Model.reallocate`)."""
-    size = start.particles.bodies.position.shape[0]
-    starts = [member(start, b) for b in range(size)]
-    # each member's grown buffers hold its own need, so their union holds every member's
-    grown = [model.reallocate(s, member(end, b))[0].capacities for b, s in enumerate(starts)]
-    model, placed = model.fitted(starts, grown)
-    return model, stack(placed)
-
-
-def _row(model, batched, materials, measure, alive, size, n, wall) -> dict:
-    """The series values of a chunk for all `size` members (NaN for those not alive; the
+def _row(kept: Kept, slots: list, size: int) -> dict:
+    """The series values of a kept chunk for all `size` members (NaN for those not alive; the
     padding copies left out)."""
-    out, live = {}, _live(alive)
-    if live:
-        m = jax.device_get(measure(batched.particles, materials))
-        steps = n * (coupled.sub_steps(model.gas, float(batched.particles.dt[0]))
-                     if model.gas is not None else 1)
-        values = {"time": np.asarray(batched.particles.time), "dt": np.asarray(batched.particles.dt),
-                  **{k: np.asarray(v, dtype=float) for k, v in m.items()}}
-        members = [alive[k] for k in live]
-        for name, v in values.items():
-            full = np.full(size, np.nan)
-            full[members] = v[live]
-            out[name] = full
-        out["wall_seconds"] = np.full(size, wall)
-        out["particle_steps_per_second"] = np.full(
-            size, len(live) * batched.particles.bodies.radius.shape[1] * steps / max(wall, 1e-12))
+    p, live = kept.state.particles, _live(slots)
+    m = jax.device_get(_batched(kept.model.engine)[1](p, kept.materials))
+    steps = kept.n * (coupled.sub_steps(kept.model.gas, float(p.dt[0]))
+                      if kept.model.gas is not None else 1)
+    values = {"time": np.asarray(p.time), "dt": np.asarray(p.dt),
+              **{k: np.asarray(v, dtype=float) for k, v in m.items()}}
+    members = [slots[k] for k in live]
+    out = {}
+    for name, v in values.items():
+        full = np.full(size, np.nan)
+        full[members] = v[live]
+        out[name] = full
+    out["wall_seconds"] = np.full(size, kept.wall)
+    out["particle_steps_per_second"] = np.full(
+        size, len(live) * p.bodies.radius.shape[1] * steps / max(kept.wall, 1e-12))
     return out
 
 

@@ -1,6 +1,7 @@
 """Ensembles: B members in one vmapped chunk equal B runs one by one; a failing member is
-named and dropped while the others go on; the member axis sharded over two devices gives the
-same members (a subprocess with two XLA host devices; marked slow)."""
+named and dropped while the others go on; an overflow in one member grows the buffers of all;
+the member axis sharded over two devices gives the same members (a subprocess with two XLA
+host devices; marked slow)."""
 
 import dataclasses
 import os
@@ -92,6 +93,31 @@ def test_a_failing_member_is_named_and_the_others_go_on(bed):
     np.testing.assert_allclose(np.asarray(result.state.particles.bodies.position[0]),
                                np.asarray(alone.state.particles.bodies.position), atol=1e-15)
 
+
+
+def test_an_overflow_in_one_member_grows_the_buffers_of_all():
+    """Buffers fitted to a loose bed at rest (`Model.compact`); one member is thrown at the floor
+    and overflows its wall slots: the batch grows the buffers of both and reruns the chunk. The
+    member at rest, which alone never grows them, counts the re-allocation, and each member
+    still equals its run alone."""
+    tight, still = _bed(fallen=False)
+    tight, still = tight.compact(still)
+    b = still.particles.bodies
+    thrown = still._replace(particles=still.particles._replace(
+        bodies=b._replace(velocity=b.velocity.at[:, 2].add(-0.5))))
+    own = [driver.Series() for _ in MODULI]
+    materials = Materials(ensemble.sweep(tight.materials.particle, youngs_modulus=MODULI))
+    result = ensemble.run_ensemble(tight, ensemble.stack([still, thrown]), materials,
+                                   n_steps=1000, chunk_steps=500, dt=DT,
+                                   observers=[[series] for series in own])
+    assert result.members == (0, 1) and result.model.capacities.walls > tight.capacities.walls
+    for k, start in enumerate((still, thrown)):
+        alone = _alone(tight, start, MODULI[k], 1000)
+        assert alone.series["reallocations"][-1] == k  # alone, only the thrown member grows them
+        np.testing.assert_array_equal(own[k].arrays()["reallocations"], [1, 1])
+        np.testing.assert_allclose(
+            np.asarray(ensemble.member(result.state, k).particles.bodies.position),
+            np.asarray(alone.state.particles.bodies.position), rtol=0, atol=1e-15)
 
 SHARDED = textwrap.dedent("""
     import os, sys
