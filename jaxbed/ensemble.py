@@ -266,11 +266,14 @@ def _time_of(batched: State) -> float:
 
 def _row(kept: Kept, slots: list, size: int) -> dict:
     """The series values of a kept chunk for all `size` members (NaN for those not alive; the
-    padding copies left out)."""
-    p, live = kept.state.particles, _live(slots)
+    padding copies left out); with a gas, `ChunkStats.gas`' too."""
+    p, gas, live = kept.state.particles, kept.report.gas, _live(slots)
     m = jax.device_get(_batched(kept.model.engine)[1](p, kept.materials))
     steps = kept.n * (coupled.sub_steps(kept.model.gas, float(p.dt[0]))
                       if kept.model.gas is not None else 1)
+    if gas is not None:
+        m.update(inlet_velocity=gas.inlet_velocity, pressure_drop=gas.pressure_drop,
+                 gas_iterations=gas.iterations)
     values = {"time": np.asarray(p.time), "dt": np.asarray(p.dt),
               **{k: np.asarray(v, dtype=float) for k, v in m.items()}}
     members = [slots[k] for k in live]

@@ -1,7 +1,7 @@
 """Ensembles: B members in one vmapped chunk equal B runs one by one; a failing member is
 named and dropped while the others go on; an overflow in one member grows the buffers of all;
-the member axis sharded over two devices gives the same members (a subprocess with two XLA
-host devices; marked slow)."""
+a gas ensemble's series hold each member's inlet velocity; the member axis sharded over two
+devices gives the same members (a subprocess with two XLA host devices; marked slow)."""
 
 import dataclasses
 import os
@@ -175,3 +175,19 @@ def test_sweep_materials_batches_the_inlet_velocity_with_the_material_fields(bed
         ensemble.sweep_materials(model.materials, inlet_velocity=[0.01], youngs_modulus=MODULI)
     with pytest.raises(ValueError, match="no gas"):  # this bed has none
         ensemble.run_ensemble(model, state, swept, n_steps=1, dt=DT)
+
+
+def test_a_gas_ensemble_series_holds_what_each_member_was_blown_at():
+    """With a gas, the series hold each member's inlet velocity, pressure drop and CG
+    iterations, as its own observers' series do (docs/ensembles.md)."""
+    scene = load_scene("demo")
+    scene = dataclasses.replace(scene, particles=dataclasses.replace(scene.particles, count=60))
+    model, state = jaxbed.build(scene)
+    materials = ensemble.sweep_materials(model.materials, inlet_velocity=[0.01, 0.02])
+    own = [driver.Series() for _ in range(2)]
+    result = ensemble.run_ensemble(model, state, materials, n_steps=1, chunk_steps=1,
+                                   observers=[[series] for series in own])
+    np.testing.assert_array_equal(result.series["inlet_velocity"], [[0.01, 0.02]])
+    for b, series in enumerate(own):
+        for name in ("inlet_velocity", "pressure_drop", "gas_iterations"):
+            np.testing.assert_array_equal(result.series[name][:, b], series.arrays()[name])
