@@ -466,7 +466,7 @@ def chunk_stats(kept: Kept) -> ChunkStats:
 def _with_dt(state: State, dt: float) -> State:
     """`state` at the particle Δt `dt` (s), every member's on a member axis."""
     return state._replace(particles=state.particles._replace(
-        dt=jnp.full(jnp.shape(state.particles.dt), dt, dtype=jnp.float64)))
+        dt=jnp.broadcast_to(jnp.asarray(dt, dtype=jnp.float64), jnp.shape(state.particles.dt))))
 
 
 def steps_left(model: Model, state: State, t_end, n_steps, taken: int) -> int:
