@@ -94,7 +94,6 @@ def test_a_failing_member_is_named_and_the_others_go_on(bed):
                                np.asarray(alone.state.particles.bodies.position), atol=1e-15)
 
 
-
 def test_an_overflow_in_one_member_grows_the_buffers_of_all():
     """Buffers fitted to a loose bed at rest (`Model.compact`); one member is thrown at the floor
     and overflows its wall slots: the batch grows the buffers of both and reruns the chunk. The
@@ -118,6 +117,7 @@ def test_an_overflow_in_one_member_grows_the_buffers_of_all():
         np.testing.assert_allclose(
             np.asarray(ensemble.member(result.state, k).particles.bodies.position),
             np.asarray(alone.state.particles.bodies.position), rtol=0, atol=1e-15)
+
 
 SHARDED = textwrap.dedent("""
     import os, sys
