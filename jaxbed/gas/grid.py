@@ -1,11 +1,12 @@
 """The gas-phase grid: a MAC (staggered) grid of box-shaped cells, its boundary conditions and
 configuration, `jaxbed.config.GasConfig` (docs/model.md §1, §9).
 
-Cells have sides (h_x, h_y, h_z) (`GasConfig.spacing`; cubes by default), `shape` = (nx, ny, nz). Pressure and the gas fraction ε live at cell
-centres, shape (nx, ny, nz). Each velocity component lives on the faces normal to it:
-u_x on x-faces (nx+1, ny, nz), u_y on y-faces (nx, ny+1, nz), u_z on z-faces (nx, ny, nz+1);
-with periodic x, u_x has nx faces (face nx is face 0). The velocity is the interstitial gas
-velocity u (the superficial velocity is ε u).
+Cells have sides (h_x, h_y, h_z) (`GasConfig.spacing`; cubes by default), `shape` =
+(nx, ny, nz). Pressure and the gas fraction ε live at cell centres, shape (nx, ny, nz). Each
+velocity component lives on the faces normal to it: u_x on x-faces (nx+1, ny, nz), u_y on
+y-faces (nx, ny+1, nz), u_z on z-faces (nx, ny, nz+1); with periodic x, u_x has nx faces (face
+nx is face 0). The velocity is the interstitial gas velocity u (the superficial velocity is
+ε u).
 
 Boundaries (§9): inlet z = 0 with u = (0, 0, U/ε) (uniform superficial velocity U, a central jet,
 or U(t) ramped); outlet z = Lz with P = 0 and ∂u/∂z = 0; y walls no-slip; x faces free-slip
@@ -175,9 +176,9 @@ def face_values(config: GasConfig, cell_field, axis: int):
 
 
 def relative_spacing(config: GasConfig) -> tuple[float, float, float]:
-    """h_x / h_k per axis k. A sum over axes of terms scaled by these (or their squares) and
-    divided once by h_x (h_x²) keeps, for cubic cells, the arithmetic of one cell size exactly
-    (the factors are 1): a long run resumed on anisotropic-capable code goes on bit for bit."""
+    """h_x / h_k per axis k. Sums over axes are written as terms scaled by these (or their
+    squares) and divided once by h_x (h_x²), so that on cubic cells, where the factors are 1,
+    they are the arithmetic of a single cell size exactly, bit for bit."""
     h = config.spacing
     return tuple(h[0] / hk for hk in h)
 
