@@ -127,8 +127,9 @@ def run_ensemble(model: Model, state: State, materials: Materials, *, t_end: flo
     `observers`: one sequence per member of `driver.run`'s observers (`observer(model, state,
     stats)`, e.g. `driver.Frames` on a recorder of the member's own, `driver.Checkpoints`),
     called after every kept chunk for the members still running, each with its own materials
-    in `model`, its state and its `ChunkStats` (the chunk's wall time is the batch's); their
-    return values are ignored, and they are closed at the end."""
+    in `model`, its state and its `ChunkStats` (the chunk's wall time is the batch's); one that
+    returns True stops the batch, every member, after that chunk (as in `driver.run`); they
+    are closed at the end."""
     size, batched = _members_of(model, state, materials, observers)
     members = Members(size, mesh(devices))
     batched, materials = members.kept(range(size), (batched, materials))
@@ -137,13 +138,14 @@ def run_ensemble(model: Model, state: State, materials: Materials, *, t_end: flo
 
     def observe(kept: Kept) -> bool:
         rows.append(_row(kept, members.slots, size))
+        stop = False
         if observers is not None:
             for k, own in _each_member(kept, members.slots):
                 for watch in observers[members.slots[k]]:
-                    watch(own.model, own.state, chunk_stats(own))
+                    stop |= bool(watch(own.model, own.state, chunk_stats(own)))
         if bar is not None:
             bar(kept.model, None, _batch_stats(kept, members.slots, rows[-1]))
-        return False
+        return stop
 
     try:
         model, batched = run_members(members, model, batched, materials, Counters(), observe,

@@ -285,8 +285,9 @@ def _run_batch(group: list[Member], out_dir: Path, progress: bool) -> None:
     """The members of `group` (scenes equal but for the particle material), none started, as
     one ensemble (`ensemble.run_ensemble`, docs/ensembles.md: one Δt, the smallest of theirs),
     each into its own folder as `run_scene` writes it: its record and frames, a checkpoint
-    after every chunk and its final state. An interrupted batch resumes member by member
-    (`run_scene`, each at its own Δt from its newest checkpoint). A member that fails raises
+    after every chunk and its final state. SIGINT or SIGTERM stops the batch after the chunk
+    under way (`driver.StopRequest`, `driver.Interrupted`); an interrupted batch resumes member
+    by member (`run_scene`, each at its own Δt from its newest checkpoint). A member that fails raises
     its error once the others are saved."""
     import contextlib
 
@@ -303,6 +304,7 @@ def _run_batch(group: list[Member], out_dir: Path, progress: bool) -> None:
     plans = [run_plan(m.scene, model, state, None) for m, state in zip(group, states)]
     scene = group[0].scene
     with contextlib.ExitStack() as stack:
+        stop = stack.enter_context(driver.StopRequest())
         observers = []
         for member, plan in zip(group, plans):
             folder = out_dir / member.name
@@ -310,11 +312,14 @@ def _run_batch(group: list[Member], out_dir: Path, progress: bool) -> None:
             observers.append([
                 driver.Frames(recorder, 1, scene.run.record_contacts),
                 driver.Checkpoints(folder, member.name, every_chunks=1, every_seconds=None,
-                                   recorder=recorder, meta=plan)])
+                                   recorder=recorder, meta=plan), stop])
         result = ensemble.run_ensemble(
             model, ensemble.stack(states), ensemble.stack(materials), t_end=plans[0]["t_end"],
             dt=scene.run.dt, chunk_steps=plans[0]["chunk_steps"], progress=progress,
             observers=observers)
+    if stop.signal is not None:  # each member checkpointed after the chunk it stopped at
+        raise driver.Interrupted(f"study members {[m.name for m in group]} stopped at t = "
+                                 f"{float(result.state.particles.time[0]):.6g} s, checkpointed")
     for k, b in enumerate(result.members):
         name = group[b].name
         save_state(out_dir / name / f"{name}_final.h5", result.model,

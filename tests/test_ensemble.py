@@ -119,6 +119,19 @@ def test_an_overflow_in_one_member_grows_the_buffers_of_all():
             np.asarray(alone.state.particles.bodies.position), rtol=0, atol=1e-15)
 
 
+def test_an_observer_that_returns_true_stops_the_batch(bed):
+    """As in `jaxbed.run`, an observer returning True stops the run after that chunk: here one
+    member's, after the first of four chunks; both members stop there."""
+    model, state = bed
+    materials = Materials(ensemble.sweep(model.materials.particle, youngs_modulus=MODULI))
+    seen = [driver.Series() for _ in MODULI]
+    stop_at_once = [lambda *_: True]
+    result = ensemble.run_ensemble(model, state, materials, n_steps=400, chunk_steps=100, dt=DT,
+                                   observers=[[seen[0]], [seen[1], *stop_at_once]])
+    assert result.series["time"].shape == (1, 2) and result.members == (0, 1)
+    assert all(len(s.arrays()["time"]) == 1 for s in seen)
+
+
 SHARDED = textwrap.dedent("""
     import os, sys
     flags = os.environ.get("XLA_FLAGS", "")  # the suite's, and two devices

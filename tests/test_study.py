@@ -3,7 +3,10 @@ the report, on a tiny coupled bed; block averaging against processes of known er
 
 import csv
 import json
+import os
 import shutil
+import signal
+import threading
 
 import h5py
 import numpy as np
@@ -14,7 +17,7 @@ from jaxbed.analysis import minimum_fluidization
 from jaxbed.analysis.statistics import block_average, linear_drift, ratio_average
 from jaxbed.model import load_state
 from jaxbed.scenes import SceneError
-from jaxbed.driver import Checkpoints
+from jaxbed.driver import Checkpoints, Interrupted
 from jaxbed.study import AT_REST, write_plan, load_study, run_study, write_restarts
 
 STUDY = """
@@ -106,6 +109,38 @@ def test_members_run_batched_equal_their_runs_one_by_one(ran, tmp_path):
     final.unlink()
     run_study(study, batched, progress=False, members=[0, 1], batched=True)  # resumes it alone
     np.testing.assert_array_equal(np.asarray(load_state(final).particles.bodies.position), before)
+
+
+@pytest.mark.skipif(threading.current_thread() is not threading.main_thread(),
+                    reason="signal handlers are installed from the main thread only")
+def test_a_batch_stopped_by_sigint_checkpoints_its_members_and_resumes(ran, tmp_path,
+                                                                     monkeypatch):
+    """SIGINT during a batched run stops the batch after the chunk under way: `Interrupted`,
+    every member checkpointed there and none finished; the rerun goes on member by member to
+    the trajectory of the members run alone."""
+    study, out, records = ran
+    batched = tmp_path / "out"
+    batched.mkdir()
+    shutil.copy(out / "settled.h5", batched / "settled.h5")
+    save, sent = Checkpoints.__call__, []
+
+    def interrupt_after_first_chunk(self, model, state, stats):
+        save(self, model, state, stats)
+        if not sent:  # one signal: a second one would end the process at once
+            sent.append(os.kill(os.getpid(), signal.SIGINT))
+
+    monkeypatch.setattr(Checkpoints, "__call__", interrupt_after_first_chunk)
+    with pytest.raises(Interrupted, match=r"study members \['tiny-00', 'tiny-01'\] stopped at t = "):
+        run_study(study, batched, progress=False, members=[0, 1], batched=True)
+    monkeypatch.undo()
+    for name in ("tiny-00", "tiny-01"):
+        assert len(Checkpoints.paths(batched / name, name)) == 1
+        assert not (batched / name / f"{name}_final.h5").exists()
+    got = run_study(study, batched, progress=False, members=[0, 1], batched=True)
+    for mine, alone in zip(got, records[:2]):
+        last = len(io.frame_times(alone)) - 1
+        np.testing.assert_allclose(io.read_frame(mine, last)["position"],
+                                   io.read_frame(alone, last)["position"], rtol=0, atol=1e-14)
 
 
 def test_an_interrupted_settling_resumes_from_its_checkpoint(ran, tmp_path, monkeypatch):
