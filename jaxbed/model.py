@@ -128,8 +128,8 @@ def make_state(config: DEMConfig, material: Material, position, radius, velocity
     its gas at rest under the particles' gravity (`coupled.initial_gas_state`). `expect_packed`
     reserves list buffers for a packed bed of these particles (`neighbors.packed_capacities` ×
     capacity_factor), so a loose packing settles without re-allocating; `capacities` gives the
-    buffers exactly instead (a restart's, `jaxbed.restart`). Raises ValueError for spheres outside the box or
-    interpenetrating (δ/r* > config.max_overlap_ratio)."""
+    buffers exactly instead (a restart's, `jaxbed.restart`). Raises ValueError for spheres
+    outside the box or interpenetrating (δ/r* > config.max_overlap_ratio)."""
     position, radius, velocity, spin = _checked_arrays(config, position, radius, velocity, spin)
     if dt is not None and not (dt > 0 and math.isfinite(dt)):
         raise ValueError(f"dt = {dt!r}: must be a finite time step > 0 s")

@@ -287,8 +287,8 @@ def _run_batch(group: list[Member], out_dir: Path, progress: bool) -> None:
     each into its own folder as `run_scene` writes it: its record and frames, a checkpoint
     after every chunk and its final state. SIGINT or SIGTERM stops the batch after the chunk
     under way (`driver.StopRequest`, `driver.Interrupted`); an interrupted batch resumes member
-    by member (`run_scene`, each at its own Δt from its newest checkpoint). A member that fails raises
-    its error once the others are saved."""
+    by member (`run_scene`, each at its own Δt from its newest checkpoint). A member that fails
+    raises its error once the others are saved."""
     import contextlib
 
     from jaxbed import driver, ensemble

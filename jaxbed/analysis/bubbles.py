@@ -3,8 +3,9 @@ field, keep the central ones, track their centroids between frames, and sample t
 velocity where they cross a height (the jet case's z = 3.5 mm, Fig. 14).
 
 Conventions (docs/model.md §1): ε is indexed (x, y, z) on cells of sides h = (h_x, h_y, h_z)
-(one number for cubes) with the origin at (0, 0, 0); x is the thin periodic axis, y the width between two solid walls, z up. Pure numpy
-on the host: pass `np.asarray(state.eps)` or a jax array, it is copied to the host.
+(one number for cubes) with the origin at (0, 0, 0); x is the thin periodic axis, y the width
+between two solid walls, z up. Pure numpy on the host: pass `np.asarray(state.eps)` or a jax
+array, it is copied to the host.
 
 Decisions:
 
