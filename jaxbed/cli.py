@@ -487,6 +487,12 @@ def main(argv: list[str] | None = None) -> int:
         return {"run": _run, "scenes": _scenes, "study": _study, "studies": _studies,
                 "pack": _pack, "calibrate": _calibrate}[args.command](args)
     except KeyboardInterrupt as err:  # driver.Interrupted: stopped after a chunk, checkpointed
+        import signal
+
+        from jaxbed.driver import abort_at_once  # loaded by the run that stopped
+
+        for kind in (signal.SIGINT, signal.SIGTERM):  # a second signal during the exit
+            signal.signal(kind, abort_at_once)
         stopped = f"{err}" if str(err) else "interrupted"
         parser.exit(EXIT_INTERRUPTED, f"jaxbed: {stopped}\n  to go on: {_go_on(args)}\n")
     except (ValueError, OSError, RuntimeError) as err:  # SceneError, SimulationError, files

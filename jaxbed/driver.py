@@ -210,6 +210,15 @@ class Interrupted(KeyboardInterrupt):
     """A run stopped by SIGINT or SIGTERM after its chunk under way, its checkpoint written."""
 
 
+def abort_at_once(_signum=None, _frame=None):
+    """End the process now (exit 130), not through the interpreter's teardown, which may wait on
+    XLA computing; a signal handler. The command installs it once a run has stopped, so that a
+    second Ctrl-C during the exit is as quiet as one during the chunk."""
+    sys.stderr.write("\njaxbed: aborted at once; the run goes on from its last checkpoint\n")
+    sys.stderr.flush()
+    os._exit(130)
+
+
 class StopRequest:
     """Observer and context manager: while entered (in the main thread), SIGINT (Ctrl-C) and
     SIGTERM ask the run to stop after the chunk under way — the observer then returns True —
@@ -232,10 +241,7 @@ class StopRequest:
 
     def _handle(self, signum, _frame):
         if self.signal is not None:
-            sys.stderr.write("\njaxbed: aborted at once; the run goes on from its last "
-                             "checkpoint\n")
-            sys.stderr.flush()
-            os._exit(130)  # not through the interpreter's teardown, with XLA still computing
+            abort_at_once(signum, _frame)
         self.signal = signum
         sys.stderr.write(f"\njaxbed: {signal.Signals(signum).name}: stopping after this chunk "
                          "and writing a checkpoint (again to abort at once)\n")
@@ -519,4 +525,5 @@ def make_rollout(model: Model, n_steps: int) -> Callable:
 __all__ = ["Checkpoints", "ChunkStats", "Counters", "DamagedCheckpointWarning", "DomainError",
            "Frames", "GasSolverError", "Interrupted", "Kept", "NonFiniteError", "OneMember",
            "ProgressBar", "RunResult", "Series", "SimulationError", "StabilityError",
-           "StopRequest", "chunk_stats", "make_rollout", "run", "run_members", "steps_left"]
+           "StopRequest", "abort_at_once", "chunk_stats", "make_rollout", "run", "run_members",
+           "steps_left"]

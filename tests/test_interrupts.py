@@ -147,6 +147,32 @@ def test_a_second_ctrl_c_aborts_at_once(tmp_path):
     assert [p.name for p in Checkpoints.paths(out, "tiny")] == ["tiny.checkpoint-00000001.h5"]
 
 
+def test_a_second_ctrl_c_while_a_stopped_run_exits_aborts_quietly(tmp_path):
+    """The race CI met: the first SIGINT lands as a chunk ends, the run stops, and the second
+    lands in the interpreter's teardown. It must end the process with 130 and one line, not a
+    KeyboardInterrupt traceback from an atexit hook."""
+    script = tmp_path / "exiting.py"
+    script.write_text(textwrap.dedent("""
+        import atexit, os, signal, sys, time
+        from jaxbed import cli, driver
+
+        def slow_teardown():  # as JAX's backend clean-up, with a Ctrl-C arriving during it
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(2.0)
+
+        def stopped_run(args):
+            raise driver.Interrupted("run 'tiny' stopped at t = 0.005 s; checkpoint x.h5")
+
+        atexit.register(slow_teardown)
+        cli._run = stopped_run
+        sys.exit(cli.main(["run", "tiny.toml"]))
+    """))
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          cwd=tmp_path, timeout=300)
+    assert proc.returncode == 130 and "Traceback" not in proc.stderr, proc.stderr
+    assert "stopped at t = 0.005 s" in proc.stderr and "aborted at once" in proc.stderr
+
+
 def test_resume_without_a_checkpoint_starts_from_the_beginning_and_says_so(straight, tmp_path,
                                                                           capsys):
     scene = load_scene(_scene_file(tmp_path, CHUNKS * 2e-4))
