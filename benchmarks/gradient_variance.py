@@ -90,8 +90,8 @@ def main(argv=None):
               f"{spread['fd_over_ad_min']:.4f} … {spread['fd_over_ad_max']:.4f} of AD")
     name = NAME if not (args.quick or args.fd_only) else f"{NAME}_quick"
     if not rows:
-        common.write_results(f"{NAME}_fd_steps", steps, {"scene": "demo", "particles": 100,
-                                                         "sub_steps": n_sub, "gas_steps": 1},
+        common.write_results(name, steps, {"scene": "demo", "particles": 100,
+                                           "sub_steps": n_sub, "gas_steps": 1},
                              {"scatter": scatter})
         return
     print(common.format_table(rows, [
