@@ -9,8 +9,9 @@ or gas steps with their particle sub-steps); `jaxbed.guard` judges each member's
 it, rerun it with a smaller Δt for all, or drop a failed member (a run alone raises its error,
 located to the step and the particles) — and the kept chunk goes to the observers: for a run
 alone its `ChunkStats` to the series, the progress bar, the recorder (HDF5 + XDMF frames) and
-any of the caller's (return True to stop). Δt is fixed (`dt`) or, by default, refreshed every
-chunk from the §7 rule; with a gas the particle Δt divides Δt_f exactly. Runs are
+any of the caller's (return True to stop). The run's end, chunk length and Δt policy are the
+model's `Plan` unless the caller gives them: Δt is fixed (`dt`) or refreshed every chunk
+from the §7 rule; with a gas the particle Δt divides Δt_f exactly. Runs are
 deterministic: a run restarted from a saved state continues bit-identically.
 """
 
@@ -35,7 +36,7 @@ from jaxbed import coupled, guard, io
 from jaxbed.state import Materials, State, check_inlet_velocity
 from jaxbed.guard import (DomainError, GasSolverError, NonFiniteError, SimulationError,
                           StabilityError)
-from jaxbed.model import Model, load_state, save_state
+from jaxbed.model import Model, Plan, load_state, save_state
 
 
 @dataclasses.dataclass
@@ -281,12 +282,15 @@ class ProgressBar:
 
 
 def run(model: Model, state: State, *, t_end: float | None = None, n_steps: int | None = None,
-        dt: float | None = None, chunk_steps: int = 1000, materials: Materials | None = None,
-        observers: tuple = (), recorder: Any = None, frame_every: int = 1,
-        record_contacts: bool = False, progress: bool = True, max_retries: int = 20,
-        counters: Counters | None = None) -> RunResult:
+        dt: float | None = None, chunk_steps: int | None = None,
+        materials: Materials | None = None, observers: tuple = (), recorder: Any = None,
+        frame_every: int = 1, record_contacts: bool | None = None, progress: bool = True,
+        max_retries: int = 20, counters: Counters | None = None) -> RunResult:
     """Advance `state` to time `t_end` (s) or by `n_steps` steps, in chunks of `chunk_steps`.
 
+    t_end, dt, chunk_steps and record_contacts default to the model's plan (`model.Plan`:
+    `build` plans a scene's run, so `run(*build(scene))` runs it; a model of arrays runs in
+    chunks of 1000 steps at §7's Δt); `n_steps` runs that many steps instead of to a t_end.
     With a gas, `n_steps` and `chunk_steps` count gas steps. dt: a fixed particle Δt (s), or
     None for §7's adaptive rule. materials: the dynamic parameters (default
     `model.materials`; the result's model carries them). After each chunk the `ChunkStats` go
@@ -297,14 +301,18 @@ def run(model: Model, state: State, *, t_end: float | None = None, n_steps: int 
     NonFiniteError, StabilityError, DomainError or GasSolverError naming the step and
     particles.
     """
-    _check_inputs(model, state, t_end, n_steps, dt, chunk_steps, frame_every)
+    plan = planned(model, t_end, n_steps, dt=dt, chunk_steps=chunk_steps,
+                   record_contacts=record_contacts)
+    _check_inputs(model, state, plan, frame_every)
     if materials is not None:  # the run's parameters, for the observers' frames too
         model = dataclasses.replace(model, materials=materials)
     check_inlet_velocity(model.gas, model.materials.inlet_velocity)
     series = Series()
     watchers = [series,
-                *([Frames(recorder, frame_every, record_contacts)] if recorder is not None else []),
-                *([ProgressBar(state.time, t_end, n_steps)] if progress else []), *observers]
+                *([Frames(recorder, frame_every, plan.record_contacts)]
+                  if recorder is not None else []),
+                *([ProgressBar(state.time, plan.t_end, n_steps)] if progress else []),
+                *observers]
     count = dataclasses.replace(counters) if counters is not None else Counters()
 
     def observe(kept: Kept) -> bool:
@@ -313,12 +321,27 @@ def run(model: Model, state: State, *, t_end: float | None = None, n_steps: int 
 
     try:
         model, state = run_members(OneMember(), model, state, model.materials, count, observe,
-                                   t_end=t_end, n_steps=n_steps, dt=dt, chunk_steps=chunk_steps,
-                                   max_retries=max_retries)
+                                   plan=plan, n_steps=n_steps, max_retries=max_retries)
     finally:
         for watch in watchers:
             getattr(watch, "close", lambda: None)()
     return RunResult(model, state, series.arrays(), dataclasses.replace(count))
+
+
+def planned(model: Model, t_end: float | None, n_steps: int | None, **given) -> Plan:
+    """The plan of a run of `model` (`run`, `ensemble.run_ensemble`): the model's, with the
+    arguments `given` (and `t_end`) that are not None in their place; a run of `n_steps` has
+    no t_end. Raises ValueError for both t_end and n_steps, or neither where the plan has no
+    t_end."""
+    if t_end is not None and n_steps is not None:
+        raise ValueError("run: give exactly one of t_end (s) and n_steps")
+    plan = model.plan.given(t_end=t_end, **given)
+    if n_steps is not None:
+        return dataclasses.replace(plan, t_end=None)
+    if plan.t_end is None:
+        raise ValueError("run: give exactly one of t_end (s) and n_steps (the model's plan has "
+                         "no t_end)")
+    return plan
 
 
 class Kept(NamedTuple):
@@ -368,13 +391,15 @@ class OneMember:
 
 
 def run_members(members, model: Model, state: State, materials: Materials, counters: Counters,
-                observe: Callable, *, t_end: float | None, n_steps: int | None, dt: float | None,
-                chunk_steps: int, max_retries: int) -> tuple[Model, State]:
+                observe: Callable, *, plan: Plan, n_steps: int | None,
+                max_retries: int) -> tuple[Model, State]:
     """The driver's loop over the B members of `state` on axis `members` (`OneMember()` for
-    B = 1; `run` and `ensemble.run_ensemble` say the arguments): chunk after chunk until
-    `t_end` or `n_steps`, until `observe(kept)` returns True or no member is left, at a Δt
-    fixed (`dt`) or set before each chunk to the smallest of the members' §7 steps and at
-    most `counters.dt_limit`. Updates `counters`; returns the model and state it ended with."""
+    B = 1; `run` and `ensemble.run_ensemble` say the arguments): chunks of `plan.chunk_steps`
+    until `plan.t_end` or `n_steps`, until `observe(kept)` returns True or no member is left,
+    at a Δt fixed (`plan.dt`) or set before each chunk to the smallest of the members' §7
+    steps and at most `counters.dt_limit`. Updates `counters`; returns the model and state it
+    ended with."""
+    t_end, dt, chunk_steps = plan.t_end, plan.dt, plan.chunk_steps
     if dt is not None:
         state = _with_dt(state, model.particle_dt(dt))
     while True:
@@ -485,9 +510,8 @@ def steps_left(model: Model, state: State, t_end, n_steps, taken: int) -> int:
     return int(math.ceil((t_end - state.time) / float(state.particles.dt) - 1e-9))
 
 
-def _check_inputs(model: Model, state: State, t_end, n_steps, dt, chunk_steps, frame_every):
-    if (t_end is None) == (n_steps is None):
-        raise ValueError("run: give exactly one of t_end (s) and n_steps")
+def _check_inputs(model: Model, state: State, plan: Plan, frame_every: int):
+    dt, chunk_steps = plan.dt, plan.chunk_steps
     if dt is not None and not (dt > 0 and math.isfinite(dt)):
         raise ValueError(f"run: dt = {dt!r} must be a finite time step > 0 s")
     if chunk_steps < 1 or frame_every < 1:
@@ -525,5 +549,5 @@ def make_rollout(model: Model, n_steps: int) -> Callable:
 __all__ = ["Checkpoints", "ChunkStats", "Counters", "DamagedCheckpointWarning", "DomainError",
            "Frames", "GasSolverError", "Interrupted", "Kept", "NonFiniteError", "OneMember",
            "ProgressBar", "RunResult", "Series", "SimulationError", "StabilityError",
-           "StopRequest", "abort_at_once", "chunk_stats", "make_rollout", "run", "run_members",
-           "steps_left"]
+           "StopRequest", "abort_at_once", "chunk_stats", "make_rollout", "planned", "run",
+           "run_members", "steps_left"]

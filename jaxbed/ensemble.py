@@ -30,7 +30,8 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxbed import coupled
-from jaxbed.driver import ChunkStats, Counters, Kept, ProgressBar, chunk_stats, run_members
+from jaxbed.driver import (ChunkStats, Counters, Kept, ProgressBar, chunk_stats, planned,
+                           run_members)
 from jaxbed.engine import MEMBER_AXIS, Engine
 from jaxbed.state import Materials, State, check_inlet_velocity
 from jaxbed.materials import Material
@@ -114,27 +115,30 @@ class EnsembleResult(NamedTuple):
 
 
 def run_ensemble(model: Model, state: State, materials: Materials, *, t_end: float | None = None,
-                 n_steps: int | None = None, dt: float | None = None, chunk_steps: int = 1000,
-                 devices=None, max_retries: int = 20, progress: bool = False,
+                 n_steps: int | None = None, dt: float | None = None,
+                 chunk_steps: int | None = None, devices=None, max_retries: int = 20,
+                 progress: bool = False,
                  observers: Sequence[Sequence[Callable]] | None = None) -> EnsembleResult:
     """Advance B members to `t_end` (s) or by `n_steps` (gas steps with a gas) in compiled
-    chunks of `chunk_steps`. `materials`: batched (`sweep`, or `stack` of Materials); `state`:
-    one State, the start of every member, or a batched one (`stack`). The member axis is
-    sharded over `devices` (default all); when the members still running do not divide evenly
-    over them (from the start, or after a member failed) the batch is padded with copies of
-    one of them, whose results are dropped (`Members`). `dt`: a fixed
-    particle Δt, or None for the smallest of the members' §7 steps, refreshed every chunk.
+    chunks of `chunk_steps`; t_end, dt and chunk_steps default to the model's plan, as in
+    `driver.run` (`driver.planned`). `materials`: batched (`sweep`, or `stack` of Materials);
+    `state`: one State, the start of every member, or a batched one (`stack`). The member
+    axis is sharded over `devices` (default all); when the members still running do not
+    divide evenly over them (from the start, or after a member failed) the batch is padded
+    with copies of one of them, whose results are dropped (`Members`). `dt`: a fixed particle
+    Δt, or None for the smallest of the members' §7 steps, refreshed every chunk.
     `observers`: one sequence per member of `driver.run`'s observers (`observer(model, state,
     stats)`, e.g. `driver.Frames` on a recorder of the member's own, `driver.Checkpoints`),
     called after every kept chunk for the members still running, each with its own materials
     in `model`, its state and its `ChunkStats` (the chunk's wall time is the batch's); one that
     returns True stops the batch, every member, after that chunk (as in `driver.run`); they
     are closed at the end."""
+    plan = planned(model, t_end, n_steps, dt=dt, chunk_steps=chunk_steps)
     size, batched = _members_of(model, state, materials, observers)
     members = Members(size, mesh(devices))
     batched, materials = members.kept(range(size), (batched, materials))
     rows = []
-    bar = ProgressBar(_time_of(batched), t_end, n_steps) if progress else None
+    bar = ProgressBar(_time_of(batched), plan.t_end, n_steps) if progress else None
 
     def observe(kept: Kept) -> bool:
         rows.append(_row(kept, members.slots, size))
@@ -149,8 +153,7 @@ def run_ensemble(model: Model, state: State, materials: Materials, *, t_end: flo
 
     try:
         model, batched = run_members(members, model, batched, materials, Counters(), observe,
-                                     t_end=t_end, n_steps=n_steps, dt=dt,
-                                     chunk_steps=chunk_steps, max_retries=max_retries)
+                                     plan=plan, n_steps=n_steps, max_retries=max_retries)
     finally:
         for watch in (w for own in observers or () for w in own):
             getattr(watch, "close", lambda: None)()

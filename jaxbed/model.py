@@ -1,11 +1,12 @@
 """A model and its state: `model, state = build(scene)` (docs/model.md §1, §7, §9).
 
 `Model` is frozen and static: the particle configuration, the gas configuration (or None), the
-neighbour-list functions whose spec holds the buffer capacities, and the scene's materials as
-the default dynamic parameters; `model.engine` is its compiled functions (cached, shared by
-equal models). `State` is the pytree that evolves. Buffer capacities are derived here only:
-`make_state` sizes them for a new bed, `model_for` reads them off a state's arrays (a restart),
-`Model.reallocate` grows them after an overflow and `Model.compact` fits them to a bed.
+neighbour-list functions whose spec holds the buffer capacities, the scene's materials as
+the default dynamic parameters and its run's `Plan`; `model.engine` is its compiled functions
+(cached, shared by equal models). `State` is the pytree that evolves. Buffer capacities are
+derived here only: `make_state` sizes them for a new bed, `model_for` reads them off a state's
+arrays (a restart), `Model.reallocate` grows them after an overflow and `Model.compact` fits
+them to a bed.
 """
 
 from __future__ import annotations
@@ -34,6 +35,25 @@ from jaxbed.scenes import Scene
 _remap_memories = jax.jit(neighbors.remap_memories, static_argnums=4)
 
 
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """How a model runs (docs/model.md §7, §10): to `t_end` (s; None: the caller says), in
+    chunks of `chunk_steps` steps of the run's unit (gas steps with a gas), at the fixed
+    particle Δt `dt` (s) or, None, §7's rule refreshed every chunk, and with every recorded
+    frame holding its contacts when `record_contacts`. `driver.run` and
+    `ensemble.run_ensemble` take it from the model as the defaults of their arguments; `build`
+    plans a scene's run, a model of arrays (`make_state`) has these defaults."""
+
+    t_end: float | None = None
+    chunk_steps: int = 1000
+    dt: float | None = None
+    record_contacts: bool = False
+
+    def given(self, **values) -> Plan:
+        """This plan with the `values` that are not None in their place."""
+        return dataclasses.replace(self, **{k: v for k, v in values.items() if v is not None})
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Model:
     """The static half of a simulation (see the module docstring)."""
@@ -42,6 +62,7 @@ class Model:
     fns: neighbors.NeighborFns  # fns.spec.capacities: the list buffers
     gas: GasConfig | None = None
     materials: Materials = Materials(Material())
+    plan: Plan = Plan()
 
     def __post_init__(self):
         if self.gas is not None:
