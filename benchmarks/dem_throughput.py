@@ -85,7 +85,7 @@ from jaxbed.config import candidate_skin
 from jaxbed.driver import run
 from jaxbed.engine import jit
 from jaxbed.state import Materials, State
-from jaxbed.model import load_state, make_state, model_for, save_state
+from jaxbed.model import load_state, make_state, save_state
 from jaxbed.contact import ContactModel, make_contact_force
 
 SIZES = (4400, 34952, 139808)
@@ -186,14 +186,21 @@ def load_or_build_bed(n: int, material: materials.Material, skin: float = SKIN,
     return config, compact(config, state.particles, material), info
 
 
+def model_of(config, state, material):
+    """The model of the particle state `state` in the buffers it has (`make_state`)."""
+    b = state.bodies
+    return make_state(config, material, b.position, b.radius,
+                      capacities=neighbors.capacities_of(state.neighbors))[0]
+
+
 def compact(config, state, material):
     """The particle state `state` with buffers fitted to its occupancy (`Model.compact`)."""
-    return model_for(config, state, material).compact(State(state))[1].particles
+    return model_of(config, state, material).compact(State(state))[1].particles
 
 
 def bed_description(config, state, material) -> dict:
     """Height, bulk packing fraction, contacts, list partners, kinetic energy of a bed."""
-    eng = model_for(config, state, material).engine
+    eng = model_of(config, state, material).engine
     m = jax.device_get(eng.measure(state, Materials(material)))
     b = state.bodies
     n = int(b.radius.shape[0])
@@ -226,7 +233,7 @@ def _peak_rss_mb() -> float:
 
 def time_jaxbed(config, state, material, steps: int, repeats: int) -> dict:
     """Best of `repeats` chunks of `steps` steps from `state`, after a compiling chunk."""
-    eng, m = model_for(config, state, material).engine, Materials(material)
+    eng, m = model_of(config, state, material).engine, Materials(material)
     state = eng.prime(state._replace(dt=jnp.asarray(DT)), m)
     tic = time.perf_counter()
     jax.block_until_ready(eng.chunk(State(state), m, min(steps, WARM_STEPS)))
@@ -314,7 +321,7 @@ def time_switches(full_config, state, material, steps: int, repeats: int, lammps
 
 def breakdown(config, state, material, repeats: int = 10) -> list[dict]:
     """ns per particle of separately compiled parts of the jaxbed step on this bed."""
-    eng = model_for(config, state, material).engine
+    eng = model_of(config, state, material).engine
     state = eng.prime(state._replace(dt=jnp.asarray(DT)), Materials(material))
     b, nb = state.bodies, state.neighbors
     n = int(b.radius.shape[0])
@@ -376,7 +383,7 @@ def trace_chunk(config, state, material, steps: int, top: int = 15) -> list[dict
     """Where a chunk's time goes: the XLA:CPU operations of one traced chunk of `steps` steps
     (jax.profiler, Perfetto trace), by total time; µs per step and share of all operation time
     (operations on XLA's threads overlap, so the total exceeds the wall time when both run)."""
-    eng, m = model_for(config, state, material).engine, Materials(material)
+    eng, m = model_of(config, state, material).engine, Materials(material)
     state = State(eng.prime(state._replace(dt=jnp.asarray(DT)), m))
     jax.block_until_ready(eng.chunk(state, m, min(steps, WARM_STEPS)))
     with tempfile.TemporaryDirectory(prefix="dem_throughput_trace_") as folder:

@@ -36,7 +36,7 @@ from benchmarks.common import format_table, write_results
 from jaxbed import coupled, dem, engine, materials
 from jaxbed.driver import run
 from jaxbed.state import Materials
-from jaxbed.model import State, build, load_state, model_for
+from jaxbed.model import Saved, State, build, load_state
 from jaxbed.scenes import load_scene, with_settings
 
 COLUMNS = [("bed", "bed", "s"), ("n", "N", "d"), ("pair_slots", "slots", "d"),
@@ -92,7 +92,7 @@ def compare(label: str, model, state: State, chunk_length: int, repeats: int) ->
 
 def blown_demo(warm: float):
     model, state = build(load_scene("demo"))
-    result = run(model, state, t_end=warm, progress=False)
+    result = run(model, state, t_end=warm, chunk_steps=1000, progress=False)
     return result.model, result.state
 
 
@@ -101,7 +101,7 @@ def packed_bed():
 
     material = materials.Material()
     config, particles, _ = dem_throughput.load_or_build_bed(4400, material)
-    model = model_for(config, particles, material)
+    model = dem_throughput.model_of(config, particles, material)
     particles = model.engine.prime(particles._replace(dt=jnp.asarray(dem_throughput.DT)),
                                    Materials(material))
     return model, State(particles, None)
@@ -113,7 +113,7 @@ def reduced_bed(initial: str, modulus: float, adhesion: str, fitted: bool):
     scene = with_settings(load_scene("bubbling"), {"material.youngs_modulus": modulus,
                                                    "contact.adhesion": adhesion})
     state = load_state(initial)
-    model = model_for(scene.dem, state.particles, scene.material, scene.gas)
+    model, state = build(scene, resume=Saved(state))
     if fitted:
         model, state = model.compact(state)
     return model, state

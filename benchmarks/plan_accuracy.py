@@ -23,7 +23,6 @@ from jaxbed import cost
 from jaxbed.driver import run
 from jaxbed.model import build
 from jaxbed.scenes import load_scene
-from jaxbed.simulate import run_plan
 
 T_END = {"demo": None, "jet_small": 0.02, "settle": 0.005, "bubbling": 0.006}  # s; None: own
 COLUMNS = [("scene", "scene", "s"), ("t_end", "t_end s", "g"), ("planned_s", "planned s", ".3g"),
@@ -41,10 +40,8 @@ def measure(name: str, t_end: float | None) -> dict:
     t_end = scene.run.t_end
     plan = cost.estimate(scene)
     tic = time.perf_counter()
-    model, state = build(scene)
-    chunk_steps = run_plan(scene, model, state, t_end)["chunk_steps"]
-    result = run(model, state, t_end=t_end, dt=scene.run.dt, chunk_steps=chunk_steps,
-                 progress=False)
+    model, state = build(scene)  # and the plan of its run, as `jaxbed run` runs it
+    result = run(model, state, progress=False)
     total = time.perf_counter() - tic
     walls, times = result.series["wall_seconds"], result.series["time"]
     # the chunks after the first, scaled to the whole run: the pace without compilation

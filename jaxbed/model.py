@@ -3,23 +3,29 @@
 `Model` is frozen and static: the particle configuration, the gas configuration (or None), the
 neighbour-list functions whose spec holds the buffer capacities, the scene's materials as
 the default dynamic parameters and its run's `Plan`; `model.engine` is its compiled functions
-(cached, shared by equal models). `State` is the pytree that evolves. Buffer capacities are
-derived here only: `make_state` sizes them for a new bed, `model_for` reads them off a state's
-arrays (a restart), `Model.reallocate` grows them after an overflow and `Model.compact` fits
-them to a bed.
+(cached, shared by equal models). `State` is the pytree that evolves.
+
+A scene's model comes from `build` only: a new bed, a bed branched from a checkpoint
+(`initial`), or a run resumed (`build(scene, resume=...)`, from a checkpoint's `Saved` state
+or a compact restart). `make_state` makes the model of a bed given as arrays, for a Python
+user without a scene. Buffer capacities are derived here only: a new bed's are sized for it,
+a saved state's read off its arrays, `Model.reallocate` grows them after an overflow and
+`Model.compact` fits them to a bed.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from pathlib import Path
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxbed import coupled, dem, engine, io, materials, neighbors, particles, space
+from jaxbed import coupled, dem, engine, io, materials, neighbors, particles, restart, space
 from jaxbed.config import DEMConfig, GasConfig
 from jaxbed.contact.law import ContactHistory
 from jaxbed.dem import ParticleState
@@ -52,6 +58,22 @@ class Plan:
     def given(self, **values) -> Plan:
         """This plan with the `values` that are not None in their place."""
         return dataclasses.replace(self, **{k: v for k, v in values.items() if v is not None})
+
+    def as_meta(self, scene: Scene) -> dict:
+        """The plan as a run of `scene` keeps it in its checkpoints and restarts (JSON): the
+        scene (`scenes.same_setup` resumes only the same set-up), t_end and chunk_steps; Δt
+        and record_contacts are the scene's `run.dt` and `run.record_contacts`."""
+        return {"scene": json.loads(json.dumps(scene.as_dict())), "t_end": self.t_end,
+                "chunk_steps": self.chunk_steps}
+
+
+class Saved(NamedTuple):
+    """A state that a run saved and the plan it ran with, as its checkpoint holds them
+    (`Plan.as_meta`; `driver.Checkpoints.latest`); `plan` None or {} for a state saved without
+    one (`save_state`): it goes on with the plan of a new run of its scene."""
+
+    state: State
+    plan: dict | None = None
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -129,15 +151,6 @@ class Model:
                          cell_list_builds=p.neighbors.cell_list_builds)
         p = p._replace(neighbors=nb, pair_history=pair_history, wall_history=wall_history)
         return dataclasses.replace(self, fns=fns), state._replace(particles=p)
-
-
-def model_for(config: DEMConfig, state: ParticleState, material: Material,
-              gas: GasConfig | None = None, wall_material: Material | None = None) -> Model:
-    """The model whose buffers are those of `state`'s arrays (e.g. a state from a checkpoint)."""
-    spec = neighbors.spec_of(dem.neighbor_spec(config, state.bodies.radius, material),
-                             state.neighbors)
-    fns = neighbors.neighbor_functions(spec, state.bodies.position)
-    return Model(config, fns, gas, Materials(material, wall_material))
 
 
 def make_state(config: DEMConfig, material: Material, position, radius, velocity=None,
@@ -258,12 +271,46 @@ def _check_overlaps(eng: engine.Engine, state: ParticleState, m: Materials):
 
 # --- scenes --------------------------------------------------------------------------------------
 
-def build(scene: Scene) -> tuple[Model, State]:
-    """The model of `scene` and its initial state: diameters from the scene's truncated
-    Gaussian, loosely packed from the floor (`particles.initial_packing`), at rest; or, with
-    `scene.initial`, the bed of that checkpoint (`_branch`)."""
-    if scene.initial is not None:
-        return _branch(scene, load_state(scene.initial).particles)
+def build(scene: Scene, t_end: float | None = None,
+          resume: Saved | restart.Restart | None = None) -> tuple[Model, State]:
+    """The model of `scene`, with the plan of its run (`Plan`: to `t_end`, default the scene's
+    run.t_end, in chunks of about a frame interval, at its run.dt, recording contacts as its
+    run says), and its state: a new bed (`_new_bed`), or the bed of the checkpoint
+    `scene.initial` branched into it (`_branch`). `resume`, a run of `scene` saved — a
+    checkpoint's `Saved` state and plan, or a compact restart (`jaxbed.restart.read`) —
+    continues that run bit for bit: its buffers, state and plan as saved, its t_end replaced
+    by `t_end` where given (the run extended, or ended sooner; a t_end the run has passed is
+    refused). `scenes.same_setup` tells whether a saved run is one of `scene`."""
+    if resume is None:
+        model, state = _branch(scene, load_state(scene.initial).particles) if (
+            scene.initial is not None) else _new_bed(scene)
+        saved = {}
+    elif isinstance(resume, restart.Restart):
+        model, state = restart.restore(resume, scene)
+        saved = resume.meta.get("plan") or {}
+    else:
+        model, state = _saved_model(scene, resume.state.particles), resume.state
+        saved = resume.plan or {}
+    plan = _new_plan(scene, model, state).given(t_end=saved.get("t_end"),
+                                                chunk_steps=saved.get("chunk_steps"))
+    if t_end is not None and t_end != plan.t_end and t_end <= state.time:
+        raise ValueError(f"{scene.name}: t_end = {t_end:g} s, but the run to resume is at "
+                         f"t = {state.time:.6g} s already")
+    return dataclasses.replace(model, plan=plan.given(t_end=t_end)), state
+
+
+def _new_plan(scene: Scene, model: Model, state: State) -> Plan:
+    """The plan of a run of `scene` from `state`: to the scene's t_end, in chunks of a frame
+    interval's steps (of the gas, or at the state's particle Δt)."""
+    interval = model.gas.dt if model.gas is not None else float(state.particles.dt)
+    return Plan(t_end=scene.run.t_end,
+                chunk_steps=max(1, math.ceil(scene.run.frame_interval / interval - 1e-9)),
+                dt=scene.run.dt, record_contacts=scene.run.record_contacts)
+
+
+def _new_bed(scene: Scene) -> tuple[Model, State]:
+    """A bed of `scene`'s particles: diameters from its truncated Gaussian, loosely packed
+    from the floor (`particles.initial_packing`), at rest."""
     p = scene.particles
     size_key, pack_key = jax.random.split(jax.random.PRNGKey(scene.run.seed))
     diameter = particles.truncated_gaussian_diameters(
@@ -272,6 +319,14 @@ def build(scene: Scene) -> tuple[Model, State]:
     position = particles.initial_packing(pack_key, radius, scene.dem.box, scene.dem.periodic[0])
     return make_state(scene.dem, scene.material, position, radius, dt=scene.run.dt,
                       gas=scene.gas, wall_material=scene.wall_material)
+
+
+def _saved_model(scene: Scene, state: ParticleState) -> Model:
+    """The model of `scene` whose buffers are those of `state`'s arrays (a checkpoint's)."""
+    spec = neighbors.spec_of(dem.neighbor_spec(scene.dem, state.bodies.radius, scene.material),
+                             state.neighbors)
+    fns = neighbors.neighbor_functions(spec, state.bodies.position)
+    return Model(scene.dem, fns, scene.gas, Materials(scene.material, scene.wall_material))
 
 
 def _branch(scene: Scene, saved: ParticleState) -> tuple[Model, State]:

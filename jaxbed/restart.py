@@ -160,7 +160,8 @@ def read(path) -> Restart:
 def restore(restart: Restart, scene):
     """(Model, State) of `restart` in `scene` (its set-up: the restart holds no configuration):
     the lists as saved (`neighbors.restored_lists`), the contact memory put back into their
-    slots, forces, clock and gas as saved."""
+    slots, forces, clock and gas as saved. `model.build(scene, resume=restart)` reads a
+    restart through this, and plans the run it continues."""
     import jax.numpy as jnp
 
     from jaxbed import neighbors, space

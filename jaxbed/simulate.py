@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -15,7 +14,7 @@ import numpy as np
 
 from jaxbed import fields, io, restart
 from jaxbed.driver import Checkpoints, Counters, Interrupted, StopRequest, run
-from jaxbed.model import Model, build, model_for, save_state
+from jaxbed.model import Model, Plan, Saved, build, save_state
 from jaxbed.scenes import Scene, same_setup
 
 
@@ -68,16 +67,16 @@ def settled_bed(scene: Scene, path, kinetic_energy_per_particle: float, progress
         return path
     plan, name = _plain(scene.as_dict()), f"{path.stem}-settling"
     latest = _latest_checkpoint(scene, path.parent, name)
-    if latest is None:
-        (model, state), counters = build(scene), None
-    else:
-        model, state, counters, _, _ = latest
+    model, state = build(scene, resume=None if latest is None else Saved(latest[0]))
+    counters = None if latest is None else latest[1]
+    # a settling's own plan, whatever the scene's run: §7's Δt, chunks of 1000 steps
+    model = dataclasses.replace(model, plan=Plan(t_end=max(scene.run.t_end, state.time)))
     checkpoints = Checkpoints(path.parent, name, every_seconds=checkpoint_seconds,
                               meta={"scene": plan})
     with StopRequest() as stop:
         at_rest = _at_rest(model, state, kinetic_energy_per_particle)
-        result = run(model, state, t_end=max(scene.run.t_end, state.time), progress=progress,
-                     counters=counters, observers=(at_rest, checkpoints, stop))
+        result = run(model, state, progress=progress, counters=counters,
+                     observers=(at_rest, checkpoints, stop))
         _stopped(stop, checkpoints, result, f"the settling of {path.name}")
     model, state = result.model.compact(result.state)
     saved = save_state(path, model, state, {"scene": plan, "time": state.time})  # atomic
@@ -108,15 +107,14 @@ def run_scene(scene: Scene, out_dir, t_end: float | None = None, progress: bool 
     out_dir = Path(out_dir)
     if resume and overwrite:
         raise ValueError("run_scene: resume or overwrite, not both")
-    model, state, counters, plan, recorder = _start(scene, out_dir, t_end, progress, resume,
-                                                    overwrite, restarts)
+    model, state, counters, recorder = _start(scene, out_dir, t_end, progress, resume,
+                                              overwrite, restarts)
     checkpoints = Checkpoints(out_dir, scene.name, every_chunks=checkpoint_chunks,
-                              every_seconds=checkpoint_seconds, recorder=recorder, meta=plan)
+                              every_seconds=checkpoint_seconds, recorder=recorder,
+                              meta=model.plan.as_meta(scene))
     with StopRequest() as stop, recorder:
-        result = run(model, state, t_end=plan["t_end"], dt=scene.run.dt,
-                     chunk_steps=plan["chunk_steps"], recorder=recorder,
-                     record_contacts=scene.run.record_contacts, progress=progress,
-                     counters=counters, observers=(checkpoints, *observers, stop))
+        result = run(model, state, recorder=recorder, progress=progress, counters=counters,
+                     observers=(checkpoints, *observers, stop))
         _stopped(stop, checkpoints, result, f"run {scene.name!r}")
         checkpoints.save(result.model, result.state, result.counters)  # to extend it later
     final = save_state(out_dir / f"{scene.name}_final.h5", result.model, result.state,
@@ -126,19 +124,20 @@ def run_scene(scene: Scene, out_dir, t_end: float | None = None, progress: bool 
 
 def _start(scene: Scene, out_dir: Path, t_end, progress: bool, resume: bool, overwrite: bool,
            restarts):
-    """Where `run_scene` starts: (model, state, counters, plan, recorder) of a compact restart
-    later than the newest checkpoint, of that checkpoint, or of a new run; `t_end` other than
-    the plan's extends the run or ends it sooner."""
+    """Where `run_scene` starts: (model, state, counters, recorder) of a compact restart later
+    than the newest checkpoint, of that checkpoint, or of a new run (`build`); `t_end` other
+    than the plan's extends the run or ends it sooner."""
     h5_path = scene.record_path(out_dir)
     latest = _latest_checkpoint(scene, out_dir, scene.name) if resume else None
     packed = _restart_after(scene, restarts, latest) if resume else None
     if packed is not None:
         recorder = new_record(scene, out_dir)
-        model, state, counters, plan = _from_restart(scene, packed, out_dir)
+        model, state, counters = _from_restart(scene, packed, out_dir, t_end)
         _say(progress, f"{scene.name}: resumed at t = {state.time:.6g} s from the restart "
                        f"{restart.path_of(restarts, scene.name)}")
     elif latest is not None:
-        model, state, counters, record, plan = latest
+        state, counters, record, plan = latest
+        model, state = build(scene, t_end, resume=Saved(state, plan))
         try:
             recorder = io.Recorder(h5_path, scene.name, resume=record)
         except OSError as err:  # truncated or overwritten
@@ -153,15 +152,9 @@ def _start(scene: Scene, out_dir: Path, t_end, progress: bool, resume: bool, ove
                            "starting the run from its beginning")
         elif h5_path.exists() and not overwrite:
             raise FileExistsError(f"{h5_path} exists: resume it or overwrite it")
-        model, state = build(scene)
-        counters, plan = None, run_plan(scene, model, state, t_end)
+        (model, state), counters = build(scene, t_end), None
         recorder = new_record(scene, out_dir)
-    if t_end is not None and t_end != plan["t_end"]:  # a resumed run extended or cut short
-        if t_end <= state.time:
-            raise ValueError(f"{scene.name}: t_end = {t_end:g} s, but the run to resume is at "
-                             f"t = {state.time:.6g} s already")
-        plan = {**plan, "t_end": t_end}
-    return model, state, counters, plan, recorder
+    return model, state, counters, recorder
 
 
 def _say(progress: bool, line: str) -> None:
@@ -181,14 +174,6 @@ def new_record(scene: Scene, out_dir: Path) -> io.Recorder:
                        overwrite=True)
 
 
-def run_plan(scene: Scene, model: Model, state, t_end: float | None) -> dict:
-    """The run's scene, end and chunk length (steps of a frame interval), kept in its
-    checkpoints so a resumed run is the same run and chunks as the first did."""
-    interval = model.gas.dt if model.gas is not None else float(state.particles.dt)
-    return {"scene": _plain(scene.as_dict()), "t_end": t_end or scene.run.t_end,
-            "chunk_steps": max(1, math.ceil(scene.run.frame_interval / interval - 1e-9))}
-
-
 def _restart_after(scene: Scene, folder, latest) -> restart.Restart | None:
     """The restart of `scene`'s run in `folder`, if it is later than the checkpoint `latest`
     (`_latest_checkpoint`, or None)."""
@@ -200,19 +185,18 @@ def _restart_after(scene: Scene, folder, latest) -> restart.Restart | None:
     return packed
 
 
-def _from_restart(scene: Scene, packed: restart.Restart, out_dir: Path):
-    """The model, state, counters and plan of `packed`, a restart of `scene`'s run (its bed
-    may have come from another folder: `initial` is not compared), and its earlier fields
-    written beside the record."""
-    plan = packed.meta["plan"]
-    if not same_setup(plan["scene"], scene, bed=False):
+def _from_restart(scene: Scene, packed: restart.Restart, out_dir: Path, t_end):
+    """The model (to `t_end` where given), state and counters of `packed`, a restart of
+    `scene`'s run (its bed may have come from another folder: `initial` is not compared), and
+    its earlier fields written beside the record."""
+    if not same_setup(packed.meta["plan"]["scene"], scene, bed=False):
         raise ValueError(f"the restart of {scene.name!r} is of another set-up than scene "
                          f"{scene.name!r} (other values, or other --set): resume with the same, "
                          "or remove it")
-    model, state = restart.restore(packed, scene)
+    model, state = build(scene, t_end, resume=packed)
     if packed.fields:
         np.savez_compressed(fields.earlier_path(scene.record_path(out_dir)), **packed.fields)
-    return model, state, Counters(**packed.meta["counters"]), plan
+    return model, state, Counters(**packed.meta["counters"])
 
 
 def write_restart(out_dir, name: str, folder) -> Path | None:
@@ -244,18 +228,16 @@ def _plain(data: dict) -> dict:
 
 
 def _latest_checkpoint(scene: Scene, folder: Path, name: str):
-    """The model, state, counters, record length and plan of run `name`'s newest checkpoint in
-    `folder`, or None without one; a checkpoint of another set-up than `scene` is refused."""
+    """The state, counters, record length and plan of run `name`'s newest checkpoint in
+    `folder` (`Checkpoints.latest`), or None without one; a checkpoint of another set-up than
+    `scene` is refused."""
     latest = Checkpoints.latest(folder, name)
     if latest is None:
         return None
-    state, counters, record, plan = latest
-    if not same_setup(plan.get("scene") or {}, scene):
+    if not same_setup(latest[3].get("scene") or {}, scene):
         raise ValueError(f"{folder}: the checkpoint of {name!r} is of another set-up than scene "
                          f"{scene.name!r} (other values, or other --set): resume with the same, "
                          "or remove it")
-    model = model_for(scene.dem, state.particles, scene.material, scene.gas,
-                      scene.wall_material)
-    return model, state, counters, record, plan
+    return latest
 
 

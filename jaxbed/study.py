@@ -226,14 +226,14 @@ def _unpack_settled(study: Study, packed: Path, path: Path) -> None:
     a settling packed before its end, its checkpoint, where it is later than the folder's."""
     from jaxbed import restart
     from jaxbed.driver import Checkpoints, Counters
-    from jaxbed.model import save_state
+    from jaxbed.model import build, save_state
 
     if path.exists():
         return
     source = restart.path_of(packed, path.stem)
     if source.exists():
         bed = restart.read(source)
-        model, state = restart.restore(bed, study.settling_scene())
+        model, state = build(study.settling_scene(), resume=bed)
         save_state(path, model, state, bed.meta)
         return
     source, name = restart.path_of(packed, _settling_name()), _settling_name()
@@ -243,7 +243,7 @@ def _unpack_settled(study: Study, packed: Path, path: Path) -> None:
     here = Checkpoints.latest(path.parent, name)
     if here is not None and here[0].time >= float(bed.meta["time"]):
         return
-    model, state = restart.restore(bed, study.settling_scene())
+    model, state = build(study.settling_scene(), resume=bed)
     Checkpoints(path.parent, name, meta=bed.meta["plan"]).save(
         model, state, Counters(**bed.meta["counters"]))
 
@@ -293,30 +293,28 @@ def _run_batch(group: list[Member], out_dir: Path, progress: bool) -> None:
 
     from jaxbed import driver, ensemble
     from jaxbed.model import build, save_state
-    from jaxbed.simulate import new_record, run_plan
+    from jaxbed.simulate import new_record
 
     built = [build(m.scene) for m in group]
     # One set of buffers, the largest of each kind (each member's hold its bed and a packed
     # bed): a growth would rerun the chunk of every member and recompile the batched program.
+    # The batch runs on the first member's plan; each member's own is in its checkpoints.
     model, states = built[0][0].fitted([state for _, state in built],
                                        [model.capacities for model, _ in built])
     materials = [own.materials for own, _ in built]  # each member's own
-    plans = [run_plan(m.scene, model, state, None) for m, state in zip(group, states)]
-    scene = group[0].scene
     with contextlib.ExitStack() as stack:
         stop = stack.enter_context(driver.StopRequest())
         observers = []
-        for member, plan in zip(group, plans):
+        for member, (own, _) in zip(group, built):
             folder = out_dir / member.name
             recorder = stack.enter_context(new_record(member.scene, folder))
             observers.append([
-                driver.Frames(recorder, 1, scene.run.record_contacts),
+                driver.Frames(recorder, 1, own.plan.record_contacts),
                 driver.Checkpoints(folder, member.name, every_chunks=1, every_seconds=None,
-                                   recorder=recorder, meta=plan), stop])
-        result = ensemble.run_ensemble(
-            model, ensemble.stack(states), ensemble.stack(materials), t_end=plans[0]["t_end"],
-            dt=scene.run.dt, chunk_steps=plans[0]["chunk_steps"], progress=progress,
-            observers=observers)
+                                   recorder=recorder, meta=own.plan.as_meta(member.scene)),
+                stop])
+        result = ensemble.run_ensemble(model, ensemble.stack(states), ensemble.stack(materials),
+                                       progress=progress, observers=observers)
     if stop.signal is not None:  # each member checkpointed after the chunk it stopped at
         raise driver.Interrupted(f"study members {[m.name for m in group]} stopped at t = "
                                  f"{float(result.state.particles.time[0]):.6g} s, checkpointed")

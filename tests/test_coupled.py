@@ -15,12 +15,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxbed import coupled, io, simulate
+from jaxbed import coupled, io, neighbors, simulate
 from jaxbed.driver import run
 from jaxbed.state import Materials, check_inlet_velocity
 from jaxbed.guard import GasSolverError
 from jaxbed.config import DEMConfig
-from jaxbed.model import build, load_state, make_state, model_for
+from jaxbed.model import build, load_state, make_state
 from jaxbed.gas import GasConfig, Inlet
 from jaxbed.materials import GRAVITY, Material
 from jaxbed.scenes import scene_from_dict
@@ -120,7 +120,10 @@ def _restarted(bed, gas=None):
     """(model, state) of the bed's final checkpoint, its gas config `gas` (default the scene's)."""
     gas = gas or SCENE.gas
     state = load_state(bed["checkpoint"])
-    return model_for(SCENE.dem, state.particles, SCENE.material, gas), state
+    p = state.particles  # the buffers of its arrays
+    model, _ = make_state(SCENE.dem, SCENE.material, p.bodies.position, p.bodies.radius,
+                          gas=gas, capacities=neighbors.capacities_of(p.neighbors))
+    return model, state
 
 
 def test_a_coupled_run_restarts_bit_identically(bed):

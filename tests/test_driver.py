@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import jaxbed  # noqa: F401  (float64)
-from jaxbed import dem, materials, particles, simulate
+from jaxbed import dem, materials, neighbors, particles, simulate
 from jaxbed.driver import make_rollout, run
 from jaxbed.model import make_state
 
@@ -75,8 +75,7 @@ def test_history_survives_rebuilding_every_step(pile):
 
 
 def test_restart_from_numpy_arrays_or_a_checkpoint_is_bit_identical(pile, tmp_path):
-    from jaxbed.model import (load_state, model_for, save_state, state_from_arrays,
-                              state_to_arrays)
+    from jaxbed.model import load_state, save_state, state_from_arrays, state_to_arrays
 
     model, _ = pile
     whole = run(*pile, n_steps=600, chunk_steps=300, progress=False).state
@@ -86,7 +85,9 @@ def test_restart_from_numpy_arrays_or_a_checkpoint_is_bit_identical(pile, tmp_pa
     save_state(tmp_path / "half.h5", half.model, half.state)
     restored = half.state._replace(particles=state_from_arrays(arrays))
     for start in (restored, load_state(tmp_path / "half.h5")):
-        resumed = model_for(BED, start.particles, MATERIAL)  # buffers read off the arrays
+        bodies, lists = start.particles.bodies, start.particles.neighbors
+        resumed, _ = make_state(BED, MATERIAL, bodies.position, bodies.radius,
+                                capacities=neighbors.capacities_of(lists))  # read off the arrays
         assert resumed.capacities == half.model.capacities
         rest = run(resumed, start, n_steps=300, chunk_steps=300, progress=False).state
         for a, b in zip(jax.tree_util.tree_leaves(whole), jax.tree_util.tree_leaves(rest)):

@@ -10,7 +10,7 @@ import pytest
 import jaxbed  # noqa: F401  (float64)
 from jaxbed import io, materials, neighbors
 from jaxbed.driver import run
-from jaxbed.model import build, load_state, make_state, model_for, save_state
+from jaxbed.model import Saved, build, load_state, make_state, save_state
 from jaxbed.scenes import scene_from_dict
 
 
@@ -39,7 +39,7 @@ def settled(tmp_path_factory):
 def test_a_checkpoint_holds_the_whole_state(settled):
     scene, checkpoint = settled
     state = load_state(checkpoint)
-    model = model_for(scene.dem, state.particles, scene.material)
+    model, _ = build(scene, resume=Saved(state))
     again = save_state(checkpoint.with_name("again.h5"), model, state)
     for a, b in zip(jax.tree_util.tree_leaves(state), jax.tree_util.tree_leaves(load_state(again))):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
@@ -97,7 +97,7 @@ def test_a_branch_takes_the_new_material(settled):
     primed = model.engine.prime(p, model.materials)
     np.testing.assert_array_equal(np.asarray(primed.bodies.force), np.asarray(p.bodies.force))
     assert _springs(p).keys() == _springs(saved).keys()
-    old_model = model_for(branch.dem, saved, settled[0].material)
+    old_model, _ = build(settled[0], resume=Saved(load_state(settled[1])))
     old = old_model.engine.prime(saved, old_model.materials)
     assert not np.allclose(np.asarray(old.bodies.force), np.asarray(p.bodies.force))
 
