@@ -215,7 +215,7 @@ def summary(scene, t_end: float | None = None) -> str:
     from jaxbed.config import candidate_skin
 
     t_end = scene.run.t_end if t_end is None else t_end
-    plan = cost.estimate(scene, t_end)
+    estimate = cost.estimate(scene, t_end)
     box = " × ".join(f"{x * 1e3:.3g}" for x in scene.dem.box)
     gas = "no gas" if scene.gas is None else (
         f"gas {' × '.join(map(str, scene.gas.shape))} cells of "
@@ -229,10 +229,10 @@ def summary(scene, t_end: float | None = None) -> str:
                           f"g = {scene.dem.gravity:g} m/s²",
                           f"skins {scene.dem.skin * 1e6:.3g} / "
                           f"{candidate_skin(scene.dem.skin, scene.dem.list_skin) * 1e6:.3g} µm"])
-    return (f"{plan.particles} particles"
+    return (f"{estimate.particles} particles"
             f"{' of ' + scene.initial if scene.initial else ''}, box {box} mm, {gas}; "
-            f"{switches}; t_end = {t_end:g} s at Δt ≈ {plan.dt:.3g} s (≈ {plan.steps:.3g} "
-            f"steps), about {cost.duration(plan.seconds)} here")
+            f"{switches}; t_end = {t_end:g} s at Δt ≈ {estimate.dt:.3g} s (≈ "
+            f"{estimate.steps:.3g} steps), about {cost.duration(estimate.seconds)} here")
 
 
 def _run(args) -> int:

@@ -4,7 +4,7 @@ The wall time is a linear model of the project's reference machine (a 2-core CPU
 the full model): the compilation, then a fixed cost per step, one per particle-step and one
 per gas cell and gas step. The particle-step cost is that of a packed bed, the dearest case:
 a fluidized bed, with fewer contacts, runs faster than planned. `benchmarks/plan_accuracy.py`
-measures the plan against real runs of the built-in scenes.
+measures the estimate against real runs of the built-in scenes.
 """
 
 from __future__ import annotations
@@ -26,8 +26,8 @@ NS_PER_GAS_CELL_STEP = 3000.0
 
 @dataclasses.dataclass(frozen=True)
 class Estimate:
-    """The plan of a run: Δt (s), particle steps, wall time on the reference machine (s), and
-    the particles it moves."""
+    """What a run will cost: its Δt (s), particle steps, wall time on the reference machine (s),
+    and the particles it moves."""
 
     dt: float
     steps: float
