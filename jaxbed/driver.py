@@ -291,15 +291,15 @@ def run(model: Model, state: State, *, t_end: float | None = None, n_steps: int 
     t_end, dt, chunk_steps and record_contacts default to the model's plan (`model.Plan`:
     `build` plans a scene's run, so `run(*build(scene))` runs it; a model of arrays runs in
     chunks of 1000 steps at §7's Δt); `n_steps` runs that many steps instead of to a t_end.
-    With a gas, `n_steps` and `chunk_steps` count gas steps. dt: a fixed particle Δt (s), or
-    None for §7's adaptive rule. materials: the dynamic parameters (default
-    `model.materials`; the result's model carries them). After each chunk the `ChunkStats` go
-    to the series, to `recorder` (the series, and a frame every `frame_every` chunks, with its
-    contacts if `record_contacts`), to the progress bar and to each of `observers`
-    (`observer(model, state, stats)`; True stops the run; `Checkpoints` is one). `counters`:
-    those of a checkpoint, to continue its run (`n_steps` counts from the run's start). Raises
-    NonFiniteError, StabilityError, DomainError or GasSolverError naming the step and
-    particles.
+    With a gas, `n_steps` and `chunk_steps` count gas steps. dt: a fixed particle Δt (s); None
+    takes the plan's, §7's adaptive rule unless the plan fixes one. materials: the dynamic
+    parameters (default `model.materials`; the result's model carries them). After each chunk
+    the `ChunkStats` go to the series, to `recorder` (the series, and a frame every
+    `frame_every` chunks, with its contacts if `record_contacts`), to the progress bar and to
+    each of `observers` (`observer(model, state, stats)`; True stops the run; `Checkpoints` is
+    one). `counters`: those of a checkpoint, to continue its run (`n_steps` counts from the
+    run's start). Raises NonFiniteError, StabilityError, DomainError or GasSolverError naming
+    the step and particles.
     """
     plan = planned(model, t_end, n_steps, dt=dt, chunk_steps=chunk_steps,
                    record_contacts=record_contacts)

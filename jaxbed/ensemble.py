@@ -126,7 +126,8 @@ def run_ensemble(model: Model, state: State, materials: Materials, *, t_end: flo
     axis is sharded over `devices` (default all); when the members still running do not
     divide evenly over them (from the start, or after a member failed) the batch is padded
     with copies of one of them, whose results are dropped (`Members`). `dt`: a fixed particle
-    Δt, or None for the smallest of the members' §7 steps, refreshed every chunk.
+    Δt; None takes the plan's: the smallest of the members' §7 steps, refreshed every chunk,
+    unless the plan fixes one.
     `observers`: one sequence per member of `driver.run`'s observers (`observer(model, state,
     stats)`, e.g. `driver.Frames` on a recorder of the member's own, `driver.Checkpoints`),
     called after every kept chunk for the members still running, each with its own materials
