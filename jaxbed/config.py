@@ -29,6 +29,7 @@ RANDOM_START_FILL = 0.5
 DEFAULT_SKIN = 2e-6  # m, of the pair and wall slots (`jaxbed.neighbors`); scenes scale it
 DEFAULT_LIST_SKIN = 10e-6  # m, of the cell-list candidates (at least the slots' skin)
 PRECISIONS = ("float64", "mixed")
+STICK_SLIP = ("step", "located")  # `ContactModel.stick_slip`
 DEFAULT_STEPS_PER_PERIOD = 50  # N_c of the bed (§7, the paper); two-body studies use more
 
 
@@ -63,6 +64,9 @@ class ContactModel:
     precision: str = "float64"
     # "hertz" (Hertz–Tsuji, the paper's) | "linear" (spring–dashpot, k_n = Material.stiffness)
     normal: str = "hertz"  # (§3)
+    # "step": the Coulomb test at the force time only (§5); "located": the stick/slip events
+    # located inside the step, the spring following the limit while it slips (§6 item 3)
+    stick_slip: str = "step"
 
     def __post_init__(self):
         adhesion.get(self.adhesion)  # raise for an unknown name
@@ -74,6 +78,11 @@ class ContactModel:
         tangential.coulomb(self.coulomb)
         if self.precision not in PRECISIONS:
             raise ValueError(f"precision={self.precision!r}: choose one of {PRECISIONS}")
+        if self.stick_slip not in STICK_SLIP:
+            raise ValueError(f"stick_slip={self.stick_slip!r}: choose one of {STICK_SLIP}")
+        if self.stick_slip == "located" and self.adhesion_model.breaks_at is not None:
+            raise ValueError(f"stick_slip='located' needs an elastic normal law: adhesion="
+                             f"{self.adhesion!r} (JKR, §4) is not supported; use 'step'")
 
     @property
     def adhesion_model(self) -> adhesion.Adhesion:

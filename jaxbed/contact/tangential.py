@@ -29,19 +29,23 @@ class Coulomb:
     by twice the pull-off force."""
 
     name: str
-    normal: Callable  # (f_n, F_adh) -> the normal force the limit takes the magnitude of
+    signed: Callable  # (f_n, F_adh) -> the normal force the limit takes the magnitude of
+
+    def normal(self, f_n, f_adh):
+        """The limit's normal force F_N = |`signed`| (N)."""
+        return jnp.abs(self.signed(f_n, f_adh))
 
 
 def _tsuji(f_n, f_adh):
-    return jnp.abs(f_n)
+    return f_n
 
 
 def _net(f_n, f_adh):
-    return jnp.abs(f_n - f_adh)
+    return f_n - f_adh
 
 
 def _offset(f_n, f_adh):
-    return jnp.abs(f_n + 2.0 * f_adh)
+    return f_n + 2.0 * f_adh
 
 
 _COULOMB = {c.name: c for c in (Coulomb("tsuji", _tsuji), Coulomb("net", _net),
@@ -115,9 +119,15 @@ def radius_stiffness(touching, radius, covered, c: PairConstants, travel) -> Sti
 
 def spring_force(spring, tangential_velocity, kick_velocity, s: Stiffness, limit_force,
                  c: PairConstants):
-    """Advance ξ by v_t times `s.travel` (the drift's `tangential_velocity`), form
-    f_t = −k_t ξ − η_t v_t (the dashpot at the force time's `kick_velocity`, §6) and cap it at
-    μ_f·limit (§5 steps 2–3).
+    """Advance ξ by v_t times `s.travel` (the drift's `tangential_velocity`), then form and cap
+    the force (`capped_force`, §5 steps 2–3)."""
+    stretched = spring + tangential_velocity * jnp.expand_dims(s.travel, -1)
+    return capped_force(stretched, kick_velocity, s, limit_force, c)
+
+
+def capped_force(spring, kick_velocity, s: Stiffness, limit_force, c: PairConstants):
+    """Form f_t = −k_t ξ − η_t v_t at the stretched spring ξ (the dashpot at the force time's
+    `kick_velocity`, §6) and cap it at μ_f·limit (§5 steps 2–3).
 
     Where the kick window reaches a contact that does not exist at the force time (it starts
     or ends inside the window, `s.acting` but not `s.touching`) the dashpot's mean acts, capped
@@ -125,7 +135,6 @@ def spring_force(spring, tangential_velocity, kick_velocity, s: Stiffness, limit
 
     Returns (f_t on particle i, new ξ, slipping flag). Outside contact both are zero.
     """
-    spring = spring + tangential_velocity * jnp.expand_dims(s.travel, -1)
     trial = -s.k_t[..., None] * spring - s.eta_t[..., None] * kick_velocity
     magnitude = safe_norm(trial)
     cap = c.friction * limit_force
@@ -135,3 +144,74 @@ def spring_force(spring, tangential_velocity, kick_velocity, s: Stiffness, limit
     spring = jnp.where(slipping[..., None], -capped * safe_divide(1.0, s.k_t)[..., None], spring)
     return (jnp.where(s.acting[..., None], force, 0.0),
             jnp.where(s.touching[..., None], spring, 0.0), s.touching & slipping)
+
+
+# --- stick/slip events located inside a step (§6, 'Contact events inside a step', item 3) -----
+
+# a spring whose force k_t|ξ| is within this fraction of the limit at a step's start holds it:
+# it was reset there (the start's k_t and limit are rebuilt from the history, to about 1e-6)
+HELD = 1e-4
+
+
+def _unit(v):
+    return v * safe_divide(1.0, safe_norm(v))[..., None]
+
+
+def _slip_end(direction, start_velocity, end_velocity, start):
+    """The fraction of the step where a slip that begins at `start`, with the force along
+    `direction`, ends: where the contact point, its velocity linear from `start_velocity` to
+    `end_velocity` over the step, stops moving against the force (§5: slip lasts while
+    f_t · v_t < 0); `start` if it does not move against it there, 1 if it still does at the
+    step's end."""
+    p0, p1 = dot(direction, start_velocity), dot(direction, end_velocity)
+    at_start = p0 + start * (p1 - p0)
+    root = safe_divide(p0, p0 - p1)
+    return jnp.where(at_start >= 0, start, jnp.where(p1 < 0, 1.0, root))
+
+
+def located_spring(spring, drift_velocity, kick_velocity, now: Stiffness, before: Stiffness,
+                   normal_before, normal_now, friction):
+    """ξ at the force time, stretched across the step by the continuous model of §5 with its
+    stick/slip events located inside the step (§6 item 3), for a contact that lasts through it.
+
+    `spring`: ξ at the step's start (rotated to n̂); `before`, `now`: k_t and η_t there and at
+    the force time; `normal_before`, `normal_now`: the signed normal force of the Coulomb limit
+    (`Coulomb.signed`) there. Over the step v_t is linear (the drift's `drift_velocity` at its
+    middle, `kick_velocity` at its end), and so are the trial force, k_t and the limit. A slip
+    starts where the limit passes through zero (the spring is then zero, the force against
+    v_t), at the step's start if the spring holds the limit there (k_t|ξ| within `HELD` of
+    μ_f F_N: it was reset at the last evaluation) and the contact point moves against its
+    force, or where the stick trial reaches the limit. While slipping the spring holds
+    −f_t/k_t, following the limit; the slip ends where the contact point stops moving against
+    the force (at once if it moves with it: the spring is reset and sticks on), and the spring
+    then grows by ∫ v_t dt. Elsewhere ξ + v_t Δt, as `spring_force`. The result is capped by
+    `capped_force`.
+    """
+    duration = jnp.expand_dims(now.travel, -1)
+    v0 = 2.0 * drift_velocity - kick_velocity
+    stuck = spring + drift_velocity * duration
+    trial_0 = -before.k_t[..., None] * spring - before.eta_t[..., None] * v0
+    trial_1 = -now.k_t[..., None] * stuck - now.eta_t[..., None] * kick_velocity
+    limit_0, limit_1 = friction * jnp.abs(normal_before), friction * jnp.abs(normal_now)
+    excess_0, excess_1 = safe_norm(trial_0) - limit_0, safe_norm(trial_1) - limit_1
+    vanishes = normal_before * normal_now < 0
+    held = (limit_0 > 0) & (before.k_t * safe_norm(spring) >= (1.0 - HELD) * limit_0)
+    slipping = held & (dot(spring, v0) > 0)  # the contact point moves against −k_t ξ
+    at_zero = safe_divide(normal_before, normal_before - normal_now)
+    at_limit = jnp.clip(safe_divide(excess_0, excess_0 - excess_1), 0.0, 1.0)
+    velocity = lambda s: v0 + s[..., None] * (kick_velocity - v0)
+    reached = trial_0 + at_limit[..., None] * (trial_1 - trial_0)
+    start = jnp.where(vanishes, at_zero, jnp.where(slipping, 0.0, at_limit))
+    direction = _unit(jnp.where(vanishes[..., None], -velocity(at_zero),
+                                jnp.where(slipping[..., None], -spring, reached)))
+    k_reached = before.k_t + at_limit * (now.k_t - before.k_t)
+    length = jnp.where(vanishes, 0.0, jnp.where(
+        slipping, safe_norm(spring),
+        safe_divide(limit_0 + at_limit * (limit_1 - limit_0), k_reached)))
+    end = _slip_end(direction, v0, kick_velocity, start)
+    held = length + (safe_divide(limit_1, now.k_t) - length) * safe_divide(end - start,
+                                                                           1.0 - start)
+    located = (-direction * held[..., None]
+               + (1.0 - end)[..., None] * duration * velocity(0.5 * (1.0 + end)))
+    event = vanishes | slipping | (excess_1 > 0)
+    return jnp.where(event[..., None], located, stuck)

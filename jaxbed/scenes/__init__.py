@@ -10,7 +10,7 @@ library's:
     [particles]   `Particles`: count and truncated-Gaussian diameters (optional with `initial`)
     [box]         lx, ly, lz: x thin, y the width, z up
     [contact]     `jaxbed.config.ContactModel`: adhesion, friction, coulomb, swept, precision,
-                  normal
+                  normal, stick_slip
     [dem]         `jaxbed.config.DEMConfig`: walls, gravity (m/s² along −z, the particles'
                   and the gas's; 0: none), skin, list_skin (default: sized to the particles,
                   `config.size_aware_skins`),
@@ -503,7 +503,8 @@ def load_scene(name_or_path: str | Path) -> Scene:
 # Scene keys added after runs were first recorded, each with the value the code ran as before
 # it existed: a scene recorded without one ran with that value (docs/studies.md).
 ADDED_LATER = {("contact", "swept"): False, ("contact", "precision"): "float64",
-               ("contact", "normal"): "hertz", ("dem", "periodic"): [True, False, False]}
+               ("contact", "normal"): "hertz", ("contact", "stick_slip"): "step",
+               ("dem", "periodic"): [True, False, False]}
 
 
 def upgraded(recorded: dict) -> dict:
