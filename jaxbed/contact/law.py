@@ -142,26 +142,29 @@ def _normal_law(model: ContactModel):
     return elastic_law
 
 
-def _located_spring(model: ContactModel, c: PairConstants, g: ContactGeometry,
-                    history: ContactHistory, spring, drift, kick, f_n, f_adh, stiffness, dt):
-    """The spring at the force time with the step's stick/slip events located
-    (`tangential.located_spring`, §6 item 3) where the contact lasted through the step; the
-    step's start is rebuilt from the history: the overlap drifted back, δ − v_n Δt, its k_t,
-    η_t and adhesion, and the slot's last net normal force. Elsewhere (a contact
-    starting) ξ grows by the `drift` v_t over the part of the drift in contact, as
-    `tangential.spring_force`; `kick`: v_t at the force time."""
+def _located_force(model: ContactModel, c: PairConstants, g: ContactGeometry,
+                   history: ContactHistory, spring, drift, kick, f_n, f_adh, stiffness, dt):
+    """(f_t, ξ, slipping) with the step's stick/slip events located (§6 item 3) where the
+    contact lasted through the step (`tangential.located_spring`; the force the kick window's
+    mean, `tangential.window_force`). The step's start is rebuilt from the history: the
+    overlap drifted back, δ − v_n Δt, its k_t, η_t and adhesion, and the slot's last net
+    normal force. Elsewhere (a contact starting) the step law's, `tangential.spring_force`;
+    `drift`, `kick`: v_t over the drift and at the force time."""
     lasted = jnp.any(history.normal != 0, axis=-1) & stiffness.touching
     overlap = g.overlap - dot(g.velocity, g.normal) * dt
     width = window.half_width(dot(g.kick_velocity, g.normal), dt) if model.swept else 0.0
     before = model.normal_law.tangential(overlap, c, dt)
     adhesion_before = model.adhesion_model.force(overlap, c, width)
     signed = model.coulomb_model.signed
-    located = tangential.located_spring(
-        spring, drift, kick, stiffness, before,
-        signed(history.net_normal + adhesion_before, adhesion_before), signed(f_n, f_adh),
-        c.friction)
+    step = tangential.located_spring(spring, drift, kick, stiffness, before,
+                                     signed(history.net_normal + adhesion_before,
+                                            adhesion_before), signed(f_n, f_adh), c.friction)
+    limit = jnp.abs(signed(f_n, f_adh))
     grown = spring + drift * jnp.expand_dims(stiffness.travel, -1)
-    return jnp.where(lasted[..., None], located, grown)
+    f_t, spring, slipping = tangential.capped_force(
+        jnp.where(lasted[..., None], step.spring, grown), kick, stiffness, limit, c)
+    return (jnp.where(lasted[..., None], tangential.window_force(f_t, step), f_t), spring,
+            slipping)
 
 
 def make_contact_force(model: ContactModel):
@@ -183,10 +186,9 @@ def make_contact_force(model: ContactModel):
         spring = tangential.rotate_spring(history.spring, history.normal, g.normal, g.spin_sum, dt)
         limit = model.coulomb_model.normal(f_n, f_adh)
         if model.stick_slip == "located":
-            stretched = _located_spring(model, c, g, history, spring, tangent(g.velocity),
-                                        tangent(kick), f_n, f_adh, stiffness, dt)
-            f_t, spring, slipping = tangential.capped_force(stretched, tangent(kick), stiffness,
-                                                            limit, c)
+            f_t, spring, slipping = _located_force(model, c, g, history, spring,
+                                                   tangent(g.velocity), tangent(kick), f_n,
+                                                   f_adh, stiffness, dt)
         else:
             f_t, spring, slipping = tangential.spring_force(spring, tangent(g.velocity),
                                                             tangent(kick), stiffness, limit, c)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from typing import TYPE_CHECKING, Any, Callable, NamedTuple
 
+from jaxbed.contact import window
 from jaxbed.contact.vector import cross, dot, safe_divide, safe_norm
 from jaxbed.lazy import jnp
 
@@ -169,49 +170,115 @@ def _slip_end(direction, start_velocity, end_velocity, start):
     return jnp.where(at_start >= 0, start, jnp.where(p1 < 0, 1.0, root))
 
 
-def located_spring(spring, drift_velocity, kick_velocity, now: Stiffness, before: Stiffness,
-                   normal_before, normal_now, friction):
-    """ξ at the force time, stretched across the step by the continuous model of §5 with its
-    stick/slip events located inside the step (§6 item 3), for a contact that lasts through it.
+class LocatedStep(NamedTuple):
+    """A step of a lasting contact with its stick/slip events located (§6 item 3): the spring
+    at the force time and the lines that the trial force, the limit and the dashpot follow
+    across the kick window, as values at the force time and changes over one step."""
 
-    `spring`: ξ at the step's start (rotated to n̂); `before`, `now`: k_t and η_t there and at
-    the force time; `normal_before`, `normal_now`: the signed normal force of the Coulomb limit
-    (`Coulomb.signed`) there. Over the step v_t is linear (the drift's `drift_velocity` at its
-    middle, `kick_velocity` at its end), and so are the trial force, k_t and the limit. A slip
-    starts where the limit passes through zero (the spring is then zero, the force against
-    v_t), at the step's start if the spring holds the limit there (k_t|ξ| within `HELD` of
-    μ_f F_N: it was reset at the last evaluation) and the contact point moves against its
-    force, or where the stick trial reaches the limit. While slipping the spring holds
-    −f_t/k_t, following the limit; the slip ends where the contact point stops moving against
-    the force (at once if it moves with it: the spring is reset and sticks on), and the spring
-    then grows by ∫ v_t dt. Elsewhere ξ + v_t Δt, as `spring_force`. The result is capped by
-    `capped_force`.
-    """
-    duration = jnp.expand_dims(now.travel, -1)
-    v0 = 2.0 * drift_velocity - kick_velocity
-    stuck = spring + drift_velocity * duration
-    trial_0 = -before.k_t[..., None] * spring - before.eta_t[..., None] * v0
-    trial_1 = -now.k_t[..., None] * stuck - now.eta_t[..., None] * kick_velocity
-    limit_0, limit_1 = friction * jnp.abs(normal_before), friction * jnp.abs(normal_now)
+    spring: Any  # ξ at the force time, before the cap, (..., 3)
+    trial: Any  # |f_t| of the trial (N): the stick trial where it reaches the limit in the
+    # window's first half, else the trial at the located spring
+    trial_step: Any
+    limit: Any  # μ_f F_N (N)
+    limit_step: Any
+    dashpot: Any  # η_t v_t along the trial (N): what a reset takes off the force
+    dashpot_step: Any
+
+
+def _slip_start(spring, trial_0, trial_1, v0, v1, before: Stiffness, now: Stiffness, limit_0,
+                limit_1, normal_before, normal_now):
+    """(where in the step a slip starts, the direction of its force, the spring's length there;
+    and whether the stick trial crosses the limit inside the step): where the limit passes
+    through zero (length zero, the force against v_t), at the start if the spring holds the
+    limit there (within `HELD`) and the contact point moves against its force, or where the
+    stick trial reaches the limit (1 where none does)."""
     excess_0, excess_1 = safe_norm(trial_0) - limit_0, safe_norm(trial_1) - limit_1
     vanishes = normal_before * normal_now < 0
     held = (limit_0 > 0) & (before.k_t * safe_norm(spring) >= (1.0 - HELD) * limit_0)
     slipping = held & (dot(spring, v0) > 0)  # the contact point moves against −k_t ξ
+    crosses = ~vanishes & ~slipping & (excess_1 > 0)
     at_zero = safe_divide(normal_before, normal_before - normal_now)
     at_limit = jnp.clip(safe_divide(excess_0, excess_0 - excess_1), 0.0, 1.0)
-    velocity = lambda s: v0 + s[..., None] * (kick_velocity - v0)
     reached = trial_0 + at_limit[..., None] * (trial_1 - trial_0)
-    start = jnp.where(vanishes, at_zero, jnp.where(slipping, 0.0, at_limit))
-    direction = _unit(jnp.where(vanishes[..., None], -velocity(at_zero),
+    start = jnp.where(vanishes, at_zero, jnp.where(slipping, 0.0, jnp.where(crosses, at_limit,
+                                                                             1.0)))
+    direction = _unit(jnp.where(vanishes[..., None], -(v0 + at_zero[..., None] * (v1 - v0)),
                                 jnp.where(slipping[..., None], -spring, reached)))
     k_reached = before.k_t + at_limit * (now.k_t - before.k_t)
     length = jnp.where(vanishes, 0.0, jnp.where(
         slipping, safe_norm(spring),
         safe_divide(limit_0 + at_limit * (limit_1 - limit_0), k_reached)))
+    return start, direction, length, crosses
+
+
+def located_spring(spring, drift_velocity, kick_velocity, now: Stiffness, before: Stiffness,
+                   normal_before, normal_now, friction) -> LocatedStep:
+    """The step of a contact that lasts through it, stretched by the continuous model of §5
+    with its stick/slip events located inside the step (§6 item 3).
+
+    `spring`: ξ at the step's start (rotated to n̂); `before`, `now`: k_t and η_t there and at
+    the force time; `normal_before`, `normal_now`: the signed normal force of the Coulomb limit
+    (`Coulomb.signed`) there. Over the step v_t is linear (the drift's `drift_velocity` at its
+    middle, `kick_velocity` at its end), and so are the trial force, k_t and the limit. A slip
+    starts where `_slip_start` finds it; while slipping the spring holds −f_t/k_t, following
+    the limit; the slip ends where the contact point stops moving against the force (at once
+    if it moves with it: the spring is reset and sticks on), and the spring then grows by
+    ∫ v_t dt. Without an event ξ + v_t Δt, as `spring_force`. The trial's line across the kick
+    window runs through the stick trial where it crosses the limit in the step, else through
+    the trial at the located spring, with the change from the step's start.
+    """
+    duration = jnp.expand_dims(now.travel, -1)
+    v0 = 2.0 * drift_velocity - kick_velocity
+    stuck = spring + drift_velocity * duration
+    trial = lambda k_t, eta_t, xi, v: -k_t[..., None] * xi - eta_t[..., None] * v
+    trial_0 = trial(before.k_t, before.eta_t, spring, v0)
+    trial_1 = trial(now.k_t, now.eta_t, stuck, kick_velocity)
+    limit_0, limit_1 = friction * jnp.abs(normal_before), friction * jnp.abs(normal_now)
+    start, direction, length, crosses = _slip_start(spring, trial_0, trial_1, v0, kick_velocity,
+                                                    before, now, limit_0, limit_1,
+                                                    normal_before, normal_now)
     end = _slip_end(direction, v0, kick_velocity, start)
     held = length + (safe_divide(limit_1, now.k_t) - length) * safe_divide(end - start,
                                                                            1.0 - start)
-    located = (-direction * held[..., None]
-               + (1.0 - end)[..., None] * duration * velocity(0.5 * (1.0 + end)))
-    event = vanishes | slipping | (excess_1 > 0)
-    return jnp.where(event[..., None], located, stuck)
+    velocity = v0 + (0.5 * (1.0 + end))[..., None] * (kick_velocity - v0)
+    located = -direction * held[..., None] + (1.0 - end)[..., None] * duration * velocity
+    located = jnp.where((start < 1.0)[..., None], located, stuck)
+    return _window_lines(located, trial(now.k_t, now.eta_t, located, kick_velocity), trial_0,
+                         trial_1, crosses & (start >= 0.5), v0, kick_velocity, now, limit_0,
+                         limit_1, normal_before * normal_now > 0)
+
+
+def _window_lines(located, trial, trial_0, trial_1, crossed, v0, v1, now: Stiffness, limit_0,
+                  limit_1, signed_alike) -> LocatedStep:
+    """The `LocatedStep` of a step whose stick trial `trial_1` `crossed` the limit in the kick
+    window's first half (the window then starts on it), else of the trial at the `located`
+    spring; the trial changes as the stick trial did over the step (from `trial_0`). Where the
+    limit passes through zero in the step or the window (|F_N| is not linear there) the lines
+    are flat: the window takes the point value."""
+    line = jnp.where(crossed[..., None], trial_1, trial)
+    along = _unit(line)
+    linear = signed_alike & (limit_1 > 0.5 * jnp.abs(limit_1 - limit_0))
+    rate = jnp.where(linear, 1.0, 0.0)
+    line = jnp.where(linear, safe_norm(line), safe_norm(trial))
+    return LocatedStep(located, line, rate * (safe_norm(trial_1) - safe_norm(trial_0)),
+                       limit_1, rate * (limit_1 - limit_0), now.eta_t * dot(along, v1),
+                       rate * now.eta_t * dot(along, v1 - v0))
+
+
+def window_force(force, step: LocatedStep):
+    """The capped `force` at the force time scaled to the kick window's mean of the force's
+    magnitude, the trial, the limit and the dashpot linear across the window (§6 item 3).
+    Where the trial reaches the limit inside the window, at s (in steps from the force time),
+    the force follows the limit after it if the contact point moves against the force there
+    (a slip: the mean of min(|trial|, limit)), else it drops by the dashpot's η_t v_t, the
+    spring reset and sticking on (and never above the limit: resets repeat where it rises
+    again). The point value (the midpoint rule) misses the kink by up to 1/8 of the change of
+    slope times Δt, and the drop by its size times |s|."""
+    excess = step.trial - step.limit
+    rising = step.trial_step - step.limit_step
+    at = safe_divide(-excess, rising)
+    inside = (rising > 0) & (jnp.abs(at) <= 0.5)
+    resets = inside & (step.dashpot + at * step.dashpot_step > 0)
+    slipping = step.trial - window.swept_powers(excess, 0.5 * jnp.abs(rising)).one
+    dropped = step.trial - (step.dashpot + at * step.dashpot_step) * (0.5 - at)
+    return _unit(force) * jnp.where(resets, jnp.minimum(dropped, slipping), slipping)[..., None]
