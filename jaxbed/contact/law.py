@@ -156,7 +156,8 @@ def _located_force(model: ContactModel, c: PairConstants, g: ContactGeometry,
     before = model.normal_law.tangential(overlap, c, dt)
     adhesion_before = model.adhesion_model.force(overlap, c, width)
     signed = model.coulomb_model.signed
-    step = tangential.located_spring(spring, drift, kick, stiffness, before,
+    speed = safe_norm(g.kick_velocity if model.swept else g.velocity)
+    step = tangential.located_spring(spring, drift, kick, speed, stiffness, before,
                                      signed(history.net_normal + adhesion_before,
                                             adhesion_before), signed(f_n, f_adh), c.friction)
     limit = jnp.abs(signed(f_n, f_adh))

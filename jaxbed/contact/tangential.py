@@ -152,6 +152,9 @@ def capped_force(spring, kick_velocity, s: Stiffness, limit_force, c: PairConsta
 # a spring whose force k_t|ξ| is within this fraction of the limit at a step's start holds it:
 # it was reset there (the start's k_t and limit are rebuilt from the history, to about 1e-6)
 HELD = 1e-4
+# a tangential velocity below this many ulps of the slot's relative speed is rounding (that of
+# a head-on contact's v − (v·n̂)n̂): it gives a slip no direction
+ROUNDING = 1e4
 
 
 def _unit(v):
@@ -185,24 +188,27 @@ class LocatedStep(NamedTuple):
     dashpot_step: Any
 
 
-def _slip_start(spring, trial_0, trial_1, v0, v1, before: Stiffness, now: Stiffness, limit_0,
-                limit_1, normal_before, normal_now):
+def _slip_start(spring, trial_0, trial_1, v0, v1, speed, before: Stiffness, now: Stiffness,
+                limit_0, limit_1, normal_before, normal_now):
     """(where in the step a slip starts, the direction of its force, the spring's length there;
     and whether the stick trial crosses the limit inside the step): where the limit passes
     through zero (length zero, the force against v_t), at the start if the spring holds the
     limit there (within `HELD`) and the contact point moves against its force, or where the
-    stick trial reaches the limit (1 where none does)."""
+    stick trial reaches the limit (1 where none does); a v_t of mere `ROUNDING` of the slot's
+    relative `speed` starts none at the limit's zero."""
     excess_0, excess_1 = safe_norm(trial_0) - limit_0, safe_norm(trial_1) - limit_1
-    vanishes = normal_before * normal_now < 0
+    at_zero = safe_divide(normal_before, normal_before - normal_now)
+    velocity_at_zero = v0 + at_zero[..., None] * (v1 - v0)
+    resolved = ROUNDING * jnp.finfo(jnp.result_type(speed)).eps * speed
+    vanishes = (normal_before * normal_now < 0) & (safe_norm(velocity_at_zero) > resolved)
     held = (limit_0 > 0) & (before.k_t * safe_norm(spring) >= (1.0 - HELD) * limit_0)
     slipping = held & (dot(spring, v0) > 0)  # the contact point moves against −k_t ξ
     crosses = ~vanishes & ~slipping & (excess_1 > 0)
-    at_zero = safe_divide(normal_before, normal_before - normal_now)
     at_limit = jnp.clip(safe_divide(excess_0, excess_0 - excess_1), 0.0, 1.0)
     reached = trial_0 + at_limit[..., None] * (trial_1 - trial_0)
     start = jnp.where(vanishes, at_zero, jnp.where(slipping, 0.0, jnp.where(crosses, at_limit,
                                                                              1.0)))
-    direction = _unit(jnp.where(vanishes[..., None], -(v0 + at_zero[..., None] * (v1 - v0)),
+    direction = _unit(jnp.where(vanishes[..., None], -velocity_at_zero,
                                 jnp.where(slipping[..., None], -spring, reached)))
     k_reached = before.k_t + at_limit * (now.k_t - before.k_t)
     length = jnp.where(vanishes, 0.0, jnp.where(
@@ -211,12 +217,13 @@ def _slip_start(spring, trial_0, trial_1, v0, v1, before: Stiffness, now: Stiffn
     return start, direction, length, crosses
 
 
-def located_spring(spring, drift_velocity, kick_velocity, now: Stiffness, before: Stiffness,
-                   normal_before, normal_now, friction) -> LocatedStep:
+def located_spring(spring, drift_velocity, kick_velocity, speed, now: Stiffness,
+                   before: Stiffness, normal_before, normal_now, friction) -> LocatedStep:
     """The step of a contact that lasts through it, stretched by the continuous model of §5
     with its stick/slip events located inside the step (§6 item 3).
 
-    `spring`: ξ at the step's start (rotated to n̂); `before`, `now`: k_t and η_t there and at
+    `spring`: ξ at the step's start (rotated to n̂); `speed`: the slot's relative speed at the
+    force time (normal part included); `before`, `now`: k_t and η_t there and at
     the force time; `normal_before`, `normal_now`: the signed normal force of the Coulomb limit
     (`Coulomb.signed`) there. Over the step v_t is linear (the drift's `drift_velocity` at its
     middle, `kick_velocity` at its end), and so are the trial force, k_t and the limit. A slip
@@ -235,13 +242,13 @@ def located_spring(spring, drift_velocity, kick_velocity, now: Stiffness, before
     trial_1 = trial(now.k_t, now.eta_t, stuck, kick_velocity)
     limit_0, limit_1 = friction * jnp.abs(normal_before), friction * jnp.abs(normal_now)
     start, direction, length, crosses = _slip_start(spring, trial_0, trial_1, v0, kick_velocity,
-                                                    before, now, limit_0, limit_1,
+                                                    speed, before, now, limit_0, limit_1,
                                                     normal_before, normal_now)
     end = _slip_end(direction, v0, kick_velocity, start)
-    held = length + (safe_divide(limit_1, now.k_t) - length) * safe_divide(end - start,
-                                                                           1.0 - start)
+    pinned = length + (safe_divide(limit_1, now.k_t) - length) * safe_divide(end - start,
+                                                                             1.0 - start)
     velocity = v0 + (0.5 * (1.0 + end))[..., None] * (kick_velocity - v0)
-    located = -direction * held[..., None] + (1.0 - end)[..., None] * duration * velocity
+    located = -direction * pinned[..., None] + (1.0 - end)[..., None] * duration * velocity
     located = jnp.where((start < 1.0)[..., None], located, stuck)
     return _window_lines(located, trial(now.k_t, now.eta_t, located, kick_velocity), trial_0,
                          trial_1, crosses & (start >= 0.5), v0, kick_velocity, now, limit_0,
