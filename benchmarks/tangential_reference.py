@@ -1,6 +1,7 @@
 """The documented tangential model (docs/model.md §3, §5), solved apart from jaxbed's code path
-for a sphere hitting a wall: Hertz–Tsuji f_n, Mindlin k_t = 8G*√(r*δ), η_t = α√(m* k_t), the
-trial −k_t ξ − η_t v_c capped at μ|f_n| with the spring reset ξ = −f_t/k_t on slip.
+for a sphere hitting a wall or an equal sphere: Hertz–Tsuji f_n, Mindlin k_t = 8G*√(r*δ),
+η_t = α√(m* k_t), the trial −k_t ξ − η_t v_c capped at μ|f_n| with the spring reset
+ξ = −f_t/k_t on slip.
 `wall_impact` runs the documented algorithm with a fixed step (symplectic Euler, first order);
 `event_located_wall_impact` solves its dt → 0 limit in continuous time, each stick or slip
 phase by scipy with its end located as an event. The two agree to about 1e-4
@@ -17,21 +18,27 @@ from jaxbed.materials import Material
 SPEED = 0.1  # m/s, the normal impact speed
 
 
-def _wall_contact(material: Material, radius: float, speed: float):
-    """(K_n, m*, G*, α, μ, r*, I, t_c) of the sphere–wall contact, as floats; t_c is the Hertz
-    contact time at `speed`."""
-    c = materials.wall_constants(material, radius)
+def _wall_contact(material: Material, radius: float, speed: float, pair: bool = False):
+    """(K_n, m*, G*, α, μ, r*, I, t_c) of the sphere–wall contact, or with `pair` of two equal
+    spheres, as floats; t_c is the Hertz contact time at `speed`. An equal pair's relative
+    motion is a sphere of mass m* and radius r* on a wall (its slip velocity changes by
+    f_t (1/m* + r*²/I) = 7 f_t/m, as the pair's, with I = (2/5) m* r*²)."""
+    c = (materials.pair_constants(material, radius, radius) if pair
+         else materials.wall_constants(material, radius))
     k, m, g, a, mu, r = (float(x) for x in (c.k_n, c.m_eff, c.g_eff, c.alpha, c.friction,
                                              c.r_eff))
     return k, m, g, a, mu, r, 0.4 * m * r * r, 2.87 * (m * m / (k * k * speed)) ** 0.2
 
 
 def wall_impact(material: Material, radius: float, theta: float, steps_per_contact: int,
-                speed: float = SPEED) -> tuple[float, float]:
+                speed: float = SPEED, pair: bool = False) -> tuple[float, float]:
     """(e_t, |ω| r / v_t,in): the rebound's tangential velocity of the centre and its spin times
     the radius, both over the incoming tangential velocity, of a sphere of `radius` hitting a
-    wall of its own material at `speed` and `theta` from the normal, without spin."""
-    k, m, g, a, mu, r, inertia, t_c = _wall_contact(material, radius, speed)
+    wall of its own material at `speed` and `theta` from the normal, without spin; with `pair`,
+    of two such spheres (the relative velocity, and each sphere's spin: half the reduced
+    body's |ω| r*, `_wall_contact`)."""
+    k, m, g, a, mu, r, inertia, t_c = _wall_contact(material, radius, speed, pair)
+    lever = 0.5 if pair else 1.0
     v_in = speed * math.tan(theta)
     vn, vt, w, delta, xi = speed, v_in, 0.0, 0.0, 0.0
     dt = t_c / steps_per_contact
@@ -48,14 +55,16 @@ def wall_impact(material: Material, radius: float, theta: float, steps_per_conta
         if delta > 0 or vn > 0:
             delta += vn * dt
         if delta <= 0 and fn != 0:
-            return vt / v_in, abs(w) * r / v_in
+            return vt / v_in, lever * abs(w) * r / v_in
         xi = xi + (vt - r * w) * dt if delta > 0 else 0.0
 
 
 def event_located_wall_impact(material: Material, radius: float, theta: float,
-                              speed: float = SPEED, tol: float = 1e-11) -> tuple[float, float]:
-    """(e_t, |ω| r / v_t,in) of the same impact as `wall_impact`, in continuous time: scipy's
-    DOP853 integrates each mode and locates its end as an event, so no step size enters.
+                              speed: float = SPEED, tol: float = 1e-11,
+                              pair: bool = False) -> tuple[float, float]:
+    """(e_t, |ω| r / v_t,in) of the same impact as `wall_impact` (`pair` too), in continuous
+    time: scipy's DOP853 integrates each mode and locates its end as an event, so no step size
+    enters.
 
     The modes are the dt → 0 limit of the documented algorithm. Stick: ξ' = v_s (the contact
     point's slip velocity v_t − ωr) and f_t = −k_t ξ − η_t v_s. When |f_t| reaches μ|f_n| with
@@ -66,7 +75,8 @@ def event_located_wall_impact(material: Material, radius: float, theta: float,
     The contact ends where δ returns to zero."""
     from scipy.integrate import solve_ivp
 
-    k, m, g, a, mu, r, inertia, t_c = _wall_contact(material, radius, speed)
+    k, m, g, a, mu, r, inertia, t_c = _wall_contact(material, radius, speed, pair)
+    lever = 0.5 if pair else 1.0
     v_in = speed * math.tan(theta)
     max_step = t_c / 2000  # short enough that no step holds two crossings of an event
 
@@ -132,7 +142,7 @@ def event_located_wall_impact(material: Material, radius: float, theta: float,
                     sigma, y = switch(y, sigma)
                 continue
         if sol.t_events[0].size:
-            return y[2] / v_in, abs(y[3]) * r / v_in
+            return y[2] / v_in, lever * abs(y[3]) * r / v_in
         if sol.status != 1:
             raise RuntimeError(f"theta = {theta}: the contact did not end within 10 t_c")
         sigma, y = switch(y, sigma)

@@ -340,30 +340,31 @@ GRAD_SPEED = 1e-3  # m/s, ~4 v_c: adhesion changes the rebound by a few %
 GRAD_ANGLES = (0.0, 0.4)  # head-on and oblique
 
 
-def _grad_problem():
+def _grad_problem(model: ContactModel = ContactModel()):
     """rebound and tangential velocity as functions of relative changes of (α, E, Δγ), at fixed
-    Δt and step count so that AD and FD see the same discrete map."""
+    Δt and step count so that AD and FD see the same discrete map of `model`."""
     a0, e0, g0 = float(TABLE1.damping_constant()), TABLE1.youngs_modulus, TABLE1.work_of_adhesion
     c = materials.pair_constants(TABLE1, D1 / 2, D2 / 2)
     dt = float(timestep.collision_timestep(GRAD_SPEED, c, materials.pull_off_force(c)))
 
     def out(p, angle):
         mat = Material(alpha=a0 * p[0], youngs_modulus=e0 * p[1], work_of_adhesion=g0 * p[2])
-        r = collision.oblique(mat, D1, D2, GRAD_SPEED, angle, dt=dt, n_steps=150)
+        r = collision.oblique(mat, D1, D2, GRAD_SPEED, angle, model=model, dt=dt, n_steps=150)
         return jnp.stack([r.rebound, r.tangential])
 
     return out
 
 
-def test_gradients_match_finite_differences():
+@pytest.mark.parametrize("stick_slip", ["step", "located"])
+def test_gradients_match_finite_differences(stick_slip):
     """d(rebound, tangential)/d(α, E, Δγ) by forward AD against central differences, head-on
     and oblique, with adhesion (Δγ = Table 1) and without (Δγ = 0, where the Δγ derivative is
-    that of switching adhesion on). h: FD truncation error ∝ h² was 5e-4 relative at h = 1e-3,
+    that of switching adhesion on), with either stick/slip treatment. h: FD truncation error ∝ h² was 5e-4 relative at h = 1e-3,
     and the map's rounding noise (~1e-12 relative) reaches 1e-5 at h = 1e-6; at h = 1e-4 and
     h/2 the differences agree with each other and with AD to < 3e-7 of the largest derivative
     of each output, so both are compared at 2e-6. One compiled program: jvp, whose primal part
     also gives the FD values."""
-    out = _grad_problem()
+    out = _grad_problem(ContactModel(stick_slip=stick_slip))
     base = np.array([[1.0, 1.0, 1.0], [1.0, 1.0, 0.0]])
     h = np.array([1e-4, 5e-5])
     steps = np.concatenate([np.eye(3) * hk for hk in h])  # (6, 3): (h, axis)
@@ -528,3 +529,73 @@ def test_oblique_impacts_converge_to_the_event_located_reference():
         assert np.all(errors[degrees, 800] < errors[degrees, 50]), degrees
         assert np.all(errors[degrees, 800] < [1e-3, 5e-3]), (degrees, errors[degrees, 800])
     assert errors[1, 800][0] > 0.05  # the known end-of-contact event: see the docstring
+
+
+# --- stick/slip events located inside the step (§6 'Contact events inside a step', item 3) -----
+
+LOCATED = ContactModel(adhesion="none", stick_slip="located")
+STIFF = TABLE1.replace(youngs_modulus=1e4 * TABLE1.youngs_modulus)  # a pair whose line of
+# centres barely turns in the contact, as the reference's reduced sphere on a wall (see
+# benchmarks/oblique_accuracy.py)
+
+
+def _oblique_errors(model, material, target, degrees, steps):
+    """|relative error| of (e_t, |ω| r/v_t,in) against the event-located reference, the worst of
+    four contact phases, per N_c in `steps`."""
+    theta = np.radians(degrees)
+    v_in = 0.1 * np.tan(theta)
+    truth = np.array(tangential_reference.event_located_wall_impact(material, 30e-6, theta,
+                                                                    pair=target == "pair"))
+    errors = []
+    for n_c in steps:
+        out = collision.oblique(material, 60e-6, None if target == "wall" else 60e-6, 0.1,
+                                theta, model=model, steps_per_period=n_c,
+                                lead=0.5 + np.linspace(0, 1, 4, endpoint=False))
+        got = np.stack([np.asarray(out.tangential) / v_in,
+                        np.linalg.norm(np.asarray(out.final.spin)[:, 0], axis=-1) * 30e-6 / v_in],
+                       axis=-1)
+        errors.append(np.max(np.abs(got / truth - 1), axis=0))
+    return np.array(errors)
+
+
+@pytest.mark.parametrize("target, material", [("wall", TABLE1), ("pair", STIFF)])
+def test_located_stick_slip_converges_to_the_event_located_reference(target, material):
+    """With the stick/slip events located (`ContactModel.stick_slip = "located"`), e_t and |ω|
+    at N_c = 50, 200 and 800 against the continuous-time solution: stick with resets near the
+    end, then slip (10°), slip, stick, slip (18°, 45°). At the bed's N_c = 50 e_t is within
+    0.5 % and |ω| within 2 % (the step law's: 1.3 % and 7 % at 10°), within 0.1 % and 0.3 % at
+    N_c = 800 (0.04 % and 0.21 % at 10°, where the error changes sign between N_c = 200 and
+    800); the orders from 200 to 800 are printed."""
+    steps = (50, 200, 800)
+    for degrees in (10, 18, 45):
+        errors = _oblique_errors(LOCATED, material, target, degrees, steps)
+        order = np.log(errors[1] / errors[2]) / np.log(4)
+        print(f"{target} {degrees:>2}°: |error| of (e_t, |ω|) at N_c = 50, 200, 800: "
+              + ", ".join(f"({e[0]:.2e}, {e[1]:.2e})" for e in errors)
+              + f"; order 200→800: ({order[0]:.2f}, {order[1]:.2f})")
+        assert np.all(errors[0] < [5e-3, 2e-2]), (degrees, errors[0])
+        assert np.all(errors[2] < [1e-3, 3e-3]), (degrees, errors[2])
+        assert np.all(errors[2] < errors[0]), degrees
+
+
+def test_located_stick_slip_beats_the_step_law_where_a_contact_ends_slipping():
+    """Near-normal impacts end with the force at a Coulomb limit that falls to zero (5°:
+    stick, then slip in the last 10 % of the contact): the step law keeps its 2.4 % (e_t) and
+    12 % (|ω|) at every N_c; the located events converge (0.5 % and 3 % at N_c = 50, 0.1 %
+    and 0.7 % at N_c = 200)."""
+    step = _oblique_errors(NO_ADHESION, TABLE1, "wall", 5, (200,))[0]
+    located = _oblique_errors(LOCATED, TABLE1, "wall", 5, (50, 200))
+    print(f"5°: step law at N_c = 200 {step}; located at N_c = 50, 200 {located}")
+    assert np.all(step > [1e-2, 5e-2])
+    assert np.all(located[0] < [1e-2, 4e-2]) and np.all(located[1] < [2e-3, 1e-2])
+
+
+def test_the_stick_slip_switch_is_static_and_checked():
+    """The default is the step law's Coulomb test, bit for bit what it was; an unknown
+    treatment, or located events with JKR (its contact radius is not rebuilt from δ), are
+    refused with one line."""
+    assert ContactModel().stick_slip == "step"
+    with pytest.raises(ValueError, match="stick_slip='exact': choose one of"):
+        ContactModel(stick_slip="exact")
+    with pytest.raises(ValueError, match="needs an elastic normal law"):
+        ContactModel(adhesion="jkr", stick_slip="located")

@@ -529,8 +529,9 @@ def test_scenes_are_frozen():
 
 
 def test_a_recorded_scene_is_compared_with_the_keys_added_since_at_the_values_it_ran_with():
-    """A checkpoint's scene written before `contact.precision` existed ran in float64, and one
-    written before `contact.swept` existed ran the point law (`scenes.ADDED_LATER`)."""
+    """A checkpoint's scene written before `contact.precision` existed ran in float64, one
+    written before `contact.swept` existed ran the point law, and one written before
+    `contact.stick_slip` the step law's Coulomb test (`scenes.ADDED_LATER`)."""
     from jaxbed.scenes import same_setup
 
     scene = load_scene("demo")
@@ -542,6 +543,10 @@ def test_a_recorded_scene_is_compared_with_the_keys_added_since_at_the_values_it
     del recorded["contact"]["swept"]
     assert not same_setup(recorded, scene)
     assert same_setup(recorded, with_settings(scene, {"contact.swept": False}))
+    del recorded["contact"]["stick_slip"]  # before it existed: the step law's Coulomb test
+    assert same_setup(recorded, with_settings(scene, {"contact.swept": False}))
+    assert not same_setup(recorded, with_settings(scene, {"contact.swept": False,
+                                                          "contact.stick_slip": "located"}))
     moved = with_settings(scene, {"material.friction": 0.2})
     assert not same_setup(scene.as_dict(), moved)
     assert same_setup({**scene.as_dict(), "initial": "elsewhere.h5"}, scene, bed=False)
