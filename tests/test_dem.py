@@ -115,6 +115,22 @@ def test_momentum_is_conserved_with_friction_adhesion_and_the_periodic_face(clus
     assert not np.allclose(out.bodies.velocity, cluster.bodies.velocity)  # things happened
 
 
+def test_located_stick_slip_runs_on_the_slots_and_keeps_momentum():
+    """`ContactModel(stick_slip="located")` in the bed: through the neighbour slots and their
+    rebuilds (the step's start rebuilt from the carried history, §6 item 3) the cluster keeps
+    its momentum, its springs and finite velocities."""
+    config = dataclasses.replace(CLUSTER, model=ContactModel(stick_slip="located"))
+    rng = np.random.default_rng(1)
+    start = make_state(config, MATERIAL, _cluster_positions(), R_CLUSTER,
+                       rng.normal(0, 0.05, (N_CLUSTER, 3)), rng.normal(0, 500.0, (N_CLUSTER, 3)))
+    out = run(*start, n_steps=400, chunk_steps=200, progress=False).state.particles
+    p0, p1 = _momentum(start[1].particles), _momentum(out)
+    speed = np.linalg.norm(np.asarray(out.bodies.velocity), axis=1)
+    assert np.all(np.abs(p1 - p0) < 1e-12 * np.sum(np.asarray(out.bodies.mass) * speed))
+    assert np.any(np.abs(np.asarray(out.pair_history.spring)) > 0)
+    assert np.all(np.isfinite(np.asarray(out.bodies.spin)))
+
+
 def test_mixed_precision_forces_match_float64_to_float32_rounding(cluster):
     """precision="mixed" (§6): δ and n̂ from float64 positions, the law in float32. The forces
     agree with float64's to float32 rounding of the largest, and Newton's third law holds to the
