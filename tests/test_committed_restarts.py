@@ -1,8 +1,9 @@
-"""The committed restarts of study full_size_soft, whose members go on for hours from them on
-other machines (docs/outputs.md 'Compact restarts'): `build(scene, resume=...)` restores each
-bit for bit, as `restart.restore` reads it, and plans the run that wrote it — the t_end and
-chunk length of its plan, the Δt policy and recorded contacts of its scene — whether it comes
-from the restart or from a checkpoint holding the same plan. Nothing is run."""
+"""The compact restarts committed in the repository (docs/outputs.md 'Compact restarts'), whose
+runs go on for hours from them on other machines: `build(scene, resume=...)` restores each
+member's bit for bit, as `restart.restore` reads it, and plans the run that wrote it — the
+t_end and chunk length of its plan, the Δt policy and recorded contacts of its scene — whether
+it comes from the restart or from a checkpoint holding the same plan. Nothing is run; with no
+run in flight there is nothing to check."""
 
 from pathlib import Path
 
@@ -15,15 +16,26 @@ from jaxbed.model import Plan, Saved, build
 from jaxbed.scenes import same_setup
 from jaxbed.study import load_study
 
-FOLDER = Path(__file__).parents[1] / restart.FOLDER / "full_size_soft"
-MEMBERS = load_study("full_size_soft").members()
+FOLDER = Path(__file__).parents[1] / restart.FOLDER
 
 
-@pytest.fixture(scope="module", params=range(len(MEMBERS)), ids=[m.name for m in MEMBERS])
+def _committed() -> list:
+    """(member, restart path) of every study member with a restart in the repository."""
+    return [(member, restart.path_of(study, member.name))
+            for study in sorted(p for p in FOLDER.iterdir() if p.is_dir())
+            for member in load_study(study.name).members()
+            if restart.path_of(study, member.name).exists()]
+
+
+COMMITTED = _committed()
+
+
+@pytest.fixture(scope="module", params=COMMITTED, ids=[m.name for m, _ in COMMITTED])
 def restored(request):
     """(member scene, restart, the (model, state) that `restart.restore` reads off it)."""
-    scene = MEMBERS[request.param].scene
-    packed = restart.read(restart.path_of(FOLDER, scene.name))
+    member, path = request.param
+    scene = member.scene
+    packed = restart.read(path)
     assert same_setup(packed.meta["plan"]["scene"], scene, bed=False)
     return scene, packed, restart.restore(packed, scene)
 
