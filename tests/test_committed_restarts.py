@@ -78,6 +78,7 @@ def test_a_checkpoint_of_todays_plan_resumes_as_its_restart_does(restored):
 
 def test_a_resumed_run_is_extended_or_refused_a_t_end_it_has_passed(restored):
     scene, packed, (_, state) = restored
-    assert build(scene, 0.6, resume=Saved(state, packed.meta["plan"]))[0].plan.t_end == 0.6
+    later = 1.2 * packed.meta["plan"]["t_end"]
+    assert build(scene, later, resume=Saved(state, packed.meta["plan"]))[0].plan.t_end == later
     with pytest.raises(ValueError, match="the run to resume is at"):
-        build(scene, 0.1, resume=Saved(state, packed.meta["plan"]))
+        build(scene, 0.5 * float(packed.meta["time"]), resume=Saved(state, packed.meta["plan"]))

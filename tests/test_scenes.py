@@ -385,7 +385,7 @@ def test_particles_are_required_without_initial():
     ({"contact": {"precision": "float16"}},
      r"\[contact\] precision='float16': choose one of \('float64', 'mixed'\)"),
     ({"contact": {"walls": True}}, r"unknown key contact.walls; \[contact\] allows: adhesion, friction, coulomb, swept, "
-     r"precision, normal$"),
+     r"precision, normal, stick_slip$"),
     ({"dem": {"gravity": True}}, r"dem.gravity = True: must be a number"),
     ({"dem": {"gravity": -9.81}}, r"\[dem\] DEMConfig.gravity = -9.81: must be >= 0 m/s²"),
     ({"dem": {"skin": -1e-6}}, r"\[dem\] DEMConfig.skin = -1e-06: must be >= 0 m"),
