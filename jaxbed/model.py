@@ -286,7 +286,7 @@ def build(scene: Scene, t_end: float | None = None,
             scene.initial is not None) else _new_bed(scene)
         saved = {}
     elif isinstance(resume, restart.Restart):
-        model, state = restart.restore(resume, scene)
+        model, state = _restored(resume, scene)
         saved = resume.meta.get("plan") or {}
     else:
         model, state = _saved_model(scene, resume.state.particles), resume.state
@@ -319,6 +319,49 @@ def _new_bed(scene: Scene) -> tuple[Model, State]:
     position = particles.initial_packing(pack_key, radius, scene.dem.box, scene.dem.periodic[0])
     return make_state(scene.dem, scene.material, position, radius, dt=scene.run.dt,
                       gas=scene.gas, wall_material=scene.wall_material)
+
+
+def _restored(packed: restart.Restart, scene: Scene) -> tuple[Model, State]:
+    """(Model, State) of the compact restart `packed` (`jaxbed.restart`) in `scene` (its set-up:
+    the restart holds no configuration): the lists as saved (`neighbors.restored_lists`), the
+    contact memory put back into their slots, forces, clock and gas as saved."""
+    a = packed.arrays
+    model, state = make_state(scene.dem, scene.material, a["position"], a["radius"],
+                              a["velocity"], a["spin"], dt=float(a["dt"]), gas=scene.gas,
+                              wall_material=scene.wall_material,
+                              capacities=neighbors.Capacities(*map(int, a["capacities"])))
+    p = state.particles
+    n = a["radius"].shape[0]
+    nb = neighbors.restored_lists(model.fns, p.neighbors, a["radius"],
+                                  (a["list_pair_first"], a["list_pair_second"]),
+                                  (a["list_wall_first"], a["list_wall_second"]),
+                                  a["list_reference"], a["list_candidate_reference"])
+    nb = nb._replace(rebuilds=jnp.asarray(a["rebuilds"], nb.rebuilds.dtype),
+                     cell_list_builds=jnp.asarray(a["cell_list_builds"],
+                                                  nb.cell_list_builds.dtype))
+    saved = {kind: ContactHistory(*(jnp.asarray(a[f"{kind}_{k}"])
+                                    for k in ("spring", "normal", "net_normal")))
+             for kind in ("pair", "wall")}
+    empty_pair, empty_wall = neighbors.empty_keys(n)
+    pair_keys = (jnp.asarray(a["pair_first"], jnp.int64) * (n + 1)
+                 + jnp.asarray(a["pair_second"], jnp.int64))
+    wall_keys = (jnp.asarray(a["wall_first"], jnp.int64) * space.MAX_WALLS
+                 + jnp.asarray(a["wall_second"], jnp.int64))
+    pair_history = neighbors.remap(pair_keys, neighbors.pair_keys(nb, n), saved["pair"],
+                                   empty_pair)
+    wall_history = neighbors.remap(wall_keys, neighbors.wall_keys(nb), saved["wall"], empty_wall)
+    bodies = p.bodies._replace(force=jnp.asarray(a["force"]), torque=jnp.asarray(a["torque"]))
+    p = p._replace(bodies=bodies, neighbors=nb, pair_history=pair_history,
+                   wall_history=wall_history, time=jnp.asarray(a["time"]),
+                   dt=jnp.asarray(a["dt"]), step=jnp.asarray(a["step"]))
+    gas = None
+    if scene.gas is not None:
+        if "gas_eps" not in a:
+            raise restart.RestartError(f"scene {scene.name!r} has a gas, its restart none")
+        gas = GasState(grid.Faces(*(jnp.asarray(a[f"gas_velocity_{k}"]) for k in range(3))),
+                       jnp.asarray(a["gas_pressure"]), jnp.asarray(a["gas_eps"]),
+                       jnp.asarray(a["gas_time"]))
+    return model, state._replace(particles=p, gas=gas)
 
 
 def _saved_model(scene: Scene, state: ParticleState) -> Model:

@@ -11,10 +11,10 @@ far (`jaxbed.fields.record_fields`). A `header` entry names the format and its v
 holds a SHA-256 of every other entry, so a truncated, damaged or foreign file is refused with
 one line.
 
-`restore` puts the lists back on buffers of the run's sizes (its candidates built again where
-they were built: `neighbors.restored_lists`) and the contact memory into their slots, so the
-run goes on bit for bit as the uninterrupted one: it rebuilds at the same steps and sums in
-the same order.
+This module is the file format (numpy only). `model.build(scene, resume=read(path))` puts the
+lists back on buffers of the run's sizes (their candidates built again where they were built:
+`neighbors.restored_lists`) and the contact memory into their slots, so the run goes on bit
+for bit as the uninterrupted one: it rebuilds at the same steps and sums in the same order.
 """
 
 from __future__ import annotations
@@ -155,54 +155,3 @@ def read(path) -> Restart:
     fields = {k[len(_FIELDS):]: v for k, v in arrays.items() if k.startswith(_FIELDS)}
     state = {k: v for k, v in arrays.items() if not k.startswith(_FIELDS)}
     return Restart(state, header["meta"], fields)
-
-
-def restore(restart: Restart, scene):
-    """(Model, State) of `restart` in `scene` (its set-up: the restart holds no configuration):
-    the lists as saved (`neighbors.restored_lists`), the contact memory put back into their
-    slots, forces, clock and gas as saved. `model.build(scene, resume=restart)` reads a
-    restart through this, and plans the run it continues."""
-    import jax.numpy as jnp
-
-    from jaxbed import neighbors, space
-    from jaxbed.contact.law import ContactHistory
-    from jaxbed.gas.grid import Faces, GasState
-    from jaxbed.model import make_state
-
-    a = restart.arrays
-    model, state = make_state(scene.dem, scene.material, a["position"], a["radius"],
-                              a["velocity"], a["spin"], dt=float(a["dt"]), gas=scene.gas,
-                              wall_material=scene.wall_material,
-                              capacities=neighbors.Capacities(*map(int, a["capacities"])))
-    p = state.particles
-    n = a["radius"].shape[0]
-    nb = neighbors.restored_lists(model.fns, p.neighbors, a["radius"],
-                                  (a["list_pair_first"], a["list_pair_second"]),
-                                  (a["list_wall_first"], a["list_wall_second"]),
-                                  a["list_reference"], a["list_candidate_reference"])
-    nb = nb._replace(rebuilds=jnp.asarray(a["rebuilds"], nb.rebuilds.dtype),
-                     cell_list_builds=jnp.asarray(a["cell_list_builds"],
-                                                  nb.cell_list_builds.dtype))
-    saved = {kind: ContactHistory(*(jnp.asarray(a[f"{kind}_{k}"])
-                                    for k in ("spring", "normal", "net_normal")))
-             for kind in ("pair", "wall")}
-    empty_pair, empty_wall = neighbors.empty_keys(n)
-    pair_keys = (jnp.asarray(a["pair_first"], jnp.int64) * (n + 1)
-                 + jnp.asarray(a["pair_second"], jnp.int64))
-    wall_keys = (jnp.asarray(a["wall_first"], jnp.int64) * space.MAX_WALLS
-                 + jnp.asarray(a["wall_second"], jnp.int64))
-    pair_history = neighbors.remap(pair_keys, neighbors.pair_keys(nb, n), saved["pair"],
-                                   empty_pair)
-    wall_history = neighbors.remap(wall_keys, neighbors.wall_keys(nb), saved["wall"], empty_wall)
-    bodies = p.bodies._replace(force=jnp.asarray(a["force"]), torque=jnp.asarray(a["torque"]))
-    p = p._replace(bodies=bodies, neighbors=nb, pair_history=pair_history,
-                   wall_history=wall_history, time=jnp.asarray(a["time"]),
-                   dt=jnp.asarray(a["dt"]), step=jnp.asarray(a["step"]))
-    gas = None
-    if scene.gas is not None:
-        if "gas_eps" not in a:
-            raise RestartError(f"scene {scene.name!r} has a gas, its restart none")
-        gas = GasState(Faces(*(jnp.asarray(a[f"gas_velocity_{k}"]) for k in range(3))),
-                       jnp.asarray(a["gas_pressure"]), jnp.asarray(a["gas_eps"]),
-                       jnp.asarray(a["gas_time"]))
-    return model, state._replace(particles=p, gas=gas)

@@ -1,6 +1,6 @@
 """The compact restarts committed in the repository (docs/outputs.md 'Compact restarts'), whose
 runs go on for hours from them on other machines: `build(scene, resume=...)` restores each
-member's bit for bit, as `restart.restore` reads it, and plans the run that wrote it — the
+member's bit for bit, the arrays the restart holds, and plans the run that wrote it — the
 t_end and chunk length of its plan, the Δt policy and recorded contacts of its scene — whether
 it comes from the restart or from a checkpoint holding the same plan. Nothing is run; with no
 run in flight there is nothing to check."""
@@ -32,12 +32,12 @@ COMMITTED = _committed()
 
 @pytest.fixture(scope="module", params=COMMITTED, ids=[m.name for m, _ in COMMITTED])
 def restored(request):
-    """(member scene, restart, the (model, state) that `restart.restore` reads off it)."""
+    """(member scene, restart, the (model, state) that `build` restores from it)."""
     member, path = request.param
     scene = member.scene
     packed = restart.read(path)
     assert same_setup(packed.meta["plan"]["scene"], scene, bed=False)
-    return scene, packed, restart.restore(packed, scene)
+    return scene, packed, build(scene, resume=packed)
 
 
 def _same_state(a, b):
@@ -54,10 +54,14 @@ def _expected_plan(scene, plan: dict) -> Plan:
 
 
 def test_a_committed_restart_resumes_bit_for_bit_with_its_plan(restored):
-    scene, packed, (model, state) = restored
-    resumed, again = build(scene, resume=packed)
-    _same_state(again, state)
-    assert resumed.capacities == model.capacities and resumed.gas == model.gas
+    scene, packed, (resumed, again) = restored
+    a, bodies, p = packed.arrays, again.particles.bodies, again.particles
+    for name in ("position", "velocity", "spin", "radius", "force", "torque"):
+        np.testing.assert_array_equal(np.asarray(getattr(bodies, name)), a[name], err_msg=name)
+    for name in ("time", "dt", "step"):
+        np.testing.assert_array_equal(np.asarray(getattr(p, name)), a[name], err_msg=name)
+    assert tuple(resumed.capacities) == tuple(int(c) for c in a["capacities"])
+    _same_state(build(scene, resume=packed)[1], again)  # restored alike every time
     assert resumed.plan == _expected_plan(scene, packed.meta["plan"])
     assert float(again.particles.time) == float(packed.meta["time"]) < resumed.plan.t_end
     # the checkpoints it writes hold the same plan, which old code reads as before
