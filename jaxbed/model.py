@@ -16,7 +16,6 @@ a saved state's read off its arrays, `Model.reallocate` grows them after an over
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from pathlib import Path
 from typing import NamedTuple
@@ -63,7 +62,7 @@ class Plan:
         """The plan as a run of `scene` keeps it in its checkpoints and restarts (JSON): the
         scene (`scenes.same_setup` resumes only the same set-up), t_end and chunk_steps; Δt
         and record_contacts are the scene's `run.dt` and `run.record_contacts`."""
-        return {"scene": json.loads(json.dumps(scene.as_dict())), "t_end": self.t_end,
+        return {"scene": scene.as_recorded(), "t_end": self.t_end,
                 "chunk_steps": self.chunk_steps}
 
 

@@ -6,7 +6,6 @@ restart (`jaxbed.restart`; docs/model.md §1, §7, §9, §10)."""
 from __future__ import annotations
 
 import dataclasses
-import json
 import sys
 from pathlib import Path
 
@@ -65,7 +64,7 @@ def settled_bed(scene: Scene, path, kinetic_energy_per_particle: float, progress
             raise ValueError(f"{path}: a bed settled with another set-up; remove it or use "
                              "another folder")
         return path
-    plan, name = _plain(scene.as_dict()), f"{path.stem}-settling"
+    plan, name = scene.as_recorded(), f"{path.stem}-settling"
     latest = _latest_checkpoint(scene, path.parent, name)
     model, state = build(scene, resume=None if latest is None else Saved(latest[0]))
     counters = None if latest is None else latest[1]
@@ -220,11 +219,6 @@ def write_restart(out_dir, name: str, folder) -> Path | None:
     meta = {"name": name, "time": state.time, "plan": plan,
             "counters": dataclasses.asdict(counters)}
     return restart.write(restart.path_of(folder, name), state, meta, measured)
-
-
-def _plain(data: dict) -> dict:
-    """`data` as it reads back from a checkpoint's JSON attributes."""
-    return json.loads(json.dumps(data))
 
 
 def _latest_checkpoint(scene: Scene, folder: Path, name: str):

@@ -143,13 +143,15 @@ def _normal_law(model: ContactModel):
 
 
 def _located_force(model: ContactModel, c: PairConstants, g: ContactGeometry,
-                   history: ContactHistory, spring, drift, kick, f_n, f_adh, stiffness, dt):
+                   history: ContactHistory, spring, drift, kick, f_n, f_adh, limit, stiffness,
+                   dt):
     """(f_t, ξ, slipping) with the step's stick/slip events located (§6 item 3) where the
     contact lasted through the step (`tangential.located_spring`; the force the kick window's
     mean, `tangential.window_force`). The step's start is rebuilt from the history: the
     overlap drifted back, δ − v_n Δt, its k_t, η_t and adhesion, and the slot's last net
     normal force. Elsewhere (a contact starting) the step law's, `tangential.spring_force`;
-    `drift`, `kick`: v_t over the drift and at the force time."""
+    `drift`, `kick`: v_t over the drift and at the force time; `limit`: F_N at the force time
+    (`Coulomb.normal`)."""
     lasted = jnp.any(history.normal != 0, axis=-1) & stiffness.touching
     overlap = g.overlap - dot(g.velocity, g.normal) * dt
     width = window.half_width(dot(g.kick_velocity, g.normal), dt) if model.swept else 0.0
@@ -160,7 +162,6 @@ def _located_force(model: ContactModel, c: PairConstants, g: ContactGeometry,
     step = tangential.located_spring(spring, drift, kick, speed, stiffness, before,
                                      signed(history.net_normal + adhesion_before,
                                             adhesion_before), signed(f_n, f_adh), c.friction)
-    limit = jnp.abs(signed(f_n, f_adh))
     grown = spring + drift * jnp.expand_dims(stiffness.travel, -1)
     f_t, spring, slipping = tangential.capped_force(
         jnp.where(lasted[..., None], step.spring, grown), kick, stiffness, limit, c)
@@ -189,7 +190,7 @@ def make_contact_force(model: ContactModel):
         if model.stick_slip == "located":
             f_t, spring, slipping = _located_force(model, c, g, history, spring,
                                                    tangent(g.velocity), tangent(kick), f_n,
-                                                   f_adh, stiffness, dt)
+                                                   f_adh, limit, stiffness, dt)
         else:
             f_t, spring, slipping = tangential.spring_force(spring, tangent(g.velocity),
                                                             tangent(kick), stiffness, limit, c)

@@ -237,6 +237,10 @@ class Scene:
             out["gas"] = {**_fields(self.gas, _DERIVED["gas"]), "inlet": _fields(self.gas.inlet)}
         return {k: v for k, v in out.items() if v is not None}
 
+    def as_recorded(self) -> dict:
+        """`as_dict` as a checkpoint's or a restart's JSON metadata hold it (and read it back)."""
+        return json.loads(json.dumps(self.as_dict()))
+
 
 def _fields(obj, skip=()) -> dict | None:
     """A dataclass's fields as TOML values (no None; tuples as lists)."""
@@ -521,7 +525,7 @@ def same_setup(recorded: dict, scene: Scene, bed: bool = True) -> bool:
     """Whether `recorded`, a scene's `as_dict` as a checkpoint or a restart holds it, is the
     set-up of `scene`: the same values, `upgraded`, and the same bed (`initial`) unless `bed`
     is False."""
-    here, then = json.loads(json.dumps(scene.as_dict())), upgraded(recorded)
+    here, then = scene.as_recorded(), upgraded(recorded)
     if not bed:
         here.pop("initial", None), then.pop("initial", None)
     return here == then
